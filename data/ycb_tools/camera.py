@@ -1,0 +1,54 @@
+"""Pinhole camera math: projection and back-projection (pure functions, no file I/O).
+
+Conventions: camera frame x right, y down, z forward (OpenCV); metres; pixel (u, v) =
+(column, row) with the centre of the top-left pixel at (0, 0); K is the 3x3 intrinsic matrix
+[[fx, 0, cx], [0, fy, cy], [0, 0, 1]].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def check_intrinsics(K: np.ndarray, name: str = "K") -> np.ndarray:
+    """Return K as (3, 3) float64, or raise ValueError naming ``name`` and the problem."""
+    K = np.asarray(K, dtype=np.float64)
+    if K.shape != (3, 3):
+        raise ValueError(f"{name} must be a 3x3 intrinsic matrix, got shape {K.shape}")
+    if not np.all(np.isfinite(K)):
+        raise ValueError(f"{name} has non-finite entries")
+    if K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise ValueError(f"{name} needs positive focal lengths, got fx={K[0, 0]}, fy={K[1, 1]}")
+    if not np.allclose(K[2], [0.0, 0.0, 1.0]) or abs(np.linalg.det(K)) < 1e-9:
+        raise ValueError(f"{name} is not an invertible intrinsic matrix (last row {K[2]})")
+    return K
+
+
+def project(points: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """Project camera-frame points (N, 3) to pixel coordinates (N, 2) as (u, v)."""
+    points = np.asarray(points, dtype=np.float64)
+    uvw = points @ np.asarray(K, dtype=np.float64).T
+    return uvw[:, :2] / uvw[:, 2:3]
+
+
+def pixel_rays(rows: np.ndarray, cols: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """Directions (N, 3) with z = 1 through pixels (rows, cols)."""
+    K = np.asarray(K, dtype=np.float64)
+    x = (np.asarray(cols, dtype=np.float64) - K[0, 2]) / K[0, 0]
+    y = (np.asarray(rows, dtype=np.float64) - K[1, 2]) / K[1, 1]
+    return np.stack([x, y, np.ones_like(x)], axis=1)
+
+
+def backproject(depth: np.ndarray, K: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """Camera-frame points (N, 3), metres, of pixels (rows, cols) of a depth image in metres."""
+    z = np.asarray(depth)[rows, cols].astype(np.float64)
+    return pixel_rays(rows, cols, K) * z[:, None]
+
+
+def mask_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
+    """Tight box (rmin, rmax, cmin, cmax) of a boolean mask, inclusive-exclusive; None if empty."""
+    rows = np.flatnonzero(mask.any(axis=1))
+    if rows.size == 0:
+        return None
+    cols = np.flatnonzero(mask.any(axis=0))
+    return int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1

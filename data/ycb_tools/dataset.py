@@ -1,0 +1,307 @@
+"""Training samples: a torch Dataset over (frame, object) pairs of YCB-Video roots.
+
+Each sample is one object of one frame: N points back-projected from valid depth inside the
+object's mask, the RGB crop of the mask's box (DenseFusion's border rounding) resized to a fixed
+size, the points' pixel indices in that resized crop, the model points, the GT pose and the GT
+symmetries in the camera frame.
+
+Conventions: metres; camera frame; pose x_cam = R x_model + t; class ids 1-based; the
+symmetries are padded to fixed slot counts with a validity mask so that batches collate.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from ycb_tools import registry
+from ycb_tools.camera import backproject, mask_box
+from ycb_tools.frame import Frame
+from ycb_tools.reader import YCBVideo, read_list
+from ycb_tools.registry import SymmetryAnnotation
+from ycb_tools.writer import write_bytes_atomic
+
+logger = logging.getLogger(__name__)
+
+CROP_BORDER_STEP = 40
+"""DenseFusion rounds crop sides up to multiples of 40 px (its border list 40, 80, ..., 680)."""
+IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
+IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
+
+
+@dataclass
+class SampleConfig:
+    """How samples are drawn.
+
+    Attributes:
+        num_points: points per sample (N); fewer valid pixels are wrap-padded.
+        min_points: pairs with fewer valid depth pixels in the mask are left out of the index.
+        num_model_points: model points per sample (M), drawn from ``points.xyz``.
+        crop_size: side of the resized square RGB crop, pixels.
+        color_jitter: brightness/contrast/saturation 0.2, hue 0.05 (DenseFusion's values).
+        translation_noise: uniform +-metres added to the cloud and the GT translation; 0 = off.
+        max_reflections: reflection slots in the padded GT symmetry arrays.
+        max_rotations: rotation slots in the padded GT symmetry arrays.
+    """
+
+    num_points: int = 1000
+    min_points: int = 50
+    num_model_points: int = 500
+    crop_size: int = 160
+    color_jitter: bool = True
+    translation_noise: float = 0.03
+    max_reflections: int = registry.MAX_REFLECTIONS
+    max_rotations: int = registry.MAX_ROTATIONS
+
+    def __post_init__(self) -> None:
+        if self.num_points < 1:
+            raise ValueError(f"num_points must be >= 1, got {self.num_points}")
+        if self.min_points < 1:
+            raise ValueError(f"min_points must be >= 1, got {self.min_points}")
+        if self.num_model_points < 1:
+            raise ValueError(f"num_model_points must be >= 1, got {self.num_model_points}")
+        if self.crop_size < 8:
+            raise ValueError(f"crop_size must be >= 8 pixels, got {self.crop_size}")
+        if not 0 <= self.translation_noise <= 0.5:
+            raise ValueError(
+                f"translation_noise must be in [0, 0.5] m, got {self.translation_noise}"
+            )
+
+    def without_augmentation(self) -> SampleConfig:
+        return SampleConfig(**{**asdict(self), "color_jitter": False, "translation_noise": 0.0})
+
+
+def crop_box(mask_box: tuple[int, int, int, int], height: int, width: int) -> tuple[int, ...]:
+    """DenseFusion-style crop (rmin, rmax, cmin, cmax), end-exclusive, around a tight mask box:
+    each side rounded up to a multiple of 40 px, centred on the box, shifted inside the image
+    (and clipped to it when larger)."""
+    rmin, rmax, cmin, cmax = mask_box
+    out = []
+    for lo, hi, size in ((rmin, rmax, height), (cmin, cmax, width)):
+        side = int(np.ceil((hi - lo) / CROP_BORDER_STEP)) * CROP_BORDER_STEP
+        side = min(max(side, CROP_BORDER_STEP), size)
+        start = (lo + hi) // 2 - side // 2
+        start = min(max(start, 0), size - side)
+        out += [start, start + side]
+    return tuple(out)
+
+
+def jitter_colors(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Random brightness, contrast, saturation (factors in [0.8, 1.2]) and hue (+-0.05 turn)."""
+    img = rgb.astype(np.float32)
+    img *= rng.uniform(0.8, 1.2)
+    gray = img @ np.array([0.299, 0.587, 0.114], dtype=np.float32)
+    img = (img - gray.mean()) * rng.uniform(0.8, 1.2) + gray.mean()
+    gray = img @ np.array([0.299, 0.587, 0.114], dtype=np.float32)
+    img = gray[..., None] + (img - gray[..., None]) * rng.uniform(0.8, 1.2)
+    hsv = cv2.cvtColor(np.clip(img, 0, 255).astype(np.uint8), cv2.COLOR_RGB2HSV)
+    shift = int(round(rng.uniform(-0.05, 0.05) * 180))
+    hsv[..., 0] = ((hsv[..., 0].astype(np.int16) + shift) % 180).astype(np.uint8)
+    return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)
+
+
+def padded_symmetries(
+    annotation: SymmetryAnnotation, max_reflections: int, max_rotations: int
+) -> dict[str, np.ndarray]:
+    """Fixed-size arrays of a (camera-frame) annotation; unused slots are zero and
+    ``*_valid`` False."""
+    if annotation.num_reflections > max_reflections or annotation.num_rotations > max_rotations:
+        raise ValueError(
+            f"annotation has {annotation.num_reflections} reflections and "
+            f"{annotation.num_rotations} rotations; slots are {max_reflections}/{max_rotations}"
+        )
+    nr, na = annotation.num_reflections, annotation.num_rotations
+    out = {
+        "ref_point": np.zeros((max_reflections, 3), np.float32),
+        "ref_normal": np.zeros((max_reflections, 3), np.float32),
+        "ref_valid": np.arange(max_reflections) < nr,
+        "rot_point": np.zeros((max_rotations, 3), np.float32),
+        "rot_axis": np.zeros((max_rotations, 3), np.float32),
+        "rot_order": np.zeros(max_rotations, np.int64),
+        "rot_valid": np.arange(max_rotations) < na,
+    }
+    out["ref_point"][:nr] = annotation.reflection_points
+    out["ref_normal"][:nr] = annotation.reflection_normals
+    out["rot_point"][:na] = annotation.rotation_points
+    out["rot_axis"][:na] = annotation.rotation_axes
+    out["rot_order"][:na] = annotation.rotation_orders
+    return out
+
+
+def _no_symmetries() -> SymmetryAnnotation:
+    empty = np.zeros((0, 3))
+    return SymmetryAnnotation(empty, empty, empty, empty, np.zeros(0, np.int64))
+
+
+@dataclass(frozen=True)
+class Source:
+    """One dataset root and the list of its frames to use."""
+
+    root: Path
+    list_file: Path
+
+
+class PoseDataset(Dataset):
+    """(frame, object) samples from one or more YCB-Video roots (real and synthetic mixed).
+
+    Args:
+        sources: (root, list file) pairs; list entries name frames of that root.
+        config: sampling and augmentation settings.
+        augment: apply the config's augmentation (switch off for validation).
+        index_cache: optional JSON file keeping the (frame, class, valid points) index, so that
+            a large list is scanned once.
+
+    Each item is a dict: ``points`` (N, 3) float32, ``choose`` (N,) int64 indices into the
+    flattened resized crop, ``pixel_rc`` (N, 2) int64 (row, col) in the frame, ``img``
+    (3, S, S) float32 ImageNet-normalised RGB crop, ``box`` (4,) int64 crop (rmin, rmax, cmin,
+    cmax), ``model_points`` (M, 3) and ``target`` (M, 3) (model points under the GT pose),
+    ``R`` (3, 3), ``t`` (3,), ``class_id`` int64 (1-based), the padded camera-frame
+    symmetries of :func:`padded_symmetries`, ``frame`` (str) and ``index`` int64.
+    """
+
+    def __init__(
+        self,
+        sources: Sequence[tuple[str | Path, str | Path]],
+        config: SampleConfig | None = None,
+        augment: bool = True,
+        index_cache: str | Path | None = None,
+    ):
+        if not sources:
+            raise ValueError("sources is empty: give at least one (root, list file) pair")
+        self.config = config or SampleConfig()
+        self.augment = augment
+        self.sources = [Source(Path(r), Path(f)) for r, f in sources]
+        self.datasets = [YCBVideo(s.root) for s in self.sources]
+        self.index = self._build_index(Path(index_cache) if index_cache else None)
+        if not self.index:
+            raise ValueError(
+                f"no (frame, object) pair has {self.config.min_points} valid depth points "
+                f"in {[str(s.list_file) for s in self.sources]}"
+            )
+
+    def _scan(self) -> list[tuple[int, str, int, int]]:
+        entries, left_out = [], 0
+        for k, (source, dataset) in enumerate(zip(self.sources, self.datasets, strict=True)):
+            for name in read_list(source.list_file):
+                frame = dataset.frame(name)
+                for class_id in frame.class_ids:
+                    count = int(frame.valid_mask(class_id).sum())
+                    if count >= self.config.min_points:
+                        entries.append((k, frame.name, class_id, count))
+                    else:
+                        left_out += 1
+        logger.info(
+            "indexed %d (frame, object) pairs; left out %d with fewer than %d valid points",
+            len(entries),
+            left_out,
+            self.config.min_points,
+        )
+        self.left_out = left_out
+        return entries
+
+    def _build_index(self, cache: Path | None) -> list[tuple[int, str, int, int]]:
+        key = {
+            "sources": [[str(s.root.resolve()), str(s.list_file.resolve())] for s in self.sources],
+            "min_points": self.config.min_points,
+        }
+        if cache is not None and cache.exists():
+            stored = json.loads(cache.read_text())
+            if stored.get("key") == key:
+                self.left_out = stored["left_out"]
+                return [tuple(e) for e in stored["entries"]]
+            logger.info("index cache %s is for other sources; rescanning", cache)
+        entries = self._scan()
+        if cache is not None:
+            data = {"key": key, "left_out": self.left_out, "entries": entries}
+            write_bytes_atomic(cache, json.dumps(data).encode())
+        return entries
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def symmetries(self, dataset: YCBVideo, class_id: int) -> SymmetryAnnotation:
+        """Model-frame annotation of a class (by name, from the registry); none if unknown."""
+        name = dataset.class_names[class_id - 1]
+        if name in registry.CLASS_NAMES:
+            return registry.symmetries(name)
+        return _no_symmetries()
+
+    def __getitem__(self, i: int) -> dict:
+        k, name, class_id, _ = self.index[i]
+        dataset = self.datasets[k]
+        frame = dataset.frame(name)
+        # A generator per item, seeded from torch: reproducible under torch.manual_seed and
+        # different in every DataLoader worker and epoch.
+        rng = np.random.default_rng(int(torch.randint(0, 2**62, ()).item()))
+        return self.sample(frame, dataset, class_id, rng, index=i)
+
+    def sample(
+        self,
+        frame: Frame,
+        dataset: YCBVideo,
+        class_id: int,
+        rng: np.random.Generator,
+        index: int = -1,
+    ) -> dict:
+        """Build the sample of one object of a frame (see the class docstring)."""
+        cfg = self.config
+        rows, cols = np.nonzero(frame.valid_mask(class_id))
+        if len(rows) < cfg.min_points:
+            raise ValueError(
+                f"{frame.name}: class {class_id} has {len(rows)} valid depth points, "
+                f"fewer than {cfg.min_points}"
+            )
+        pick = rng.permutation(len(rows))[: cfg.num_points]
+        if len(pick) < cfg.num_points:
+            pick = np.pad(pick, (0, cfg.num_points - len(pick)), mode="wrap")
+        rows, cols = rows[pick], cols[pick]
+        points = backproject(frame.depth, frame.K, rows, cols)
+
+        h, w = frame.shape
+        rmin, rmax, cmin, cmax = crop_box(mask_box(frame.mask(class_id)), h, w)
+        crop = frame.rgb[rmin:rmax, cmin:cmax]
+        if self.augment and cfg.color_jitter:
+            crop = jitter_colors(crop, rng)
+        size = cfg.crop_size
+        crop = cv2.resize(crop, (size, size), interpolation=cv2.INTER_LINEAR)
+        img = (crop.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
+        crop_r = ((rows - rmin) * size) // (rmax - rmin)
+        crop_c = ((cols - cmin) * size) // (cmax - cmin)
+        choose = crop_r * size + crop_c
+
+        R, t = frame.R(class_id), frame.t(class_id).copy()
+        if self.augment and cfg.translation_noise > 0:
+            noise = rng.uniform(-cfg.translation_noise, cfg.translation_noise, 3)
+            points = points + noise
+            t = t + noise
+        model = dataset.model_points(class_id)
+        replace = len(model) < cfg.num_model_points
+        model = model[rng.choice(len(model), cfg.num_model_points, replace=replace)]
+        target = model @ R.T + t
+        sym = self.symmetries(dataset, class_id).to_camera(R, t)
+
+        sample = {
+            "points": torch.from_numpy(points.astype(np.float32)),
+            "choose": torch.from_numpy(choose.astype(np.int64)),
+            "pixel_rc": torch.from_numpy(np.stack([rows, cols], axis=1).astype(np.int64)),
+            "img": torch.from_numpy(np.ascontiguousarray(img.transpose(2, 0, 1))),
+            "box": torch.tensor([rmin, rmax, cmin, cmax], dtype=torch.int64),
+            "model_points": torch.from_numpy(model.astype(np.float32)),
+            "target": torch.from_numpy(target.astype(np.float32)),
+            "R": torch.from_numpy(R.astype(np.float32)),
+            "t": torch.from_numpy(t.astype(np.float32)),
+            "class_id": torch.tensor(class_id, dtype=torch.int64),
+            "frame": frame.name,
+            "index": torch.tensor(index, dtype=torch.int64),
+        }
+        padded = padded_symmetries(sym, cfg.max_reflections, cfg.max_rotations)
+        sample.update({key: torch.from_numpy(v) for key, v in padded.items()})
+        return sample

@@ -1,0 +1,1 @@
+"""symmetrynet: symmetry geometry and the SymmetryNet symmetry predictor."""

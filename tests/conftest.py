@@ -1,0 +1,52 @@
+"""Shared fixtures: where the real sample data lives, and the device parameter."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
+
+
+def shared_data_dir() -> Path:
+    """``../shared/data`` beside the project (or ``$YCB_SHARED_DATA``)."""
+    return Path(os.environ.get("YCB_SHARED_DATA", PROJECT_ROOT.parent / "shared" / "data"))
+
+
+def _require(path: Path, what: str) -> Path:
+    if not path.exists():
+        pytest.skip(f"{what} not found at {path} (set YCB_SHARED_DATA or YCB_SAMPLE_ROOT)")
+    return path
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    return _require(shared_data_dir(), "shared data folder")
+
+
+@pytest.fixture(scope="session")
+def ycb_sample_root() -> Path:
+    """The real YCB-Video sample root (``ycbv_mini``)."""
+    root = Path(os.environ.get("YCB_SAMPLE_ROOT", shared_data_dir() / "ycbv_mini"))
+    return _require(root, "YCB-Video sample root")
+
+
+@pytest.fixture(scope="session")
+def densefusion_lists(shared_data: Path) -> Path:
+    return _require(shared_data / "densefusion_lists", "DenseFusion list files")
+
+
+def _devices() -> list[str]:
+    import torch
+
+    devices = ["cpu"]
+    if torch.cuda.is_available():
+        devices.append("cuda")
+    return devices
+
+
+@pytest.fixture(params=_devices())
+def device(request) -> str:
+    return request.param
