@@ -296,7 +296,7 @@ def load_frame(
     if len(set(sizes.values())) > 1:
         problems.append(f"{prefix}: images of different sizes: {sizes}")
     if label is not None:
-        ids = np.unique(label)
+        ids = np.flatnonzero(np.bincount(label.ravel()))  # much faster than np.unique
         outside = [int(i) for i in ids if not 0 <= i <= num_classes]
         if outside:
             problems.append(f"{paths['-label.png']}: class ids {outside} outside 1..{num_classes}")

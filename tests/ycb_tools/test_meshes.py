@@ -153,3 +153,18 @@ def test_packaged_translation_table_is_complete():
     for entry in table["objects"].values():
         assert len(entry["t_m"]) == 3
         assert 0.0 <= entry["median_mm"] <= entry["p95_mm"] < 1.0
+
+
+def test_align_meshes_command(models_dir, tmp_path, capsys):
+    """`ycb-tools align-meshes` reproduces the registry's translation for a real model."""
+    from ycb_tools.cli import main
+
+    out = tmp_path / "table.json"
+    names = ["--names", "061_foam_brick"]
+    assert main(["align-meshes", "--models", str(models_dir), "--out", str(out), *names]) == 0
+    assert "061_foam_brick" in capsys.readouterr().out
+    t = json.loads(out.read_text())["objects"]["061_foam_brick"]["t_m"]
+    np.testing.assert_allclose(t, registry.stl_to_model_translation("061_foam_brick"), atol=1e-4)
+    bad = ["align-meshes", "--models", str(tmp_path / "none"), "--out", str(out)]
+    assert main(bad) == 2
+    assert "models folder not found" in capsys.readouterr().err
