@@ -4,6 +4,7 @@
 # resolve a multi-GB CUDA build. An already installed torch is kept.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+bash scripts/system-deps.sh
 PY=${PYTHON:-python3}
 VENV=${VENV:-.venv}
 if [ ! -x "$VENV/bin/python" ]; then

@@ -1,10 +1,11 @@
-"""``ycb-tools``: dataset commands (check, align-meshes)."""
+"""``ycb-tools``: dataset commands (synth, check, align-meshes)."""
 
 from __future__ import annotations
 
 import argparse
 import logging
 import sys
+import time
 from pathlib import Path
 
 from ycb_tools.errors import YCBFormatError
@@ -39,10 +40,66 @@ def _align_meshes(args: argparse.Namespace) -> int:
     return 0
 
 
+def _synth(args: argparse.Namespace) -> int:
+    from ycb_tools.synth import SynthConfig, folder_meshes, synthesize, ycb_meshes
+
+    cfg = SynthConfig(
+        frames=args.frames,
+        seed=args.seed,
+        objects_per_frame=tuple(args.objects),
+        min_visible_fraction=args.min_visible,
+        layout=args.layout,
+        test_fraction=args.test_fraction,
+        holdout_objects=tuple(args.holdout_objects or ()),
+        sensor_noise=args.sensor_noise,
+        width=args.width,
+        height=args.height,
+        camera=args.camera,
+    )
+    if args.meshes and args.classes:
+        raise ValueError("give --meshes or --classes, not both")
+    meshes = folder_meshes(args.meshes) if args.meshes else ycb_meshes(args.classes or None)
+
+    def progress(done: int, total: int) -> None:
+        if sys.stderr.isatty() or done == total or done % max(1, total // 10) == 0:
+            end = "\n" if done == total else "\r"
+            print(f"synth: {done}/{total} frames", end=end, file=sys.stderr, flush=True)
+
+    start = time.perf_counter()
+    result = synthesize(args.out, cfg, meshes, workers=args.workers, progress=progress)
+    seconds = time.perf_counter() - start
+    rate = result.written / seconds if seconds > 0 else 0.0
+    print(
+        f"wrote {result.written} frames, kept {result.kept} ({result.train} train, "
+        f"{result.test} test) in {result.out} in {seconds:.1f} s ({rate:.1f} frames/s)"
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ycb-tools", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress")
     sub = parser.add_subparsers(dest="command", required=True)
+
+    synth = sub.add_parser(
+        "synth", help="render YCB meshes (or --meshes DIR) into a YCB-Video-format dataset"
+    )
+    synth.add_argument("--out", type=Path, required=True, help="dataset root to write")
+    synth.add_argument("--frames", type=int, default=100, help="number of frames")
+    synth.add_argument("--seed", type=int, default=0, help="dataset seed")
+    synth.add_argument("--meshes", type=Path, help="folder of your own mesh files (metres)")
+    synth.add_argument("--classes", nargs="*", help="YCB-Video classes to use (default: all)")
+    synth.add_argument("--workers", type=int, default=1, help="rendering processes")
+    synth.add_argument("--layout", choices=("syn", "video"), default="syn")
+    synth.add_argument("--objects", type=int, nargs=2, default=(3, 6), metavar=("MIN", "MAX"))
+    synth.add_argument("--min-visible", type=float, default=0.1, help="visible share per object")
+    synth.add_argument("--test-fraction", type=float, default=0.2, help="held-out view share")
+    synth.add_argument("--holdout-objects", nargs="*", help="classes seen only in test frames")
+    synth.add_argument("--sensor-noise", action="store_true", help="Kinect-like depth noise")
+    synth.add_argument("--width", type=int, default=640)
+    synth.add_argument("--height", type=int, default=480)
+    synth.add_argument("--camera", default="asus-uw", help="registry camera for intrinsics")
+    synth.set_defaults(run=_synth)
 
     check = sub.add_parser("check", help="check a YCB-Video root; exit 1 when there are problems")
     check.add_argument("root", type=Path, help="dataset root (holds data/, models/, ...)")
@@ -65,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING)
     try:
         return args.run(args)
-    except (YCBFormatError, ValueError, OSError) as e:
+    except (YCBFormatError, ValueError, OSError, RuntimeError) as e:
         print(f"ycb-tools {args.command}: error: {e}", file=sys.stderr)
         return 2
 

@@ -64,6 +64,17 @@ def encode_depth(depth: np.ndarray, factor: float, path: Path) -> np.ndarray:
     return scaled.astype(np.uint16)
 
 
+_MAT_HEADER = b"MATLAB 5.0 MAT-file, written by ycb_tools".ljust(116, b" ")
+
+
+def encode_meta(meta: dict) -> bytes:
+    """MATLAB 5 bytes of a meta dict. scipy stamps the header with the time of writing; it is
+    replaced by a fixed text so that the same frame always gives the same bytes."""
+    buf = io.BytesIO()
+    scipy.io.savemat(buf, meta, do_compression=True)
+    return _MAT_HEADER + buf.getvalue()[len(_MAT_HEADER) :]
+
+
 def frame_meta(frame: Frame) -> dict:
     """The ``-meta.mat`` content of a frame."""
     ids = list(frame.poses)
@@ -125,9 +136,7 @@ def write_frame(
             for c, box in frame.boxes.items()
         ]
         files.append((Path(f"{prefix}-box.txt"), "".join(lines).encode()))
-    meta_buf = io.BytesIO()
-    scipy.io.savemat(meta_buf, frame_meta(frame), do_compression=True)
-    files.append((Path(f"{prefix}-meta.mat"), meta_buf.getvalue()))
+    files.append((Path(f"{prefix}-meta.mat"), encode_meta(frame_meta(frame))))
     try:
         for path, data in files:
             write_bytes_atomic(path, data)

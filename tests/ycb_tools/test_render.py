@@ -1,0 +1,363 @@
+"""The off-screen renderer against independent references: trimesh ray casting for depth and
+first hits, projected triangles (cv2) for the label silhouette, analytic Lambert shading of a
+sphere, and single-pixel triangles for the pixel convention."""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from ycb_tools import registry
+from ycb_tools.meshes import load_model_mesh
+from ycb_tools.render import (
+    Renderer,
+    RendererUnavailable,
+    RenderOutput,
+    is_closed_outward,
+    projection_from_K,
+)
+from ycb_tools.reprojection import ray_depth, silhouette
+
+W, H = 640, 480
+K = registry.DEFAULT_CAMERA.K
+BACK, FRONT = 1, 2  # mesh keys, also the labels
+LIGHT = (0.3, -0.4, -1.0)
+SAMPLES = 300  # pixels per label compared with the ray cast
+
+
+def _pose(rotvec, t) -> np.ndarray:
+    pose = np.eye(4)
+    pose[:3, :3] = Rotation.from_rotvec(rotvec).as_matrix()
+    pose[:3, 3] = t
+    return pose
+
+
+# the mustard bottle stands 0.6 m away in front of the cracker box at 0.85 m, hiding part of it
+SCENE = {
+    BACK: ("003_cracker_box", _pose([0.3, 0.5, 0.2], [0.02, 0.0, 0.85])),
+    FRONT: ("006_mustard_bottle", _pose([-1.2, 0.4, 0.3], [-0.03, 0.02, 0.6])),
+}
+
+
+@dataclass(frozen=True)
+class Scene:
+    items: list
+    out: RenderOutput
+    posed: dict  # key -> trimesh.Trimesh in the camera frame
+
+
+@pytest.fixture(scope="module")
+def renderer():
+    try:
+        r = Renderer(W, H)
+    except RendererUnavailable as e:
+        pytest.skip(f"no offscreen OpenGL on this machine: {e}")
+    yield r
+    r.release()
+
+
+@pytest.fixture(scope="module")
+def scene(renderer) -> Scene:
+    rng = np.random.default_rng(0)
+    items, posed = [], {}
+    for key, (name, pose) in SCENE.items():
+        mesh = load_model_mesh(name)
+        base = rng.uniform(0.3, 0.9, 3)
+        colors = np.clip(base + 0.05 * rng.standard_normal((len(mesh.vertices), 3)), 0, 1)
+        renderer.add_mesh(key, mesh.vertices, mesh.faces, colors)
+        items.append((key, pose, key))
+        vertices_cam = mesh.vertices @ pose[:3, :3].T + pose[:3, 3]
+        posed[key] = trimesh.Trimesh(vertices_cam, mesh.faces, process=False)
+    return Scene(items, renderer.render(K, items, light_dir=LIGHT), posed)
+
+
+def _sample(mask: np.ndarray, n: int, seed: int):
+    rows, cols = np.nonzero(mask)
+    keep = np.random.default_rng(seed).choice(len(rows), min(n, len(rows)), replace=False)
+    return rows[keep], cols[keep]
+
+
+def test_output_types(scene: Scene):
+    out = scene.out
+    assert out.rgb.shape == (H, W, 3) and out.rgb.dtype == np.uint8
+    assert out.depth.shape == (H, W) and out.depth.dtype == np.float32
+    assert out.label.shape == (H, W) and out.label.dtype == np.uint8
+    assert set(np.unique(out.label)) == {0, BACK, FRONT}
+
+
+@pytest.mark.parametrize("label", [BACK, FRONT])
+def test_depth_matches_ray_cast(scene: Scene, label: int):
+    """Interior pixels (2 px from any other label): rendered z = ray-cast z, sub-millimetre."""
+    mask = scene.out.label == label
+    interior = cv2.erode(mask.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    rows, cols = _sample(interior, SAMPLES, seed=label)
+    assert len(rows) == SAMPLES
+    both = trimesh.util.concatenate(list(scene.posed.values()))
+    z = ray_depth(both, rows, cols, K)
+    assert np.isfinite(z).all()
+    err = np.abs(scene.out.depth[rows, cols].astype(np.float64) - z)
+    assert err.max() < 0.5e-3
+    assert np.median(err) < 0.01e-3
+
+
+@pytest.mark.parametrize("label", [BACK, FRONT])
+def test_label_is_first_hit(scene: Scene, label: int):
+    """Pixels labelled k (edges included) are hit first by mesh k."""
+    rows, cols = _sample(scene.out.label == label, SAMPLES, seed=10 + label)
+    keys = list(scene.posed)
+    z = np.stack([ray_depth(scene.posed[k], rows, cols, K) for k in keys])
+    z = np.where(np.isnan(z), np.inf, z)
+    first = np.array(keys)[np.argmin(z, axis=0)]
+    hit = np.isfinite(z).any(axis=0)
+    assert np.mean(hit & (first == label)) >= 0.99
+
+
+def test_front_label_matches_silhouette(scene: Scene):
+    posed = scene.posed[FRONT]
+    projected = silhouette(posed.vertices, posed.faces, K, (H, W))
+    rendered = scene.out.label == FRONT
+    iou = (projected & rendered).sum() / (projected | rendered).sum()
+    assert iou > 0.98
+
+
+def test_background_is_empty(renderer, scene: Scene):
+    out = renderer.render(K, scene.items, light_dir=LIGHT, background=(0.2, 0.4, 0.6))
+    empty = out.label == 0
+    assert empty.any()
+    np.testing.assert_array_equal(out.depth == 0, empty)
+    assert (out.depth[~empty] > 0.5).all()
+    np.testing.assert_array_equal(out.rgb[empty], np.tile([51, 102, 153], (empty.sum(), 1)))
+    # the background colour changes nothing else
+    np.testing.assert_array_equal(out.label, scene.out.label)
+    np.testing.assert_array_equal(out.rgb[~empty], scene.out.rgb[~empty])
+
+
+def test_visible_alone(renderer, scene: Scene):
+    alone = renderer.visible_alone(K, scene.items)
+    assert alone.dtype == np.int64 and alone.shape == (2,)
+    visible = {k: int((scene.out.label == k).sum()) for k in (BACK, FRONT)}
+    assert alone[0] > visible[BACK] + 1000  # the mustard bottle hides part of the box
+    assert abs(alone[1] - visible[FRONT]) <= 3
+    # labels play no part, an item labelled 0 counts as well
+    zero = renderer.visible_alone(K, [(FRONT, SCENE[FRONT][1], 0)])
+    assert zero[0] == alone[1]
+
+
+def test_visible_alone_off_screen_and_cut_by_near_plane(renderer):
+    behind = _pose([0, 0, 0], [0, 0, -1.0])
+    aside = _pose([0, 0, 0], [5.0, 0, 1.0])
+    straddling = _pose([0, 0, 0], [0, 0, 0.1])  # the box's corners reach behind z = near
+    counts = renderer.visible_alone(K, [(BACK, behind, 1), (BACK, aside, 1), (BACK, straddling, 1)])
+    assert counts[0] == 0 and counts[1] == 0
+    out = renderer.render(K, [(BACK, straddling, 1)])
+    assert counts[2] == (out.label > 0).sum() > 0
+
+
+def test_culling_leaves_images_unchanged(renderer, scene: Scene):
+    """The closed cracker box is drawn with back faces culled; drawing them too changes nothing
+    (the mustard bottle mesh is open, hence never culled)."""
+    mesh = load_model_mesh(SCENE[BACK][0])
+    assert is_closed_outward(mesh.vertices, mesh.faces)
+    front = load_model_mesh(SCENE[FRONT][0])
+    assert not is_closed_outward(front.vertices, front.faces)
+    key = 99
+    renderer.add_mesh(key, mesh.vertices, mesh.faces, np.full((len(mesh.vertices), 3), 0.5), False)
+    items = [(key, SCENE[BACK][1], BACK), scene.items[1]]
+    out = renderer.render(K, items, light_dir=LIGHT)
+    np.testing.assert_array_equal(out.label, scene.out.label)
+    np.testing.assert_allclose(out.depth, scene.out.depth, atol=1e-6, rtol=0)
+    np.testing.assert_array_equal(
+        renderer.visible_alone(K, items), renderer.visible_alone(K, scene.items)
+    )
+    # a mirroring pose turns the winding around
+    mirrored = np.diag([-1.0, 1, 1, 1]) @ SCENE[BACK][1]
+    culled, drawn = (renderer.render(K, [(k, mirrored, 1)]) for k in (BACK, key))
+    assert (drawn.label == 1).sum() > 10_000
+    np.testing.assert_array_equal(culled.label, drawn.label)
+    np.testing.assert_allclose(culled.depth, drawn.depth, atol=1e-6, rtol=0)
+
+
+def _sphere(renderer, key: int, color, center, radius):
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=radius)
+    renderer.add_mesh(key, sphere.vertices, sphere.faces, np.tile(color, (len(sphere.vertices), 1)))
+    return _pose([0.4, 0.1, 0.0], center)
+
+
+def test_lambert_shading_of_a_sphere(renderer):
+    color, center, radius, ambient = (
+        np.array([0.8, 0.6, 0.4]),
+        np.array([0.05, -0.03, 0.7]),
+        0.1,
+        0.2,
+    )
+    light = np.array([0.2, -0.3, -1.0])
+    light /= np.linalg.norm(light)
+    pose = _sphere(renderer, 10, color, center, radius)
+    out = renderer.render(K, [(10, pose, 7)], light_dir=light, ambient=ambient)
+    rows, cols = np.nonzero(cv2.erode((out.label == 7).astype(np.uint8), np.ones((3, 3))))
+    # analytic: first hit of each pixel's ray with the sphere, its outward normal
+    d = np.stack([(cols - K[0, 2]) / K[0, 0], (rows - K[1, 2]) / K[1, 1], np.ones(len(rows))], 1)
+    a, b, c = (d * d).sum(1), -2 * d @ center, center @ center - radius**2
+    s = (-b - np.sqrt(b * b - 4 * a * c)) / (2 * a)
+    normal = (d * s[:, None] - center) / radius
+    expected = color * (ambient + (1 - ambient) * np.clip(normal @ light, 0, None))[:, None]
+    err = np.abs(out.rgb[rows, cols] / 255.0 - expected)
+    assert np.percentile(err, 99) < 3 / 255 and err.max() < 6 / 255
+    # facing the light (which is on the camera side) is brighter than grazing
+    facing = normal @ light
+    assert (
+        out.rgb[rows, cols].sum(1)[facing > 0.95].min()
+        > out.rgb[rows, cols].sum(1)[facing < 0.3].max()
+    )
+    # full ambient: the vertex colour itself
+    flat = renderer.render(K, [(10, pose, 7)], light_dir=light, ambient=1.0)
+    lit = flat.label == 7
+    assert np.abs(flat.rgb[lit].astype(int) - np.round(color * 255)).max() <= 1
+
+
+def test_two_sided_shading(renderer):
+    """A square whose normals face away from the camera is lit like one facing it."""
+    square = np.array([[-0.05, -0.05, 0], [0.05, -0.05, 0], [0.05, 0.05, 0], [-0.05, 0.05, 0]])
+    faces = np.array([[0, 1, 2], [0, 2, 3]])
+    color = np.full((4, 3), 0.6)
+    renderer.add_mesh(11, square, faces, color)
+    renderer.add_mesh(12, square, faces[:, ::-1], color)
+    pose = _pose([0.5, 0, 0], [0, 0, 0.5])  # tilted 29 degrees about x
+    outs = [renderer.render(K, [(key, pose, 1)], ambient=0.1) for key in (11, 12)]
+    np.testing.assert_array_equal(outs[0].label, outs[1].label)
+    np.testing.assert_array_equal(outs[0].rgb, outs[1].rgb)
+    lit = outs[0].label == 1
+    expected = 255 * 0.6 * (0.1 + 0.9 * np.cos(0.5))
+    assert np.abs(outs[0].rgb[lit].astype(float) - expected).max() <= 1
+
+
+# (u0, v0): the pixel the triangle is centred on under K0; (du, dv): shift of the principal point
+PIXEL_CASES = [(0, 0, 0, 0), (639, 479, 0, 0), (100, 37, 7, -3), (5, 470, 400.0, -400.0)]
+
+
+@pytest.mark.parametrize(("u0", "v0", "du", "dv"), PIXEL_CASES)
+def test_principal_point_moves_the_image(renderer, u0, v0, du, dv):
+    """A triangle 0.3 px around pixel (u0, v0) of K0 covers exactly pixel (u0 + du, v0 + dv)
+    when drawn with the principal point moved by (du, dv)."""
+    K0 = np.array([[600.0, 0, 320.25], [0, 610.0, 240.75], [0, 0, 1]])
+    angles = np.deg2rad([90, 210, 330])
+    uv = np.stack([u0 + 0.3 * np.cos(angles), v0 + 0.3 * np.sin(angles)], 1)
+    depth = 1.25
+    vertices = np.linalg.solve(K0, np.c_[uv, np.ones(3)].T).T * depth
+    renderer.add_mesh(20, vertices, np.array([[0, 1, 2]]), np.full((3, 3), 1.0))
+    K1 = K0.copy()
+    K1[0, 2] += du
+    K1[1, 2] += dv
+    out = renderer.render(K1, [(20, np.eye(4), 5)])
+    rows, cols = np.nonzero(out.label)
+    assert list(zip(rows, cols, strict=True)) == [(v0 + dv, u0 + du)]
+    assert out.depth[int(v0 + dv), int(u0 + du)] == pytest.approx(depth, abs=1e-6)
+
+
+def test_half_pixel_offset_covers_no_pixel(renderer):
+    """Centred half-way between pixel centres, the same triangle covers none."""
+    K0 = np.array([[600.0, 0, 320.0], [0, 600.0, 240.0], [0, 0, 1]])
+    angles = np.deg2rad([90, 210, 330])
+    for du, dv in [(0.5, 0.0), (0.0, 0.5), (-0.5, 0.0), (0.0, -0.5)]:
+        uv = np.stack([200 + du + 0.3 * np.cos(angles), 100 + dv + 0.3 * np.sin(angles)], 1)
+        vertices = np.linalg.solve(K0, np.c_[uv, np.ones(3)].T).T
+        renderer.add_mesh(21, vertices, np.array([[0, 1, 2]]), np.full((3, 3), 1.0))
+        assert not renderer.render(K0, [(21, np.eye(4), 5)]).label.any()
+
+
+def test_projection_maps_pixel_centres_to_gl_window():
+    """Pure math: camera point of pixel (u, v) -> GL window (u + 0.5, H - v - 0.5), depth in
+    [-1, 1] between near and far."""
+    K0 = np.array([[500.0, 2.0, 300.5], [0, 520.0, 200.25], [0, 0, 1]])
+    P = projection_from_K(K0, W, H, near=0.1, far=10.0)
+    rng = np.random.default_rng(0)
+    uv = rng.uniform([0, 0], [W - 1, H - 1], (50, 2))
+    z = rng.uniform(0.1, 10.0, 50)
+    points = np.linalg.solve(K0, np.c_[uv, np.ones(50)].T).T * z[:, None]
+    clip = np.c_[points, np.ones(50)] @ P.T
+    np.testing.assert_allclose(clip[:, 3], z)
+    ndc = clip[:, :3] / clip[:, 3:]
+    window = np.stack([(ndc[:, 0] + 1) * W / 2, (ndc[:, 1] + 1) * H / 2], 1)
+    np.testing.assert_allclose(window, np.stack([uv[:, 0] + 0.5, H - uv[:, 1] - 0.5], 1))
+    near_far = np.array([[0, 0, 0.1, 1], [0, 0, 10.0, 1]]) @ P.T
+    np.testing.assert_allclose(near_far[:, 2] / near_far[:, 3], [-1, 1], atol=1e-12)
+
+
+def test_is_closed_outward():
+    sphere = trimesh.creation.icosphere(subdivisions=1)
+    assert is_closed_outward(sphere.vertices, sphere.faces)
+    assert not is_closed_outward(sphere.vertices, sphere.faces[:, ::-1])  # inward
+    assert not is_closed_outward(sphere.vertices, sphere.faces[1:])  # a hole
+
+
+def test_mesh_can_be_replaced(renderer, scene: Scene):
+    pose = SCENE[FRONT][1]
+    sphere = trimesh.creation.icosphere(subdivisions=2, radius=0.01)
+    renderer.add_mesh(30, sphere.vertices, sphere.faces, np.full((len(sphere.vertices), 3), 0.5))
+    small = renderer.visible_alone(K, [(30, pose, 1)])[0]
+    mesh = load_model_mesh(SCENE[FRONT][0])
+    renderer.add_mesh(30, mesh.vertices, mesh.faces, np.full((len(mesh.vertices), 3), 0.5))
+    assert renderer.visible_alone(K, [(30, pose, 1)])[0] == (scene.out.label == FRONT).sum()
+    assert small < 2000
+
+
+def test_two_renderers_side_by_side(renderer, scene: Scene):
+    """Each call makes its own context current, so a second renderer does not disturb the
+    first."""
+    with Renderer(64, 48) as other:
+        sphere = trimesh.creation.icosphere(subdivisions=2, radius=0.1)
+        other.add_mesh(0, sphere.vertices, sphere.faces, np.full((len(sphere.vertices), 3), 1.0))
+        small = other.render(K / [[10], [10], [1]], [(0, _pose([0, 0, 0], [0, 0, 1.0]), 3)])
+        again = renderer.render(K, scene.items, light_dir=LIGHT)
+        assert small.label.shape == (48, 64) and (small.label == 3).sum() > 100
+    np.testing.assert_array_equal(again.label, scene.out.label)
+    np.testing.assert_array_equal(again.depth, scene.out.depth)
+    np.testing.assert_array_equal(again.rgb, scene.out.rgb)
+    with pytest.raises(RuntimeError, match="released"):
+        other.render(K, [])
+
+
+def test_bad_input(renderer, scene: Scene):
+    with pytest.raises(ValueError, match="K"):
+        renderer.render(K[:2], scene.items)
+    with pytest.raises(ValueError, match="K"):
+        renderer.visible_alone(np.eye(4), scene.items)
+    with pytest.raises(ValueError, match="key"):
+        renderer.render(K, [(12345, np.eye(4), 1)])
+    with pytest.raises(ValueError, match="key"):
+        renderer.visible_alone(K, [(12345, np.eye(4), 1)])
+    with pytest.raises(ValueError, match="pose"):
+        renderer.render(K, [(BACK, np.eye(3), 1)])
+    with pytest.raises(ValueError, match="label"):
+        renderer.render(K, [(BACK, np.eye(4), 256)])
+    triangle = np.eye(3)
+    with pytest.raises(ValueError, match="faces"):
+        renderer.add_mesh(40, triangle, np.array([[0, 1, 3]]), np.ones((3, 3)))
+    with pytest.raises(ValueError, match="faces"):
+        renderer.add_mesh(40, triangle, np.array([[0, -1, 2]]), np.ones((3, 3)))
+    with pytest.raises(ValueError, match="vertices"):
+        renderer.add_mesh(40, triangle[:, :2], np.array([[0, 1, 2]]), np.ones((3, 3)))
+    with pytest.raises(ValueError, match="colors"):
+        renderer.add_mesh(40, triangle, np.array([[0, 1, 2]]), np.full((3, 3), 2.0))
+    with pytest.raises(ValueError, match="light_dir"):
+        renderer.render(K, scene.items, light_dir=(0, 0, 0))
+
+
+def test_unavailable_says_what_to_install(monkeypatch):
+    moderngl = pytest.importorskip("moderngl")
+
+    def no_egl(**kwargs):
+        raise Exception("libEGL.so.1: cannot open shared object file")
+
+    monkeypatch.setattr(moderngl, "create_standalone_context", no_egl)
+    with pytest.raises(RendererUnavailable, match="apt-get install libegl1 libegl-mesa0"):
+        Renderer(8, 8)
+    monkeypatch.setitem(sys.modules, "moderngl", None)  # import now fails
+    with pytest.raises(RendererUnavailable, match="pip install moderngl"):
+        Renderer(8, 8)

@@ -1,0 +1,201 @@
+"""ycb-tools synth: frames that pass the checks, deterministic, resumable, with clear errors."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from ycb_tools import YCBFormatError, registry
+from ycb_tools.check import check_dataset
+from ycb_tools.cli import main
+from ycb_tools.meshes import load_model_mesh
+from ycb_tools.reader import YCBVideo
+from ycb_tools.reprojection import agreement, ray_depth
+from ycb_tools.synth import SynthConfig, folder_meshes, synthesize, ycb_meshes
+
+render = pytest.importorskip("ycb_tools.render")
+
+CLASSES = ("003_cracker_box", "005_tomato_soup_can", "024_bowl", "025_mug", "061_foam_brick")
+QUANTUM = 1.0 / registry.DEPTH_FACTOR  # 0.1 mm
+
+
+@pytest.fixture(scope="module")
+def meshes():
+    return ycb_meshes(CLASSES)
+
+
+@pytest.fixture(scope="module")
+def renderer_available():
+    try:
+        render.Renderer(32, 32).release()
+    except render.RendererUnavailable as e:
+        pytest.skip(str(e))
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory, meshes, renderer_available) -> Path:
+    out = tmp_path_factory.mktemp("synth") / "ds"
+    result = synthesize(out, SynthConfig(frames=6, seed=3, test_fraction=0.34), meshes)
+    assert result.written == 6 and result.kept == 0 and result.train + result.test == 6
+    return out
+
+
+def _digest(root: Path) -> dict[str, str]:
+    return {
+        p.relative_to(root).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
+
+
+def test_layout_and_check(dataset: Path):
+    report = check_dataset(dataset)
+    assert report.ok, report.problems
+    assert report.frames == 6 and report.good_frames == 6
+    ds = YCBVideo(dataset)
+    train, test = ds.image_set("train"), ds.image_set("test")
+    assert sorted(train + test) == [f"data_syn/{i:06d}" for i in range(6)]
+    assert ds.class_names == registry.CLASS_NAMES
+    for name in train + test:
+        frame = ds.frame(name)
+        assert frame.rgb.shape == (480, 640, 3) and 3 <= len(frame.class_ids) <= 5
+        assert set(frame.class_ids) <= {registry.class_id(n) for n in CLASSES}
+        np.testing.assert_allclose(frame.K, registry.DEFAULT_CAMERA.K)
+        for c in frame.class_ids:
+            assert frame.mask(c).sum() >= 100
+    points = ds.model_points(registry.class_id("024_bowl"))
+    assert points.shape == (2620, 3)
+
+
+def test_frames_pass_the_reprojection_check(dataset: Path):
+    """Mask explained by the projected model; depth equal to the posed mesh within the 16-bit
+    quantisation at the object's (unoccluded, visible) pixels."""
+    ds = YCBVideo(dataset)
+    for name in ds.image_set("train") + ds.image_set("test"):
+        frame = ds.frame(name)
+        for c in frame.class_ids:
+            mesh = load_model_mesh(c)
+            result = agreement(frame, c, mesh, max_depth_pixels=200)
+            assert result.inside_fraction >= 0.95
+            R, t = frame.R(c), frame.t(c)
+            posed = trimesh.Trimesh(mesh.vertices @ R.T + t, mesh.faces, process=False)
+            rows, cols = np.nonzero(frame.mask(c))
+            pick = np.random.default_rng(0).choice(len(rows), min(200, len(rows)), replace=False)
+            z = ray_depth(posed, rows[pick], cols[pick], frame.K)
+            error = np.abs(frame.depth[rows[pick], cols[pick]] - z)
+            assert np.mean(error <= QUANTUM / 2 + 2e-5) >= 0.98, (name, c, np.nanmax(error))
+
+
+def test_visible_fraction_and_depth_range(dataset: Path):
+    ds = YCBVideo(dataset)
+    frame = ds.frame("data_syn/000000")
+    depth = frame.depth[frame.label > 0]
+    assert depth.min() > 0.3 and depth.max() < 1.6  # camera 0.5-1.3 m from the table
+    assert (frame.depth[frame.label == 0] > 0).mean() > 0.3  # the table has depth
+
+
+def test_same_seed_same_bytes_with_workers(dataset: Path, meshes, tmp_path: Path):
+    out = tmp_path / "again"
+    synthesize(out, SynthConfig(frames=6, seed=3, test_fraction=0.34), meshes, workers=2)
+    assert _digest(out) == _digest(dataset)
+
+
+def test_resume_keeps_complete_frames(dataset: Path, meshes, tmp_path: Path):
+    out = tmp_path / "resumed"
+    shutil.copytree(dataset, out)
+    shutil.rmtree(out / "image_sets")
+    for suffix in ("-meta.mat", "-color.png"):
+        (out / f"data_syn/000002{suffix}").unlink()  # a half-written frame
+    (out / "data_syn" / ".000004-depth.png.abc.tmp").write_bytes(b"partial")
+    kept = out / "data_syn/000001-color.png"
+    before = kept.stat().st_mtime_ns
+    result = synthesize(out, SynthConfig(frames=6, seed=3, test_fraction=0.34), meshes)
+    assert result.written == 1 and result.kept == 5
+    assert kept.stat().st_mtime_ns == before
+    assert _digest(out) == _digest(dataset)
+    with pytest.raises(YCBFormatError, match="other settings"):
+        synthesize(out, SynthConfig(frames=6, seed=4), meshes)
+
+
+def test_holdout_objects_and_video_layout(meshes, tmp_path: Path, renderer_available):
+    cfg = SynthConfig(
+        frames=6,
+        seed=1,
+        layout="video",
+        frames_per_video=4,
+        test_fraction=0.5,
+        holdout_objects=("024_bowl",),
+    )
+    synthesize(tmp_path, cfg, meshes)
+    ds = YCBVideo(tmp_path)
+    bowl = registry.class_id("024_bowl")
+    train, test = ds.image_set("train"), ds.image_set("test")
+    assert train and test
+    assert all(bowl not in ds.frame(n).class_ids for n in train)
+    assert all(bowl in ds.frame(n).class_ids for n in test)
+    frame = ds.frame("0001/000001")  # frame 4: video 1, first frame
+    assert frame.camera_pose is not None and set(frame.boxes) == set(frame.class_ids)
+    assert check_dataset(tmp_path).ok
+
+
+def test_own_meshes(tmp_path: Path, renderer_available):
+    folder = tmp_path / "meshes"
+    folder.mkdir()
+    trimesh.creation.box((0.08, 0.05, 0.12)).export(folder / "box.stl")
+    trimesh.creation.cylinder(0.03, 0.1).export(folder / "can.ply")
+    out = tmp_path / "ds"
+    argv = ["synth", "--out", str(out), "--frames", "2", "--meshes", str(folder)]
+    assert main([*argv, "--objects", "2", "2"]) == 0
+    ds = YCBVideo(out)
+    assert ds.class_names == ("box", "can")
+    assert ds.frame("data_syn/000000").class_ids == (1, 2)
+    assert check_dataset(out).ok
+
+
+@pytest.mark.parametrize(
+    ("name", "content", "problem"),
+    [
+        ("empty.stl", b"", "empty file"),
+        ("notes.txt", b"hello", "not a mesh file"),
+        ("junk.stl", b"solid junk\nendsolid\n", "not a triangle mesh"),
+    ],
+)
+def test_bad_mesh_files(tmp_path: Path, name: str, content: bytes, problem: str):
+    (tmp_path / name).write_bytes(content)
+    with pytest.raises(YCBFormatError, match=problem) as info:
+        folder_meshes(tmp_path)
+    assert name in str(info.value)
+
+
+def test_flat_mesh_and_bad_arguments(tmp_path: Path, capsys):
+    flat = trimesh.Trimesh(
+        [[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0.1, 0.1, 0]], [[0, 1, 2], [1, 3, 2]]
+    )
+    folder = tmp_path / "flat"
+    folder.mkdir()
+    flat.export(folder / "sheet.stl")
+    with pytest.raises(YCBFormatError, match="no volume"):
+        folder_meshes(folder)
+    with pytest.raises(ValueError, match="frames must be at least 1"):
+        SynthConfig(frames=0)
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["synth", "--out", str(blocker / "ds"), "--frames", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "not writable" in err and "Traceback" not in err
+    assert main(["synth", "--out", str(tmp_path / "x"), "--frames", "0"]) == 2
+    assert "frames must be at least 1" in capsys.readouterr().err
+    assert main(["synth", "--out", str(tmp_path / "y"), "--meshes", str(folder)]) == 2
+    assert "no volume" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y" / "image_sets").exists()
+
+
+def test_synth_json_records_the_config(dataset: Path):
+    record = json.loads((dataset / "synth.json").read_text())
+    assert record["config"]["seed"] == 3 and record["classes"] == sorted(CLASSES)
