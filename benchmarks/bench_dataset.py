@@ -32,7 +32,7 @@ def main() -> None:
     args = parser.parse_args()
 
     torch.set_num_threads(1)
-    names = YCBVideo(args.root).frame_names()
+    names = YCBVideo(args.root).frame_names()[:200]
     with tempfile.TemporaryDirectory() as tmp:
         listing = Path(tmp) / "list.txt"
         listing.write_text("\n".join(names) + "\n")

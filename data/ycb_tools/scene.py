@@ -32,6 +32,7 @@ class SceneObject:
         stable_probabilities: (S,) summing to 1.
         footprints: S convex polygons (P, 2), the shadow of each resting pose on the table.
         radii: (S,) distance from the origin to the farthest footprint corner.
+        hull_vertices: (H, 3) convex-hull vertices of the mesh, model frame.
     """
 
     name: str
@@ -41,6 +42,7 @@ class SceneObject:
     stable_probabilities: np.ndarray
     footprints: tuple[np.ndarray, ...]
     radii: np.ndarray
+    hull_vertices: np.ndarray
 
 
 def stable_poses(
@@ -72,7 +74,7 @@ def scene_object(name: str, class_id: int, mesh: trimesh.Trimesh) -> SceneObject
         centred.append(T)
         shadows.append(shadow - centre)
     radii = np.array([np.linalg.norm(p, axis=1).max() for p in shadows])
-    return SceneObject(name, class_id, mesh, np.stack(centred), probs, tuple(shadows), radii)
+    return SceneObject(name, class_id, mesh, np.stack(centred), probs, tuple(shadows), radii, hull)
 
 
 def yaw_matrix(angle: float, x: float = 0.0, y: float = 0.0) -> np.ndarray:

@@ -61,6 +61,7 @@ class SynthConfig:
         test_fraction: share of frames in ``image_sets/test.txt`` (held-out views).
         holdout_objects: class names seen only in test frames (generalisation split).
         sensor_noise: add Kinect-like depth noise and holes.
+        max_attempts: scenes tried for one frame before giving up with an error.
     """
 
     frames: int = 100
@@ -79,6 +80,7 @@ class SynthConfig:
     test_fraction: float = 0.2
     holdout_objects: tuple[str, ...] = ()
     sensor_noise: bool = False
+    max_attempts: int = 200
 
     def __post_init__(self) -> None:
         self.objects_per_frame = tuple(int(v) for v in self.objects_per_frame)
@@ -96,6 +98,7 @@ class SynthConfig:
             (self.width >= 16 and self.height >= 16, "width and height must be >= 16 pixels"),
             (self.layout in ("syn", "video"), f"layout must be 'syn' or 'video': {self.layout}"),
             (0 <= self.test_fraction < 1, "test_fraction must be in [0, 1)"),
+            (self.max_attempts >= 1, "max_attempts must be at least 1"),
         ]
         for ok, message in checks:
             if not ok:
@@ -262,15 +265,20 @@ def _table_mesh(rng: np.random.Generator, size: float = 2.0, cells: int = 48):
     return vertices, faces, colors
 
 
-def _full_silhouette(ctx: _Context, K: np.ndarray, item, T_obj_cam: np.ndarray) -> float:
-    """Pixels an object would cover alone if the image were large enough to hold it."""
-    renderer = ctx.get_renderer()
-    obj = ctx.objects[item[0] - 1]
-    uv = project(obj.mesh.convex_hull.vertices @ T_obj_cam[:3, :3].T + T_obj_cam[:3, 3], K)
+def silhouette_pixels(
+    renderer, K: np.ndarray, size: tuple[int, int], key: int, pose: np.ndarray, hull: np.ndarray
+) -> float:
+    """Pixels mesh ``key`` at ``pose`` would cover alone in an image large enough to hold it
+    (the part outside the ``size`` = (width, height) image counts too).
+
+    Args:
+        hull: (H, 3) the mesh's convex-hull vertices, to find its extent in the image.
+    """
+    w, h = size
+    uv = project(hull @ pose[:3, :3].T + pose[:3, 3], K)
     lo, hi = uv.min(0), uv.max(0)
-    w, h = ctx.cfg.width, ctx.cfg.height
     if lo[0] >= 0 and lo[1] >= 0 and hi[0] <= w - 1 and hi[1] <= h - 1:
-        return float(renderer.visible_alone(K, [item])[0])
+        return float(renderer.visible_alone(K, [(key, pose, 1)])[0])
     # zoom out so that the whole object fits, and scale the count back
     scale = max((hi[0] - lo[0] + 4) / w, (hi[1] - lo[1] + 4) / h, 1.0)
     K2 = K.copy()
@@ -278,10 +286,10 @@ def _full_silhouette(ctx: _Context, K: np.ndarray, item, T_obj_cam: np.ndarray) 
     K2[1, 1] /= scale
     K2[0, 2] = (K[0, 2] - lo[0]) / scale + 2
     K2[1, 2] = (K[1, 2] - lo[1]) / scale + 2
-    return float(renderer.visible_alone(K2, [item])[0]) * scale**2
+    return float(renderer.visible_alone(K2, [(key, pose, 1)])[0]) * scale**2
 
 
-def render_frame(ctx: _Context, index: int, max_attempts: int = 200) -> Frame:
+def render_frame(ctx: _Context, index: int) -> Frame:
     """Frame ``index``: a scene whose every object is visible enough, rendered."""
     cfg, renderer = ctx.cfg, ctx.get_renderer()
     rng = frame_rng(cfg, index)
@@ -293,7 +301,7 @@ def render_frame(ctx: _Context, index: int, max_attempts: int = 200) -> Frame:
         candidates = all_objects
     K = cfg.K
     lo, hi = cfg.objects_per_frame
-    for attempt in range(max_attempts):
+    for attempt in range(cfg.max_attempts):
         count = int(rng.integers(lo, hi + 1))
         placement = place_objects(rng, ctx.objects, candidates, count, cfg.scatter_radius)
         ids = {ctx.objects[k].class_id for k in placement.objects}
@@ -326,7 +334,9 @@ def render_frame(ctx: _Context, index: int, max_attempts: int = 200) -> Frame:
             if shown < cfg.min_visible_pixels:
                 ok = False
                 break
-            if shown < cfg.min_visible_fraction * _full_silhouette(ctx, K, item, item[1]):
+            hull = ctx.objects[item[0] - 1].hull_vertices
+            full = silhouette_pixels(renderer, K, (cfg.width, cfg.height), item[0], item[1], hull)
+            if shown < cfg.min_visible_fraction * full:
                 ok = False
                 break
         if not ok:
@@ -353,7 +363,7 @@ def render_frame(ctx: _Context, index: int, max_attempts: int = 200) -> Frame:
         return frame
     raise RuntimeError(
         f"frame {index}: no scene with every object at least {cfg.min_visible_fraction:.0%} "
-        f"visible in {max_attempts} attempts; lower --min-visible or the object count"
+        f"visible in {cfg.max_attempts} attempts; lower --min-visible or the object count"
     )
 
 

@@ -199,3 +199,44 @@ def test_flat_mesh_and_bad_arguments(tmp_path: Path, capsys):
 def test_synth_json_records_the_config(dataset: Path):
     record = json.loads((dataset / "synth.json").read_text())
     assert record["config"]["seed"] == 3 and record["classes"] == sorted(CLASSES)
+
+
+def test_every_object_shows_its_share(dataset: Path, meshes):
+    """Re-render each object alone: what the frame shows of it is at least 10 % of that."""
+    from ycb_tools.synth import silhouette_pixels
+
+    ds = YCBVideo(dataset)
+    with render.Renderer(640, 480) as renderer:
+        for name in ds.image_set("train") + ds.image_set("test"):
+            frame = ds.frame(name)
+            for c in frame.class_ids:
+                mesh = meshes[registry.class_name(c)]
+                renderer.add_mesh(c, mesh.vertices, mesh.faces, np.ones((len(mesh.vertices), 3)))
+                pose = np.vstack([frame.poses[c], [0, 0, 0, 1]])
+                hull = np.asarray(mesh.convex_hull.vertices)
+                full = silhouette_pixels(renderer, frame.K, (640, 480), c, pose, hull)
+                assert frame.mask(c).sum() >= 0.1 * full > 0
+
+
+def test_sensor_noise_model():
+    from ycb_tools.synth import add_sensor_noise
+
+    K = registry.DEFAULT_CAMERA.K
+    depth = np.full((480, 640), 1.0, np.float32)
+    depth[:, 320:] = 1.3  # a 30 cm step: an edge
+    depth[:40] = 0.0  # missing stays missing
+    noisy = add_sensor_noise(depth, K, np.random.default_rng(0))
+    flat = (noisy[100:400, 50:250] > 0) & (depth[100:400, 50:250] > 0)
+    diff = (noisy[100:400, 50:250] - depth[100:400, 50:250])[flat]
+    assert abs(diff.std() - (0.0012 + 0.0019 * 0.36)) < 2e-4  # sigma(1 m) = 1.88 mm
+    assert (noisy[:40] == 0).all()
+    edge_holes = (noisy[100:400, 318:322] == 0).mean()
+    assert edge_holes > 0.3 and (noisy[100:400, 50:250] == 0).mean() < 0.02
+
+
+def test_failed_run_leaves_no_complete_looking_dataset(meshes, tmp_path: Path, capsys):
+    cfg = SynthConfig(frames=2, objects_per_frame=(5, 5), min_visible_fraction=0.99, max_attempts=2)
+    with pytest.raises(RuntimeError, match="no scene with every object"):
+        synthesize(tmp_path, cfg, meshes)
+    assert not (tmp_path / "image_sets").exists() and not (tmp_path / "synth.json").exists()
+    assert not list(tmp_path.rglob("*-meta.mat"))
