@@ -108,6 +108,69 @@ def jitter_colors(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)
 
 
+@dataclass(frozen=True)
+class Observation:
+    """What the networks see of one object: sampled points and the normalised RGB crop.
+
+    Attributes:
+        points: (N, 3) float64 camera-frame points, metres.
+        rows, cols: (N,) pixel of each point in the image.
+        choose: (N,) int64 index of each point's pixel in the flattened resized crop.
+        img: (3, S, S) float32 ImageNet-normalised RGB crop.
+        box: (rmin, rmax, cmin, cmax) of the crop in the image, end-exclusive.
+    """
+
+    points: np.ndarray
+    rows: np.ndarray
+    cols: np.ndarray
+    choose: np.ndarray
+    img: np.ndarray
+    box: tuple[int, int, int, int]
+
+
+def observe_object(
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    K: np.ndarray,
+    mask: np.ndarray,
+    num_points: int,
+    crop_size: int,
+    rng: np.random.Generator,
+    min_points: int = 50,
+    jitter: bool = False,
+) -> Observation:
+    """Sample ``num_points`` points from valid depth inside ``mask`` (wrap-padded when fewer)
+    and cut the DenseFusion-rounded crop of the mask's box, resized to ``crop_size``.
+
+    Args:
+        rgb: (H, W, 3) uint8; depth: (H, W) metres, 0 = missing; mask: (H, W) bool.
+
+    Raises:
+        ValueError: fewer than ``min_points`` valid depth pixels in the mask.
+    """
+    rows, cols = np.nonzero(mask & (depth > 0))
+    if len(rows) < min_points:
+        raise ValueError(f"{len(rows)} valid depth points in the mask, fewer than {min_points}")
+    pick = rng.permutation(len(rows))[:num_points]
+    if len(pick) < num_points:
+        pick = np.pad(pick, (0, num_points - len(pick)), mode="wrap")
+    rows, cols = rows[pick], cols[pick]
+    points = backproject(depth, K, rows, cols)
+
+    h, w = depth.shape[:2]
+    rmin, rmax, cmin, cmax = crop_box(mask_box(mask), h, w)
+    crop = rgb[rmin:rmax, cmin:cmax]
+    if jitter:
+        crop = jitter_colors(crop, rng)
+    crop = cv2.resize(crop, (crop_size, crop_size), interpolation=cv2.INTER_LINEAR)
+    img = (crop.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
+    crop_r = ((rows - rmin) * crop_size) // (rmax - rmin)
+    crop_c = ((cols - cmin) * crop_size) // (cmax - cmin)
+    choose = (crop_r * crop_size + crop_c).astype(np.int64)
+    img = np.ascontiguousarray(img.transpose(2, 0, 1))
+    return Observation(points, rows, cols, choose, img, (rmin, rmax, cmin, cmax))
+
+
 def padded_symmetries(
     annotation: SymmetryAnnotation, max_reflections: int, max_rotations: int
 ) -> dict[str, np.ndarray]:
@@ -253,29 +316,22 @@ class PoseDataset(Dataset):
     ) -> dict:
         """Build the sample of one object of a frame (see the class docstring)."""
         cfg = self.config
-        rows, cols = np.nonzero(frame.valid_mask(class_id))
-        if len(rows) < cfg.min_points:
-            raise ValueError(
-                f"{frame.name}: class {class_id} has {len(rows)} valid depth points, "
-                f"fewer than {cfg.min_points}"
+        try:
+            obs = observe_object(
+                frame.rgb,
+                frame.depth,
+                frame.K,
+                frame.label == class_id,
+                cfg.num_points,
+                cfg.crop_size,
+                rng,
+                min_points=cfg.min_points,
+                jitter=self.augment and cfg.color_jitter,
             )
-        pick = rng.permutation(len(rows))[: cfg.num_points]
-        if len(pick) < cfg.num_points:
-            pick = np.pad(pick, (0, cfg.num_points - len(pick)), mode="wrap")
-        rows, cols = rows[pick], cols[pick]
-        points = backproject(frame.depth, frame.K, rows, cols)
-
-        h, w = frame.shape
-        rmin, rmax, cmin, cmax = crop_box(mask_box(frame.mask(class_id)), h, w)
-        crop = frame.rgb[rmin:rmax, cmin:cmax]
-        if self.augment and cfg.color_jitter:
-            crop = jitter_colors(crop, rng)
-        size = cfg.crop_size
-        crop = cv2.resize(crop, (size, size), interpolation=cv2.INTER_LINEAR)
-        img = (crop.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
-        crop_r = ((rows - rmin) * size) // (rmax - rmin)
-        crop_c = ((cols - cmin) * size) // (cmax - cmin)
-        choose = crop_r * size + crop_c
+        except ValueError as e:
+            raise ValueError(f"{frame.name}: class {class_id}: {e}") from None
+        points, rows, cols = obs.points, obs.rows, obs.cols
+        rmin, rmax, cmin, cmax = obs.box
 
         R, t = frame.R(class_id), frame.t(class_id).copy()
         if self.augment and cfg.translation_noise > 0:
@@ -290,9 +346,9 @@ class PoseDataset(Dataset):
 
         sample = {
             "points": torch.from_numpy(points.astype(np.float32)),
-            "choose": torch.from_numpy(choose.astype(np.int64)),
+            "choose": torch.from_numpy(obs.choose),
             "pixel_rc": torch.from_numpy(np.stack([rows, cols], axis=1).astype(np.int64)),
-            "img": torch.from_numpy(np.ascontiguousarray(img.transpose(2, 0, 1))),
+            "img": torch.from_numpy(obs.img),
             "box": torch.tensor([rmin, rmax, cmin, cmax], dtype=torch.int64),
             "model_points": torch.from_numpy(model.astype(np.float32)),
             "target": torch.from_numpy(target.astype(np.float32)),

@@ -1,0 +1,408 @@
+"""Aggregation of SymmetryNet's point-wise symmetry predictions into one list per object
+(paper Sec. "Symmetry inference", "Prediction aggregation").
+
+Candidates with confidence under ``min_confidence`` are dropped; the rest are clustered with
+DBSCAN (scikit-learn), each candidate's confidence being its sample weight; each cluster gives
+one symmetry whose confidence is the cluster's total weight over the number of points.
+
+Conventions:
+- Inputs are numpy arrays (torch tensors are accepted and copied) in the camera frame, metres;
+  directions need not be unit and their sign is arbitrary (n and -n are the same plane; an
+  axis a and -a are the same axis).
+- Output: :class:`~symmetrynet.geometry.Reflection` / :class:`~symmetrynet.geometry.Rotation`
+  in the same frame, sorted by confidence (highest first). A returned symmetry's point is the
+  foot of the points' centroid on the plane / axis.
+- Rotation orders from ``order_probs`` (P, R): class 0 = continuous (order 0), class c >= 1 =
+  order c + 1.
+
+Dissimilarity. The paper clusters with its dense measure between two symmetries (the distance
+between the object's points transformed by either). Here each candidate is mapped to a short
+vector whose Euclidean distance is exactly that measure in RMS form, over all N object points x_i
+(centred on their centroid, covariance S = L L^T):
+
+- reflection (n unit, d = n . (p - c)): e = 2 [vec(n n^T L), d n] (12 numbers, sign-free), and
+  ||e_a - e_b||^2 = mean_i ||T_a(x_i) - T_b(x_i)||^2;
+- rotation (a unit, q = the foot of the centroid on the axis, relative to the centroid):
+  e = [sqrt(3/2) vec(a a^T L), sqrt(3/2) q, sqrt(1/2) vec([a]_x L), -sqrt(1/2) a x q]
+  (24 numbers), and ||e_a - e_b||^2 = mean over i and over the angles Gamma = {k pi / 8,
+  k = 1..16} of ||T_a^gamma(x_i) - T_b^gamma(x_i)||^2 (exact: the rotated points are a
+  first-degree trigonometric polynomial of gamma, which 16 equally spaced angles average
+  exactly). The axes are first sign-aligned to the principal direction of sum_j w_j a_j a_j^T,
+  since rotating about -a is rotating the other way about a (so a second axis at about 90
+  degrees to the dominant one may get mixed signs and split; SymmetryNet predicts one axis).
+
+Scale. The vectors are divided by ``scale``, the confidence-weighted median over the candidates
+of rho, the largest distance of the points to the candidate's plane (axis): the normaliser of
+the paper's dense symmetry error (Eq. metric_ref / metric_rot, ``geometry.reflection_error``).
+So the distance between two candidates is an RMS dense error: it is at least the paper's
+mean-based error (RMS >= mean; for a tilted or shifted plane 1 to ~1.3 times it) and the two
+agree where rho of the plane compared is near the median rho. ``eps = 0.2`` therefore means
+"dense error about 0.2", the paper's eps.
+
+Speed. scikit-learn's DBSCAN costs ~15 us per sample (a Python loop over neighbourhoods) and
+grows with the neighbourhood size, so it runs on a seeded uniform subsample of at most
+``max_candidates`` candidates, their weights scaled by P / m (an unbiased estimate of each
+neighbourhood's weight). Every kept candidate then joins the cluster of its nearest core sample
+within eps (none: noise), and the cluster's weight, representative and order use all of them.
+At these sizes one thread is faster than several (and much faster on a busy machine), so by
+default the work runs with BLAS / OpenMP limited to one thread (threadpoolctl, scoped to the
+call).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import sklearn
+from scipy.spatial import cKDTree
+from sklearn.cluster import DBSCAN
+
+from symmetrynet.geometry import Reflection, Rotation
+
+logger = logging.getLogger(__name__)
+
+_SCALE_CANDIDATES = 64
+"""At most this many candidates (a seeded subsample) give the median rho of ``scale``."""
+
+
+@dataclass
+class AggregationConfig:
+    """Aggregation settings (paper Sec. "Implementation details": eps 0.2, 500 of 1000 points,
+    confidence filter 0.2)."""
+
+    eps: float = 0.2
+    """DBSCAN eps in (RMS) dense-symmetry-error units (see the module docstring)."""
+    min_fraction: float = 0.5
+    """min_samples = ceil(min_fraction * num_points), in confidence-weighted count."""
+    min_confidence: float = 0.2
+    """Candidates with a smaller confidence are dropped before clustering."""
+    max_candidates: int = 250
+    """DBSCAN runs on at most this many candidates (seeded uniform subsample, weights scaled)."""
+    seed: int = 0
+    """Seed of the candidate subsample (the result is deterministic for given inputs)."""
+    single_thread: bool = True
+    """Limit BLAS / OpenMP to one thread during the call (faster at these sizes)."""
+
+    def __post_init__(self) -> None:
+        if not (self.eps > 0 and math.isfinite(self.eps)):
+            raise ValueError(f"eps must be a positive finite number, got {self.eps}")
+        if not 0 < self.min_fraction <= 1:
+            raise ValueError(f"min_fraction must be in (0, 1], got {self.min_fraction}")
+        if not 0 <= self.min_confidence <= 1:
+            raise ValueError(f"min_confidence must be in [0, 1], got {self.min_confidence}")
+        if self.max_candidates < 1:
+            raise ValueError(f"max_candidates must be >= 1, got {self.max_candidates}")
+
+
+# ---------------------------------------------------------------------------- threads
+
+_controller = None
+
+
+@contextlib.contextmanager
+def _single_threaded(enabled: bool) -> Iterator[None]:
+    """Limit the BLAS and OpenMP pools loaded so far to one thread inside the block."""
+    global _controller
+    if not enabled:
+        yield
+        return
+    if _controller is None:
+        from threadpoolctl import ThreadpoolController  # a scikit-learn dependency
+
+        _controller = ThreadpoolController()
+    with _controller.limit(limits=1):
+        yield
+
+
+# ---------------------------------------------------------------------------- inputs
+
+
+def _array(name: str, value: Any, shape: tuple) -> np.ndarray:
+    """float64 copy of value, checked against shape (None = any size)."""
+    if hasattr(value, "detach"):  # torch.Tensor
+        value = value.detach().cpu().numpy()
+    a = np.array(value, dtype=np.float64)
+    wrong = a.ndim != len(shape) or any(
+        s is not None and s != d for s, d in zip(shape, a.shape, strict=True)
+    )
+    if wrong:
+        want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
+        raise ValueError(f"{name} must have shape {want}, got {a.shape}")
+    return a
+
+
+def _object_points(points: Any) -> np.ndarray:
+    pts = _array("points", points, (None, 3))
+    if len(pts) == 0 or not np.all(np.isfinite(pts)):
+        raise ValueError(f"points must be a non-empty finite (N, 3) array, got shape {pts.shape}")
+    return pts
+
+
+def _candidates(points: Any, directions: Any, confidence: Any, names: tuple[str, str]):
+    """Checked (P, 3), (P, 3), (P,) arrays; directions unit; also the finite, non-zero mask."""
+    p = _array(names[0], points, (None, 3))
+    v = _array(names[1], directions, (len(p), 3))
+    w = _array("confidence", confidence, (len(p),))
+    norm = np.linalg.norm(v, axis=1)
+    ok = np.isfinite(p).all(1) & np.isfinite(v).all(1) & np.isfinite(w) & (norm > 1e-12)
+    v = v / np.where(ok, norm, 1.0)[:, None]
+    if not ok.all():
+        logger.debug("dropping %d non-finite or zero-direction candidates", int((~ok).sum()))
+    return p, v, w, ok
+
+
+def _num_points(num_points: int | None, pts: np.ndarray) -> int:
+    n = len(pts) if num_points is None else int(num_points)
+    if n < 1:
+        raise ValueError(f"num_points must be >= 1, got {num_points}")
+    return n
+
+
+# ---------------------------------------------------------------------------- embeddings
+
+
+def _centred(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centroid c (3,), centred points Y (N, 3) and L (3, 3) with L L^T = Y^T Y / N."""
+    c = points.mean(0)
+    y = points - c
+    evals, evecs = np.linalg.eigh(y.T @ y / len(y))
+    return c, y, evecs * np.sqrt(np.clip(evals, 0.0, None))
+
+
+def reflection_embedding(points: Any, plane_points: Any, normals: Any) -> np.ndarray:
+    """Vectors e (P, 12), metres, of P planes (plane_points, normals (P, 3), any sign/length)
+    such that ||e_a - e_b|| = sqrt(mean_i ||T_a(x_i) - T_b(x_i)||^2) over points x_i (N, 3).
+    """
+    pts = _object_points(points)
+    p = _array("plane_points", plane_points, (None, 3))
+    n = _array("normals", normals, (len(p), 3))
+    n = n / np.linalg.norm(n, axis=1, keepdims=True)
+    c, _, L = _centred(pts)
+    return _reflection_embedding(c, L, p, n)
+
+
+def _reflection_embedding(c: np.ndarray, L: np.ndarray, p: np.ndarray, n: np.ndarray):
+    d = ((p - c) * n).sum(1)
+    outer = n[:, :, None] * (n @ L)[:, None, :]  # n n^T L, (P, 3, 3)
+    return 2.0 * np.concatenate([outer.reshape(len(n), 9), d[:, None] * n], axis=1)
+
+
+def _axis_feet(c: np.ndarray, p: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """Feet (P, 3) of the centroid c on the axes (p, a), relative to c."""
+    q = p - c
+    return q - (q * a).sum(1, keepdims=True) * a
+
+
+def rotation_embedding(points: Any, axis_points: Any, axes: Any) -> np.ndarray:
+    """Vectors e (P, 24), metres, of P axes (axis_points, axes (P, 3), any length; the sign is
+    used as given) such that ||e_a - e_b||^2 = mean over points x_i (N, 3) and over the angles
+    Gamma of ||T_a^gamma(x_i) - T_b^gamma(x_i)||^2.
+    """
+    pts = _object_points(points)
+    p = _array("axis_points", axis_points, (None, 3))
+    a = _array("axes", axes, (len(p), 3))
+    a = a / np.linalg.norm(a, axis=1, keepdims=True)
+    c, _, L = _centred(pts)
+    return _rotation_embedding(L, _axis_feet(c, p, a), a)
+
+
+def _rotation_embedding(L: np.ndarray, q: np.ndarray, a: np.ndarray) -> np.ndarray:
+    count = len(a)
+    outer = (a[:, :, None] * (a @ L)[:, None, :]).reshape(count, 9)  # a a^T L
+    cross = np.cross(a[:, None, :], L.T[None, :, :]).reshape(count, 9)  # ([a]_x L)^T
+    c15, c05 = math.sqrt(1.5), math.sqrt(0.5)
+    return np.concatenate([c15 * outer, c15 * q, c05 * cross, -c05 * np.cross(a, q)], axis=1)
+
+
+def _principal(v: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Unit principal direction (3,) of sum_j w_j v_j v_j^T."""
+    return np.linalg.eigh((v * w[:, None]).T @ v)[1][:, -1]
+
+
+def _aligned(v: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Directions v (P, 3) flipped to point along their weighted principal direction."""
+    sign = np.where(v @ _principal(v, w) < 0, -1.0, 1.0)
+    return v * sign[:, None]
+
+
+def _weighted_median(x: np.ndarray, w: np.ndarray) -> float:
+    order = np.argsort(x)
+    cum = np.cumsum(w[order])
+    return float(x[order][np.searchsorted(cum, 0.5 * cum[-1])])
+
+
+# ---------------------------------------------------------------------------- clustering
+
+
+def _cluster(x: np.ndarray, w: np.ndarray, num_points: int, config: AggregationConfig):
+    """Cluster labels (P,) (-1 = noise) of the embedded candidates x (P, D) with weights w."""
+    count = len(x)
+    rng = np.random.default_rng(config.seed)
+    if count > config.max_candidates:
+        sub = np.sort(rng.choice(count, config.max_candidates, replace=False))
+    else:
+        sub = np.arange(count)
+    min_samples = max(1, math.ceil(config.min_fraction * num_points - 1e-9))
+    db = DBSCAN(eps=config.eps, min_samples=min_samples, metric="euclidean", algorithm="brute")
+    # inputs are checked here already; scikit-learn's own checks cost ~0.5 ms a call
+    with sklearn.config_context(assume_finite=True, skip_parameter_validation=True):
+        db.fit(x[sub], sample_weight=w[sub] * (count / len(sub)))
+    core = db.core_sample_indices_
+    labels = np.full(count, -1, dtype=np.intp)
+    if len(core):
+        tree = cKDTree(x[sub][core], leafsize=64, balanced_tree=False, compact_nodes=False)
+        dist, nearest = tree.query(x, distance_upper_bound=config.eps)
+        hit = np.isfinite(dist)
+        labels[hit] = db.labels_[core[nearest[hit]]]
+    logger.debug(
+        "DBSCAN on %d of %d candidates (min_samples %d): %d core, %d clusters, %d noise",
+        len(sub),
+        count,
+        min_samples,
+        len(core),
+        labels.max() + 1,
+        int((labels < 0).sum()),
+    )
+    return labels
+
+
+def _scale(rho_fn, count: int, w: np.ndarray, seed: int) -> float:
+    """Confidence-weighted median of rho over (a seeded subsample of) the candidates."""
+    rng = np.random.default_rng(seed + 1)
+    idx = np.arange(count)
+    if count > _SCALE_CANDIDATES:
+        idx = rng.choice(count, _SCALE_CANDIDATES, replace=False)
+    return max(_weighted_median(rho_fn(idx), w[idx]), 1e-9)
+
+
+# ---------------------------------------------------------------------------- public
+
+
+def aggregate_reflections(
+    points: Any,
+    plane_points: Any,
+    normals: Any,
+    confidence: Any,
+    num_points: int | None = None,
+    config: AggregationConfig | None = None,
+) -> list[Reflection]:
+    """Cluster P candidate planes into reflections.
+
+    points: (N, 3) the object's observed points (camera frame, metres), which define the
+    dissimilarity; plane_points, normals: (P, 3) candidate planes (normals of any length and
+    sign), e.g. N points x M slots flattened; confidence: (P,) in [0, 1]; num_points: N for
+    min_samples and the confidences (default len(points)).
+
+    Returns one Reflection per cluster, its confidence = cluster weight / num_points (clipped to
+    1), sorted by confidence (highest first); [] when nothing clusters.
+    """
+    config = config or AggregationConfig()
+    with _single_threaded(config.single_thread):
+        return _aggregate_reflections(points, plane_points, normals, confidence, num_points, config)
+
+
+def _aggregate_reflections(points, plane_points, normals, confidence, num_points, config):
+    pts = _object_points(points)
+    num = _num_points(num_points, pts)
+    p, n, w, ok = _candidates(plane_points, normals, confidence, ("plane_points", "normals"))
+    keep = ok & (w >= config.min_confidence)
+    p, n, w = p[keep], n[keep], w[keep]
+    if len(p) == 0:
+        return []
+    c, y, L = _centred(pts)
+
+    def rho(idx: np.ndarray) -> np.ndarray:
+        return np.abs(y @ n[idx].T - ((p[idx] - c) * n[idx]).sum(1)).max(0)
+
+    scale = _scale(rho, len(p), w, config.seed)
+    labels = _cluster(_reflection_embedding(c, L, p, n) / scale, w, num, config)
+
+    out = []
+    for label in np.unique(labels[labels >= 0]):
+        m = labels == label
+        wm, nm = w[m], _aligned(n[m], w[m])
+        normal = (nm * wm[:, None]).sum(0)
+        normal /= np.linalg.norm(normal)
+        offset = np.average(((p[m] - c) * nm).sum(1), weights=wm)
+        conf = min(1.0, float(wm.sum()) / num)
+        out.append(Reflection(c + offset * normal, normal, conf))
+    out.sort(key=lambda s: -s.confidence)
+    logger.debug("aggregated %d reflection candidates into %d planes", len(p), len(out))
+    return out
+
+
+def aggregate_rotations(
+    points: Any,
+    axis_points: Any,
+    axes: Any,
+    confidence: Any,
+    order_probs: Any | None = None,
+    num_points: int | None = None,
+    config: AggregationConfig | None = None,
+) -> list[Rotation]:
+    """Cluster P candidate axes into rotation symmetries.
+
+    points: (N, 3) object points (camera frame, metres); axis_points, axes: (P, 3) candidate
+    axes (any length and sign); confidence: (P,); order_probs: (P, R) probabilities over the
+    classes [continuous, 2, 3, ..., R] (class 0 = order 0, class c >= 1 = order c + 1), None ->
+    every cluster is continuous; num_points as in :func:`aggregate_reflections`.
+
+    Returns one Rotation per cluster (order = argmax of the cluster's confidence-weighted sum of
+    order_probs; confidence = cluster weight / num_points, clipped to 1), highest first.
+    """
+    config = config or AggregationConfig()
+    with _single_threaded(config.single_thread):
+        args = (points, axis_points, axes, confidence, order_probs, num_points, config)
+        return _aggregate_rotations(*args)
+
+
+def _aggregate_rotations(points, axis_points, axes, confidence, order_probs, num_points, config):
+    pts = _object_points(points)
+    num = _num_points(num_points, pts)
+    p, a, w, ok = _candidates(axis_points, axes, confidence, ("axis_points", "axes"))
+    probs = None
+    if order_probs is not None:
+        probs = _array("order_probs", order_probs, (len(p), None))
+        if probs.shape[1] < 1:
+            raise ValueError(f"order_probs must have shape (P, R) with R >= 1, got {probs.shape}")
+        ok &= np.isfinite(probs).all(1)
+    keep = ok & (w >= config.min_confidence)
+    p, a, w = p[keep], a[keep], w[keep]
+    probs = None if probs is None else probs[keep]
+    if len(p) == 0:
+        return []
+    c, y, L = _centred(pts)
+    a = _aligned(a, w)
+    q = _axis_feet(c, p, a)
+
+    def rho(idx: np.ndarray) -> np.ndarray:
+        # ||y - q||^2 - ((y - q) . a)^2 with q . a = 0
+        qi = q[idx]
+        sq = (y * y).sum(1)[:, None] - 2.0 * y @ qi.T + (qi * qi).sum(1) - (y @ a[idx].T) ** 2
+        return np.sqrt(np.clip(sq, 0.0, None).max(0))
+
+    scale = _scale(rho, len(p), w, config.seed)
+    labels = _cluster(_rotation_embedding(L, q, a) / scale, w, num, config)
+
+    out = []
+    for label in np.unique(labels[labels >= 0]):
+        m = labels == label
+        wm, am = w[m], _aligned(a[m], w[m])
+        axis = (am * wm[:, None]).sum(0)
+        axis /= np.linalg.norm(axis)
+        foot = q[m] - (q[m] @ axis)[:, None] * axis
+        order = 0
+        if probs is not None:
+            cls = int(np.argmax(wm @ probs[m]))
+            order = 0 if cls == 0 else cls + 1
+        conf = min(1.0, float(wm.sum()) / num)
+        out.append(Rotation(c + np.average(foot, axis=0, weights=wm), axis, order, conf))
+    out.sort(key=lambda s: -s.confidence)
+    logger.debug("aggregated %d rotation candidates into %d axes", len(p), len(out))
+    return out

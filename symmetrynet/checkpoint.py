@@ -1,0 +1,45 @@
+"""Checkpoints: written atomically, read with ``torch.load(weights_only=True)``, checked for
+the kind of model they hold."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import torch
+
+from ycb_tools.writer import write_bytes_atomic
+
+
+class CheckpointError(ValueError):
+    """A checkpoint file is missing, corrupt, or holds another kind of model."""
+
+
+def save_checkpoint(path: str | Path, kind: str, payload: dict) -> Path:
+    """Write ``{"kind": kind, **payload}`` to ``path`` (temporary file, fsync, rename).
+
+    The payload may hold tensors, state dicts and plain Python values (dicts, lists, numbers,
+    strings), so that it loads with ``weights_only=True``.
+    """
+    path = Path(path)
+    buf = io.BytesIO()
+    torch.save({"kind": kind, **payload}, buf)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_bytes_atomic(path, buf.getvalue())
+    return path
+
+
+def load_checkpoint(path: str | Path, kind: str, map_location: str | torch.device = "cpu"):
+    """Read a checkpoint of ``kind``; a clear :class:`CheckpointError` otherwise."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: checkpoint file not found")
+    try:
+        data = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as e:  # torch raises several types for truncated or foreign files
+        raise CheckpointError(f"{path}: not a readable checkpoint ({type(e).__name__})") from None
+    if not isinstance(data, dict) or "kind" not in data:
+        raise CheckpointError(f"{path}: not a densefusion-sym checkpoint")
+    if data["kind"] != kind:
+        raise CheckpointError(f"{path}: holds a {data['kind']!r} model, expected {kind!r}")
+    return data

@@ -1,0 +1,78 @@
+"""The typed configuration of ``symnet train``, saved in every checkpoint as plain dicts."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+
+from symmetrynet.aggregate import AggregationConfig
+from symmetrynet.losses import LossConfig
+from symmetrynet.model import ModelConfig
+from symmetrynet.predictor import PredictConfig
+from symmetrynet.verify import VerificationConfig
+
+
+@dataclass
+class TrainConfig:
+    """Everything a SymmetryNet training run depends on.
+
+    Attributes:
+        data: dataset root (YCB-Video layout).
+        train_list, val_list: list files of frames (val_list may be empty: no validation).
+        out: run folder (checkpoints ``last.pt`` and ``best.pt``, ``log.jsonl``).
+        epochs, batch_size, lr: Adam with the paper's lr 1e-4; the paper's batch is 32.
+        workers: DataLoader worker processes.
+        seed: torch seed of the run.
+        max_val_samples: validation objects per epoch (0 = all).
+        device: "auto" (CUDA when available), "cpu" or "cuda".
+    """
+
+    data: str = ""
+    train_list: str = ""
+    val_list: str = ""
+    out: str = "runs/symnet"
+    epochs: int = 10
+    batch_size: int = 8
+    lr: float = 1e-4
+    workers: int = 0
+    seed: int = 0
+    max_val_samples: int = 200
+    device: str = "auto"
+    model: ModelConfig = field(default_factory=ModelConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    predict: PredictConfig = field(default_factory=PredictConfig)
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1:
+            raise ValueError(f"epochs must be >= 1, got {self.epochs}")
+        if self.batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
+        if not self.lr > 0:
+            raise ValueError(f"lr must be > 0, got {self.lr}")
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise ValueError(f"device must be auto, cpu or cuda, got {self.device!r}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _build(cls, values: dict):
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} fields {unknown}")
+    return cls(**values)
+
+
+def predict_config_from_dict(d: dict) -> PredictConfig:
+    d = dict(d)
+    agg = _build(AggregationConfig, d.pop("aggregation", {}))
+    ver = _build(VerificationConfig, d.pop("verification", {}))
+    return _build(PredictConfig, {**d, "aggregation": agg, "verification": ver})
+
+
+def train_config_from_dict(d: dict) -> TrainConfig:
+    d = dict(d)
+    model = _build(ModelConfig, d.pop("model", {}))
+    loss = _build(LossConfig, d.pop("loss", {}))
+    predict = predict_config_from_dict(d.pop("predict", {}))
+    return _build(TrainConfig, {**d, "model": model, "loss": loss, "predict": predict})

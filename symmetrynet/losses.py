@@ -1,0 +1,171 @@
+"""SymmetryNet losses (the paper's Eqs. point_loss, symmetry_loss, ref_reg, ref_cp, rot_reg,
+rot_cp) with the optimal assignment of output slots to GT symmetries (Eq. assignment).
+
+Conventions: camera frame; distances are measured in the model's ``length_unit`` (0.1 m by
+default) so that squared distances and cross-entropies have comparable sizes; every loss is a
+mean over points and samples.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from scipy.optimize import linear_sum_assignment
+
+from symmetrynet.geometry import reflection_benefit, rotation_benefit
+from symmetrynet.model import PointPredictions
+from symmetrynet.targets import Targets
+
+BENEFIT_POINTS = 128
+"""Points (a fixed stride of the cloud) used for the assignment benefit."""
+
+
+@dataclass
+class LossConfig:
+    """Loss weights (saved in every checkpoint).
+
+    Attributes:
+        w_ref: weight of the reflection counterpart loss (paper 0.5).
+        w_rot: weight of the rotation counterpart loss (paper 0.5).
+        match_tolerance: metres; a point is a counterpart within it.
+    """
+
+    w_ref: float = 0.5
+    w_rot: float = 0.5
+    match_tolerance: float = 0.01
+
+
+def _principal(directions: torch.Tensor) -> torch.Tensor:
+    """Sign-free mean direction (..., 3) of unit vectors (..., N, 3): the top eigenvector of
+    sum v v^T."""
+    scatter = directions.transpose(-1, -2) @ directions
+    return torch.linalg.eigh(scatter).eigenvectors[..., -1]
+
+
+def slot_reflections(points: torch.Tensor, pred: PointPredictions):
+    """One plane per reflection slot (detached): (B, Mr, 3) points and normals."""
+    with torch.no_grad():
+        normals = F.normalize(pred.ref_counterpart, dim=-1, eps=1e-9).transpose(1, 2)
+        feet = (points[:, :, None] + pred.ref_foot).mean(dim=1)
+        return feet, _principal(normals)
+
+
+def slot_rotations(points: torch.Tensor, pred: PointPredictions):
+    """One axis per rotation slot (detached): (B, Ma, 3) points and directions."""
+    with torch.no_grad():
+        feet = (points[:, :, None] + pred.rot_foot).mean(dim=1)
+        return feet, _principal(pred.rot_axis.transpose(1, 2))
+
+
+def assign(benefit: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """Optimal assignment per sample (Hungarian, maximising the total benefit).
+
+    Args:
+        benefit: (B, M, K) benefit of matching output slot m to GT symmetry k.
+        valid: (B, K) which GT symmetries exist.
+
+    Returns:
+        (B, M) long: the GT index assigned to each slot, -1 for none.
+    """
+    out = torch.full(benefit.shape[:2], -1, dtype=torch.long)
+    b_np = benefit.detach().cpu().double().numpy()
+    v_np = valid.detach().cpu().numpy().astype(bool)
+    for b in range(b_np.shape[0]):
+        cols = np.flatnonzero(v_np[b])
+        if cols.size == 0 or b_np.shape[1] == 0:
+            continue
+        rows, picked = linear_sum_assignment(b_np[b][:, cols], maximize=True)
+        out[b, torch.from_numpy(rows)] = torch.from_numpy(cols[picked])
+    return out.to(benefit.device)
+
+
+def _gather(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """x (B, K, ...) gathered at index (B, M) (clamped at 0) -> (B, M, ...)."""
+    idx = index.clamp(min=0)
+    return x[torch.arange(x.shape[0], device=x.device)[:, None], idx]
+
+
+def symmetry_loss(
+    points: torch.Tensor,
+    pred: PointPredictions,
+    targets: Targets,
+    config: LossConfig,
+    length_unit: float,
+) -> dict[str, torch.Tensor]:
+    """The total loss and its parts (each a scalar tensor). ``"total"`` is differentiable.
+
+    L_i = L_type + L_presence + sum over assigned reflection slots of
+    (d^2(O_i, O^_i) + w_ref [mean_j BCE(p_ij, p^_ij) + d^2(Q_i, Q^_i)]) + sum over assigned
+    rotation slots of (d^2(O_i, O^_i) + |1 - |n_i . n^_i|| + w_rot [mean_j BCE + CE(order)]).
+    Without counterpart heat maps (ablation) the BCE and counterpart terms are left out and the
+    order term stays.
+    """
+    b, n, _ = points.shape
+    sub = points[:, :: max(1, n // BENEFIT_POINTS)]
+    parts: dict[str, torch.Tensor] = {}
+    parts["type"] = F.cross_entropy(
+        pred.type_logits.reshape(b * n, -1), targets.type.repeat_interleave(n)
+    )
+    zero = points.new_zeros(())
+
+    mr = pred.ref_presence.shape[-1]
+    ref_assigned = torch.full((b, mr), -1, dtype=torch.long, device=points.device)
+    if mr and targets.ref_valid.shape[1]:
+        p_m, n_m = slot_reflections(points, pred)
+        benefit = reflection_benefit(sub, p_m, n_m, targets.ref_point, targets.ref_normal)
+        ref_assigned = assign(torch.nan_to_num(benefit), targets.ref_valid)
+    ma = pred.rot_presence.shape[-1]
+    rot_assigned = torch.full((b, ma), -1, dtype=torch.long, device=points.device)
+    if ma and targets.rot_valid.shape[1]:
+        p_m, a_m = slot_rotations(points, pred)
+        benefit = rotation_benefit(sub, p_m, a_m, targets.rot_point, targets.rot_axis)
+        rot_assigned = assign(torch.nan_to_num(benefit), targets.rot_valid)
+
+    present = torch.cat([ref_assigned >= 0, rot_assigned >= 0], dim=1).to(points.dtype)
+    logits = torch.cat([pred.ref_presence, pred.rot_presence], dim=2)
+    parts["presence"] = F.binary_cross_entropy_with_logits(
+        logits, present[:, None].expand_as(logits)
+    )
+
+    unit2 = length_unit**2
+    ref_w = (ref_assigned >= 0).to(points.dtype)  # (B, Mr)
+    if mr:
+        foot = _gather(targets.ref_foot, ref_assigned).transpose(1, 2)  # (B, N, Mr, 3)
+        cp = _gather(targets.ref_counterpart, ref_assigned).transpose(1, 2)
+        reg = ((pred.ref_foot - foot) ** 2).sum(-1) / unit2  # (B, N, Mr)
+        parts["ref_reg"] = (reg.mean(1) * ref_w).sum(1).mean()
+        ref_cp = ((pred.ref_counterpart - cp) ** 2).sum(-1).mean(1) / unit2  # (B, Mr)
+        if pred.ref_match is not None:
+            labels = _gather(targets.ref_match, ref_assigned).to(points.dtype)
+            bce = F.binary_cross_entropy_with_logits(pred.ref_match, labels, reduction="none")
+            ref_cp = ref_cp + bce.mean(dim=(2, 3))
+            parts["ref_cp"] = config.w_ref * (ref_cp * ref_w).sum(1).mean()
+        else:
+            parts["ref_cp"] = zero
+    rot_w = (rot_assigned >= 0).to(points.dtype)
+    if ma:
+        foot = _gather(targets.rot_foot, rot_assigned).transpose(1, 2)  # (B, N, Ma, 3)
+        axis = _gather(targets.rot_axis, rot_assigned)[:, None]  # (B, 1, Ma, 3)
+        reg = ((pred.rot_foot - foot) ** 2).sum(-1) / unit2
+        reg = reg + (1 - (pred.rot_axis * axis).sum(-1).abs()).abs()
+        parts["rot_reg"] = (reg.mean(1) * rot_w).sum(1).mean()
+        order = _gather(targets.rot_order_class, rot_assigned)  # (B, Ma)
+        order_ce = F.cross_entropy(
+            pred.rot_order.permute(0, 3, 1, 2),
+            order[:, None].expand(-1, n, -1),
+            reduction="none",
+        ).mean(1)  # (B, Ma)
+        if pred.rot_match is not None:
+            labels = _gather(targets.rot_match, rot_assigned).to(points.dtype)
+            bce = F.binary_cross_entropy_with_logits(pred.rot_match, labels, reduction="none")
+            rot_cp = config.w_rot * (bce.mean(dim=(2, 3)) + order_ce)
+        else:
+            rot_cp = order_ce
+        parts["rot_cp"] = (rot_cp * rot_w).sum(1).mean()
+    parts["total"] = sum(parts.values())
+    parts["ref_assigned"] = ref_assigned
+    parts["rot_assigned"] = rot_assigned
+    return parts

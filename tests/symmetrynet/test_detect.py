@@ -1,0 +1,334 @@
+"""Tests of symmetrynet.detect: known answers on synthetic shapes (sign-agnostic directions), the
+registry's table recovered from the 21 YCB-Video ``points.xyz``, partial views, the registry
+output format and argument checks."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation as ScipyRotation
+
+from symmetrynet.detect import (
+    DetectedSymmetry,
+    DetectorConfig,
+    detect_symmetries,
+    to_registry_entry,
+)
+from symmetrynet.geometry import Reflection, Rotation, symmetries_from_annotation
+from ycb_tools import registry
+from ycb_tools.reader import read_points_xyz
+
+ANGLE_TOL_DEG = 3.0
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    """Angle between two lines (sign-agnostic), degrees."""
+    cos = abs(float(a @ b)) / (np.linalg.norm(a) * np.linalg.norm(b))
+    return math.degrees(math.acos(min(1.0, cos)))
+
+
+def _direction(s: Reflection | Rotation) -> np.ndarray:
+    return s.normal if isinstance(s, Reflection) else s.axis
+
+
+def _sample(mesh: trimesh.Trimesh, n: int, seed: int, pose_seed: int | None = None):
+    """n surface points (area-uniform) of the mesh, posed by a random rigid motion; returns
+    (points (n, 3), R, t) with x = R x_mesh + t."""
+    points, _ = trimesh.sample.sample_surface(mesh, n, seed=seed)
+    if pose_seed is None:
+        return np.asarray(points), np.eye(3), np.zeros(3)
+    rng = np.random.default_rng(pose_seed)
+    R = ScipyRotation.random(random_state=rng).as_matrix()
+    t = rng.uniform(-0.3, 0.3, 3)
+    return np.asarray(points) @ R.T + t, R, t
+
+
+def _kinds(found: list[DetectedSymmetry]) -> tuple[list[Reflection], list[Rotation]]:
+    planes = [d.symmetry for d in found if d.kind == "reflection"]
+    axes = [d.symmetry for d in found if d.kind == "rotation"]
+    return planes, axes
+
+
+def _assert_matches(found: list, expected: list[np.ndarray], what: str) -> None:
+    """Each expected direction has exactly one found direction within the tolerance, and
+    nothing else was found."""
+    assert len(found) == len(expected), f"{what}: found {len(found)}, expected {len(expected)}"
+    for e in expected:
+        close = [s for s in found if _angle_deg(_direction(s), e) < ANGLE_TOL_DEG]
+        assert len(close) == 1, f"{what}: {len(close)} found within {ANGLE_TOL_DEG} deg of {e}"
+
+
+# ---------------------------------------------------------------------------- synthetic
+
+
+def test_box_has_three_planes_and_no_reported_rotation():
+    points, R, t = _sample(trimesh.creation.box(extents=(0.12, 0.08, 0.05)), 2500, 0, 1)
+    found = detect_symmetries(points)
+    planes, axes = _kinds(found)
+    _assert_matches(planes, list(R.T), "box planes")
+    assert axes == []  # the three order-2 axes are implied by pairs of perpendicular planes
+    for p in planes:  # each plane passes through the box centre t
+        assert abs((t - p.point) @ p.normal) < 1e-3
+    assert all(d.relative_residual < 0.02 for d in found)
+
+
+def test_box_implied_rotations_are_flagged_when_asked_for():
+    points, R, _ = _sample(trimesh.creation.box(extents=(0.12, 0.08, 0.05)), 2500, 0, 1)
+    found = detect_symmetries(points, DetectorConfig(report_implied=True))
+    planes, axes = _kinds(found)
+    _assert_matches(planes, list(R.T), "box planes")
+    _assert_matches(axes, list(R.T), "box axes")
+    assert all(a.order == 2 for a in axes)
+    assert all(d.implied == (d.kind == "rotation") for d in found)
+    assert to_registry_entry(found)["rotations"] == []
+
+
+def test_cylinder_has_a_continuous_axis_and_its_perpendicular_plane():
+    mesh = trimesh.creation.cylinder(radius=0.04, height=0.11, sections=128)
+    points, R, t = _sample(mesh, 2500, 2, 3)
+    found = detect_symmetries(points)
+    planes, axes = _kinds(found)
+    axis = R[:, 2]
+    _assert_matches(axes, [axis], "cylinder axes")
+    assert axes[0].order == 0
+    assert np.linalg.norm(np.cross(t - axes[0].point, axes[0].axis)) < 1e-3  # through t
+    _assert_matches(planes, [axis], "cylinder planes")  # the planes through the axis: implied
+
+
+def test_bowl_like_shape_has_a_continuous_axis_and_no_plane():
+    """An open cone (a surface of revolution without a perpendicular mirror plane)."""
+    cone = trimesh.creation.cone(radius=0.05, height=0.06, sections=128)
+    keep = np.ones(len(cone.faces), dtype=bool)
+    keep[np.abs(cone.face_normals[:, 2] + 1) < 1e-6] = False  # drop the base disc
+    cone.update_faces(keep)
+    points, R, _ = _sample(cone, 2500, 4, 5)
+    planes, axes = _kinds(detect_symmetries(points))
+    _assert_matches(axes, [R[:, 2]], "cone axes")
+    assert axes[0].order == 0
+    assert planes == []
+
+
+def test_hexagonal_prism_has_an_order_6_axis_and_seven_planes():
+    prism = trimesh.creation.cylinder(radius=0.05, height=0.1, sections=6)
+    points, R, _ = _sample(prism, 3000, 6, 7)
+    found = detect_symmetries(points)
+    planes, axes = _kinds(found)
+    axis = R[:, 2]
+    _assert_matches(axes, [axis], "prism axes")
+    assert axes[0].order == 6
+    # the plane perpendicular to the axis and six through it, 30 degrees apart
+    through = [p for p in planes if _angle_deg(p.normal, axis) > 90 - ANGLE_TOL_DEG]
+    assert len(planes) == 7 and len(through) == 6
+    azimuths = sorted(
+        math.degrees(math.atan2(p.normal @ R[:, 1], p.normal @ R[:, 0])) % 180 for p in through
+    )
+    assert np.allclose(np.diff(azimuths), 30.0, atol=ANGLE_TOL_DEG)
+    residuals = detect_symmetries(points)[0].details  # deterministic: same call, same answer
+    assert residuals == found[0].details
+
+
+def test_square_prism_has_an_order_4_axis():
+    points, R, _ = _sample(trimesh.creation.box(extents=(0.06, 0.06, 0.12)), 2500, 8, 9)
+    planes, axes = _kinds(detect_symmetries(points))
+    _assert_matches(axes, [R[:, 2]], "square prism axes")
+    assert axes[0].order == 4
+    assert len(planes) == 5  # two face planes, two diagonal planes, the perpendicular plane
+
+
+def test_asymmetric_blob_has_nothing():
+    rng = np.random.default_rng(10)
+    hull = trimesh.convex.convex_hull(rng.normal(size=(12, 3)) * (0.05, 0.04, 0.03))
+    points, _, _ = _sample(hull, 2500, 11)
+    assert detect_symmetries(points) == []
+
+
+def test_residual_is_the_mean_nearest_neighbour_distance():
+    """The residual is that of the registry's table, computed independently here."""
+    mesh = trimesh.creation.cylinder(radius=0.04, height=0.11, sections=128)
+    points, _, _ = _sample(mesh, 2000, 12, 13)
+    tree = cKDTree(points)
+    cfg = DetectorConfig()
+    found = detect_symmetries(points, cfg)
+    diameter = max(np.linalg.norm(points - p, axis=1).max() for p in points)
+    for d in found:
+        s = d.symmetry
+        if isinstance(s, Reflection):
+            expected = tree.query(s.apply(points))[0].mean()
+        else:
+            angles = cfg.continuous_angles_deg if s.order == 0 else [360.0 / s.order]
+            expected = np.mean([tree.query(s.apply(points, math.radians(a)))[0].mean() for a in angles])
+        assert d.residual == pytest.approx(expected, rel=1e-9)
+        assert d.relative_residual == pytest.approx(d.residual / diameter, rel=1e-9)
+
+
+# ---------------------------------------------------------------------------- partial views
+
+
+def test_partial_box_keeps_the_planes_that_stay_symmetric():
+    """The upper half of a box (as a camera sees part of it): the two planes containing the
+    cut direction stay symmetric, the third does not."""
+    points, R, t = _sample(trimesh.creation.box(extents=(0.12, 0.08, 0.05)), 5000, 14, 15)
+    height = (points - t) @ R[:, 2]
+    partial = points[height > np.median(height)]
+    planes, axes = _kinds(detect_symmetries(partial))
+    _assert_matches(planes, [R[:, 0], R[:, 1]], "partial box planes")
+    assert axes == []  # its order-2 axis is implied by the two planes
+
+
+def test_partial_cloud_along_a_random_direction_runs():
+    points, _, _ = _sample(trimesh.creation.box(extents=(0.12, 0.08, 0.05)), 3000, 16, 17)
+    direction = np.random.default_rng(18).normal(size=3)
+    height = points @ direction
+    found = detect_symmetries(points[height > np.median(height)])
+    assert all(isinstance(d, DetectedSymmetry) for d in found)
+    assert all(d.residual <= 0.025 * 0.15 for d in found)
+
+
+# ---------------------------------------------------------------------------- registry format
+
+
+def test_to_registry_entry_has_the_table_schema():
+    points, _, _ = _sample(trimesh.creation.cylinder(radius=0.04, height=0.11, sections=128), 2000, 19)
+    found = detect_symmetries(points, DetectorConfig(report_implied=True))
+    entry = to_registry_entry(found)
+    assert set(entry) == {"reflections", "rotations"}
+    assert [set(r) for r in entry["reflections"]] == [{"point", "normal", "residual_mm"}]
+    assert [set(r) for r in entry["rotations"]] == [{"point", "axis", "order", "residual_mm"}]
+    rotation = entry["rotations"][0]
+    assert rotation["order"] == 0 and isinstance(rotation["order"], int)
+    best = min(d.residual for d in found if d.kind == "rotation")
+    assert rotation["residual_mm"] == pytest.approx(1000 * best, abs=1e-3)
+    assert np.linalg.norm(rotation["axis"]) == pytest.approx(1.0)
+    # the registry's own loader reads the same fields
+    table = registry._symmetry_table()["002_master_chef_can"]
+    assert table.num_reflections == 1 and table.num_rotations == 1
+    assert to_registry_entry([]) == {"reflections": [], "rotations": []}
+
+
+# ---------------------------------------------------------------------------- arguments
+
+
+def test_tensor_input_and_determinism():
+    points, _, _ = _sample(trimesh.creation.box(extents=(0.1, 0.07, 0.04)), 1500, 20)
+    a = detect_symmetries(points)
+    b = detect_symmetries(torch.tensor(points, dtype=torch.float32).double())
+    assert len(a) == len(b) == 3
+    for x, y in zip(a, b, strict=True):
+        assert np.allclose(x.symmetry.normal, y.symmetry.normal)
+        assert x.residual == y.residual
+
+
+@pytest.mark.parametrize(
+    ("points", "message"),
+    [
+        (np.zeros((20, 2)), "shape"),
+        (np.zeros(30), "shape"),
+        (np.zeros((5, 3)), "at least 10"),
+        (np.full((20, 3), np.nan), "finite"),
+        (np.zeros((20, 3)), "coincide"),
+    ],
+)
+def test_bad_points_are_rejected(points, message):
+    with pytest.raises(ValueError, match=message):
+        detect_symmetries(points)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"max_relative_residual": 0.0},
+        {"orders": (1, 2)},
+        {"orders": ()},
+        {"continuous_angles_deg": (0.0,)},
+        {"fit_ratio": 0.5},
+        {"num_directions": 0},
+    ],
+)
+def test_bad_config_is_rejected(kwargs):
+    with pytest.raises(ValueError):
+        DetectorConfig(**kwargs)
+
+
+# ---------------------------------------------------------------------------- YCB-Video models
+
+NO_SYMMETRY = ("011_banana", "035_power_drill", "037_scissors")
+MIRROR_SYMMETRIC_SHAPES = ("011_banana", "035_power_drill")
+"""The registry gives banana, drill and scissors no symmetry, as SymmetryNet treats them. The
+shapes of two of them are mirror symmetric all the same, at the resolution of ``points.xyz``:
+the drill's two body shells about its mid-plane, the banana about the plane it curves in.
+Each yields that one plane, with a residual, tail and displacement ratio inside the range of
+the registry's own symmetries of other objects (drill 1.0 spacings, banana 1.2), so no
+threshold that keeps the registry's symmetries can drop them. The scissors give nothing: their
+blade plane moves the 4 mm thin cloud too little (residual 19% of the displacement) and their
+left-right plane fits at 1.8 spacings, worse than any registry symmetry (at most 1.63)."""
+SQUARE_SECTION = "036_wood_block"
+"""The wood block's section is square: besides the registry's three planes it has the two
+diagonal planes and the order-4 axis, as good as the annotated ones. The registry's format
+(SymmetryNet's: at most three planes, one axis) has no room for them."""
+
+
+@pytest.fixture(scope="module")
+def ycb_detections(ycb_sample_root):
+    """Detections on all 21 models, computed once (about 1.5 s each)."""
+    cache: dict[str, tuple[np.ndarray, list[DetectedSymmetry]]] = {}
+
+    def get(name: str):
+        if name not in cache:
+            points = read_points_xyz(ycb_sample_root / "models" / name / "points.xyz")
+            cache[name] = (points, detect_symmetries(points))
+        return cache[name]
+
+    return get
+
+
+def _principal_axes(points: np.ndarray) -> np.ndarray:
+    """(3, 3) rows: the PCA axes, smallest variance first."""
+    return np.linalg.eigh(np.cov((points - points.mean(0)).T))[1].T
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", registry.CLASS_NAMES)
+def test_ycb_model_recovers_the_registry(name, ycb_detections):
+    points, found = ycb_detections(name)
+    annotated = symmetries_from_annotation(registry.symmetries(name))
+    entry = registry._table("ycbv_symmetries.json")["objects"][name]
+    table_residuals_mm = [r["residual_mm"] for r in entry["reflections"] + entry["rotations"]]
+
+    matched: set[int] = set()
+    for gt, table_mm in zip(annotated, table_residuals_mm, strict=True):
+        same = [
+            i
+            for i, d in enumerate(found)
+            if type(d.symmetry) is type(gt)
+            and _angle_deg(_direction(d.symmetry), _direction(gt)) < ANGLE_TOL_DEG
+            and getattr(d.symmetry, "order", None) == getattr(gt, "order", None)
+        ]
+        assert len(same) == 1, f"{name}: {gt} found {len(same)} times in {found}"
+        matched.add(same[0])
+        # refined on the same points with the same residual: at least as good as the table's
+        assert found[same[0]].residual * 1000 <= table_mm * 1.01
+
+    extras = [d for i, d in enumerate(found) if i not in matched]
+    if name in MIRROR_SYMMETRIC_SHAPES:
+        assert len(extras) == 1 and extras[0].kind == "reflection"
+        thin = _principal_axes(points)[0]  # the mid-plane's normal is the thinnest direction
+        assert _angle_deg(extras[0].symmetry.normal, thin) < 15.0
+        return
+    if name in NO_SYMMETRY:
+        assert found == []
+        return
+    worst = max(found[i].residual for i in matched)
+    better = [d for d in extras if d.residual < worst]
+    if name == SQUARE_SECTION:
+        planes, axes = _kinds(better)
+        assert len(planes) <= 2 and [a.order for a in axes] in ([], [4])
+        for p in planes:  # diagonal: 45 degrees from the annotated side planes
+            sides = [_direction(g) for g in annotated[:3] if abs(_direction(g)[2]) < 0.5]
+            assert all(abs(_angle_deg(p.normal, s) - 45.0) < 5.0 for s in sides)
+        return
+    assert better == [], f"{name}: extra detections better than the annotated ones: {better}"
