@@ -116,7 +116,8 @@ def pr_curve(records: MatchRecords) -> PRCurve:
     conf, precision, recall = conf[last], precision[last], recall[last]
     mpre = np.maximum.accumulate(np.r_[precision, 0.0][::-1])[::-1]
     ap = float(np.sum(np.diff(np.r_[0.0, recall]) * mpre[:-1]))
-    f1 = np.where(precision + recall > 0, 2 * precision * recall / (precision + recall), 0.0)
+    denom = precision + recall
+    f1 = np.divide(2 * precision * recall, denom, out=np.zeros_like(denom), where=denom > 0)
     k = int(np.argmax(f1))
     return PRCurve(
         conf, precision, recall, ap, float(f1[k]), float(precision[k]), float(recall[k]),

@@ -4,13 +4,16 @@ output format and argument checks."""
 
 from __future__ import annotations
 
+import json
 import math
+from importlib import resources
 
 import numpy as np
 import pytest
 import torch
 import trimesh
 from scipy.spatial import cKDTree
+from scipy.spatial.distance import pdist
 from scipy.spatial.transform import Rotation as ScipyRotation
 
 from symmetrynet.detect import (
@@ -66,9 +69,23 @@ def _assert_matches(found: list, expected: list[np.ndarray], what: str) -> None:
 # ---------------------------------------------------------------------------- synthetic
 
 
-def test_box_has_three_planes_and_no_reported_rotation():
-    points, R, t = _sample(trimesh.creation.box(extents=(0.12, 0.08, 0.05)), 2500, 0, 1)
-    found = detect_symmetries(points)
+@pytest.fixture(scope="module")
+def box_case():
+    """A posed 12 x 8 x 5 cm box: points, R, t and the default detections."""
+    points, R, t = _sample(trimesh.creation.box(extents=(0.12, 0.08, 0.05)), 2000, 0, 1)
+    return points, R, t, detect_symmetries(points)
+
+
+@pytest.fixture(scope="module")
+def cylinder_case():
+    """A posed cylinder, radius 4 cm, height 11 cm: points, R, t and the default detections."""
+    mesh = trimesh.creation.cylinder(radius=0.04, height=0.11, sections=128)
+    points, R, t = _sample(mesh, 2000, 2, 3)
+    return points, R, t, detect_symmetries(points)
+
+
+def test_box_has_three_planes_and_no_reported_rotation(box_case):
+    points, R, t, found = box_case
     planes, axes = _kinds(found)
     _assert_matches(planes, list(R.T), "box planes")
     assert axes == []  # the three order-2 axes are implied by pairs of perpendicular planes
@@ -78,7 +95,7 @@ def test_box_has_three_planes_and_no_reported_rotation():
 
 
 def test_box_implied_rotations_are_flagged_when_asked_for():
-    points, R, _ = _sample(trimesh.creation.box(extents=(0.12, 0.08, 0.05)), 2500, 0, 1)
+    points, R, _ = _sample(trimesh.creation.box(extents=(0.12, 0.08, 0.05)), 1500, 0, 1)
     found = detect_symmetries(points, DetectorConfig(report_implied=True))
     planes, axes = _kinds(found)
     _assert_matches(planes, list(R.T), "box planes")
@@ -88,10 +105,8 @@ def test_box_implied_rotations_are_flagged_when_asked_for():
     assert to_registry_entry(found)["rotations"] == []
 
 
-def test_cylinder_has_a_continuous_axis_and_its_perpendicular_plane():
-    mesh = trimesh.creation.cylinder(radius=0.04, height=0.11, sections=128)
-    points, R, t = _sample(mesh, 2500, 2, 3)
-    found = detect_symmetries(points)
+def test_cylinder_has_a_continuous_axis_and_its_perpendicular_plane(cylinder_case):
+    points, R, t, found = cylinder_case
     planes, axes = _kinds(found)
     axis = R[:, 2]
     _assert_matches(axes, [axis], "cylinder axes")
@@ -106,7 +121,7 @@ def test_bowl_like_shape_has_a_continuous_axis_and_no_plane():
     keep = np.ones(len(cone.faces), dtype=bool)
     keep[np.abs(cone.face_normals[:, 2] + 1) < 1e-6] = False  # drop the base disc
     cone.update_faces(keep)
-    points, R, _ = _sample(cone, 2500, 4, 5)
+    points, R, _ = _sample(cone, 2000, 4, 5)
     planes, axes = _kinds(detect_symmetries(points))
     _assert_matches(axes, [R[:, 2]], "cone axes")
     assert axes[0].order == 0
@@ -115,7 +130,7 @@ def test_bowl_like_shape_has_a_continuous_axis_and_no_plane():
 
 def test_hexagonal_prism_has_an_order_6_axis_and_seven_planes():
     prism = trimesh.creation.cylinder(radius=0.05, height=0.1, sections=6)
-    points, R, _ = _sample(prism, 3000, 6, 7)
+    points, R, _ = _sample(prism, 2000, 6, 7)
     found = detect_symmetries(points)
     planes, axes = _kinds(found)
     axis = R[:, 2]
@@ -128,12 +143,10 @@ def test_hexagonal_prism_has_an_order_6_axis_and_seven_planes():
         math.degrees(math.atan2(p.normal @ R[:, 1], p.normal @ R[:, 0])) % 180 for p in through
     )
     assert np.allclose(np.diff(azimuths), 30.0, atol=ANGLE_TOL_DEG)
-    residuals = detect_symmetries(points)[0].details  # deterministic: same call, same answer
-    assert residuals == found[0].details
 
 
 def test_square_prism_has_an_order_4_axis():
-    points, R, _ = _sample(trimesh.creation.box(extents=(0.06, 0.06, 0.12)), 2500, 8, 9)
+    points, R, _ = _sample(trimesh.creation.box(extents=(0.06, 0.06, 0.12)), 1500, 8, 9)
     planes, axes = _kinds(detect_symmetries(points))
     _assert_matches(axes, [R[:, 2]], "square prism axes")
     assert axes[0].order == 4
@@ -143,25 +156,32 @@ def test_square_prism_has_an_order_4_axis():
 def test_asymmetric_blob_has_nothing():
     rng = np.random.default_rng(10)
     hull = trimesh.convex.convex_hull(rng.normal(size=(12, 3)) * (0.05, 0.04, 0.03))
-    points, _, _ = _sample(hull, 2500, 11)
+    points, _, _ = _sample(hull, 2000, 11)
     assert detect_symmetries(points) == []
 
 
-def test_residual_is_the_mean_nearest_neighbour_distance():
+@pytest.mark.parametrize("case", ["box_case", "cylinder_case"])
+def test_residual_is_the_mean_nearest_neighbour_distance(case, request):
     """The residual is that of the registry's table, computed independently here."""
-    mesh = trimesh.creation.cylinder(radius=0.04, height=0.11, sections=128)
-    points, _, _ = _sample(mesh, 2000, 12, 13)
+    points, _, _, found = request.getfixturevalue(case)
     tree = cKDTree(points)
     cfg = DetectorConfig()
-    found = detect_symmetries(points, cfg)
-    diameter = max(np.linalg.norm(points - p, axis=1).max() for p in points)
+    assert found
+    diameter = pdist(points).max()
     for d in found:
         s = d.symmetry
         if isinstance(s, Reflection):
             expected = tree.query(s.apply(points))[0].mean()
         else:
-            angles = cfg.continuous_angles_deg if s.order == 0 else [360.0 / s.order]
-            expected = np.mean([tree.query(s.apply(points, math.radians(a)))[0].mean() for a in angles])
+            k = s.order
+            angles = (
+                cfg.continuous_angles_deg
+                if k == 0
+                else [360.0 * j / k for j in range(1, k // 2 + 1)]
+            )
+            expected = np.mean(
+                [tree.query(s.apply(points, math.radians(a)))[0].mean() for a in angles]
+            )
         assert d.residual == pytest.approx(expected, rel=1e-9)
         assert d.relative_residual == pytest.approx(d.residual / diameter, rel=1e-9)
 
@@ -172,7 +192,7 @@ def test_residual_is_the_mean_nearest_neighbour_distance():
 def test_partial_box_keeps_the_planes_that_stay_symmetric():
     """The upper half of a box (as a camera sees part of it): the two planes containing the
     cut direction stay symmetric, the third does not."""
-    points, R, t = _sample(trimesh.creation.box(extents=(0.12, 0.08, 0.05)), 5000, 14, 15)
+    points, R, t = _sample(trimesh.creation.box(extents=(0.12, 0.08, 0.05)), 4000, 14, 15)
     height = (points - t) @ R[:, 2]
     partial = points[height > np.median(height)]
     planes, axes = _kinds(detect_symmetries(partial))
@@ -181,46 +201,62 @@ def test_partial_box_keeps_the_planes_that_stay_symmetric():
 
 
 def test_partial_cloud_along_a_random_direction_runs():
-    points, _, _ = _sample(trimesh.creation.box(extents=(0.12, 0.08, 0.05)), 3000, 16, 17)
+    points, _, _ = _sample(trimesh.creation.box(extents=(0.12, 0.08, 0.05)), 2000, 16, 17)
     direction = np.random.default_rng(18).normal(size=3)
     height = points @ direction
     found = detect_symmetries(points[height > np.median(height)])
     assert all(isinstance(d, DetectedSymmetry) for d in found)
-    assert all(d.residual <= 0.025 * 0.15 for d in found)
+    assert all(d.relative_residual <= DetectorConfig().max_relative_residual for d in found)
 
 
 # ---------------------------------------------------------------------------- registry format
 
 
-def test_to_registry_entry_has_the_table_schema():
-    points, _, _ = _sample(trimesh.creation.cylinder(radius=0.04, height=0.11, sections=128), 2000, 19)
+def test_to_registry_entry_has_the_table_schema(cylinder_case):
+    points = cylinder_case[0][:1000]  # a random half: enough, and report_implied refines more
     found = detect_symmetries(points, DetectorConfig(report_implied=True))
+    assert any(d.implied for d in found)  # planes through the axis, left out of the entry
     entry = to_registry_entry(found)
     assert set(entry) == {"reflections", "rotations"}
     assert [set(r) for r in entry["reflections"]] == [{"point", "normal", "residual_mm"}]
     assert [set(r) for r in entry["rotations"]] == [{"point", "axis", "order", "residual_mm"}]
     rotation = entry["rotations"][0]
     assert rotation["order"] == 0 and isinstance(rotation["order"], int)
-    best = min(d.residual for d in found if d.kind == "rotation")
-    assert rotation["residual_mm"] == pytest.approx(1000 * best, abs=1e-3)
-    assert np.linalg.norm(rotation["axis"]) == pytest.approx(1.0)
-    # the registry's own loader reads the same fields
-    table = registry._symmetry_table()["002_master_chef_can"]
-    assert table.num_reflections == 1 and table.num_rotations == 1
+    axis = next(d for d in found if d.kind == "rotation" and not d.implied)
+    assert rotation["residual_mm"] == pytest.approx(1000 * axis.residual, abs=1e-3)
+    assert np.allclose(rotation["axis"], axis.symmetry.axis)
+    # the fields are those of the registry's table (which has more: the annotation's history)
+    can = _table()["002_master_chef_can"]
+    assert set(entry["reflections"][0]) <= set(can["reflections"][0])
+    assert set(rotation) <= set(can["rotations"][0])
     assert to_registry_entry([]) == {"reflections": [], "rotations": []}
 
 
 # ---------------------------------------------------------------------------- arguments
 
 
-def test_tensor_input_and_determinism():
-    points, _, _ = _sample(trimesh.creation.box(extents=(0.1, 0.07, 0.04)), 1500, 20)
-    a = detect_symmetries(points)
-    b = detect_symmetries(torch.tensor(points, dtype=torch.float32).double())
+def test_tensor_input_and_determinism(box_case):
+    points, _, _, a = box_case
+    b = detect_symmetries(torch.tensor(points))
     assert len(a) == len(b) == 3
     for x, y in zip(a, b, strict=True):
         assert np.allclose(x.symmetry.normal, y.symmetry.normal)
         assert x.residual == y.residual
+
+
+def test_large_cloud_is_subsampled_to_max_points():
+    points, R, _ = _sample(trimesh.creation.box(extents=(0.12, 0.08, 0.05)), 20000, 21, 22)
+    planes, axes = _kinds(detect_symmetries(points, DetectorConfig(max_points=800)))
+    _assert_matches(planes, list(R.T), "subsampled box planes")
+    assert axes == []
+
+
+def test_to_dict_is_the_symmetry_json_with_residuals(box_case):
+    d = box_case[3][0]
+    out = d.to_dict()
+    assert out["type"] == "reflection" and out["implied"] is False
+    assert out["residual"] == d.residual and out["relative_residual"] == d.relative_residual
+    assert np.allclose(Reflection.from_dict(out).normal, d.symmetry.normal)
 
 
 @pytest.mark.parametrize(
@@ -286,6 +322,11 @@ def ycb_detections(ycb_sample_root):
     return get
 
 
+def _table() -> dict:
+    path = resources.files("ycb_tools").joinpath("tables", "ycbv_symmetries.json")
+    return json.loads(path.read_text())["objects"]
+
+
 def _principal_axes(points: np.ndarray) -> np.ndarray:
     """(3, 3) rows: the PCA axes, smallest variance first."""
     return np.linalg.eigh(np.cov((points - points.mean(0)).T))[1].T
@@ -296,7 +337,7 @@ def _principal_axes(points: np.ndarray) -> np.ndarray:
 def test_ycb_model_recovers_the_registry(name, ycb_detections):
     points, found = ycb_detections(name)
     annotated = symmetries_from_annotation(registry.symmetries(name))
-    entry = registry._table("ycbv_symmetries.json")["objects"][name]
+    entry = _table()[name]
     table_residuals_mm = [r["residual_mm"] for r in entry["reflections"] + entry["rotations"]]
 
     matched: set[int] = set()
@@ -310,7 +351,8 @@ def test_ycb_model_recovers_the_registry(name, ycb_detections):
         ]
         assert len(same) == 1, f"{name}: {gt} found {len(same)} times in {found}"
         matched.add(same[0])
-        # refined on the same points with the same residual: at least as good as the table's
+        # the table's residual, on the same points, refined at least as well (the table's
+        # directions were kept within 1.9 degrees of a hand annotation)
         assert found[same[0]].residual * 1000 <= table_mm * 1.01
 
     extras = [d for i, d in enumerate(found) if i not in matched]
