@@ -51,10 +51,8 @@ call).
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import math
-from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -63,6 +61,7 @@ import sklearn
 from scipy.spatial import cKDTree
 from sklearn.cluster import DBSCAN
 
+from symmetrynet._threads import single_threaded
 from symmetrynet.geometry import Reflection, Rotation
 
 logger = logging.getLogger(__name__)
@@ -101,23 +100,6 @@ class AggregationConfig:
 
 
 # ---------------------------------------------------------------------------- threads
-
-_controller = None
-
-
-@contextlib.contextmanager
-def _single_threaded(enabled: bool) -> Iterator[None]:
-    """Limit the BLAS and OpenMP pools loaded so far to one thread inside the block."""
-    global _controller
-    if not enabled:
-        yield
-        return
-    if _controller is None:
-        from threadpoolctl import ThreadpoolController  # a scikit-learn dependency
-
-        _controller = ThreadpoolController()
-    with _controller.limit(limits=1):
-        yield
 
 
 # ---------------------------------------------------------------------------- inputs
@@ -303,7 +285,7 @@ def aggregate_reflections(
     1), sorted by confidence (highest first); [] when nothing clusters.
     """
     config = config or AggregationConfig()
-    with _single_threaded(config.single_thread):
+    with single_threaded(config.single_thread):
         return _aggregate_reflections(points, plane_points, normals, confidence, num_points, config)
 
 
@@ -357,7 +339,7 @@ def aggregate_rotations(
     order_probs; confidence = cluster weight / num_points, clipped to 1), highest first.
     """
     config = config or AggregationConfig()
-    with _single_threaded(config.single_thread):
+    with single_threaded(config.single_thread):
         args = (points, axis_points, axes, confidence, order_probs, num_points, config)
         return _aggregate_rotations(*args)
 

@@ -23,15 +23,14 @@ Conventions:
 
 from __future__ import annotations
 
-import contextlib
 import logging
-from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import torch
 
+from symmetrynet._threads import single_threaded
 from symmetrynet.geometry import (
     COMPARISON_ANGLES,
     Reflection,
@@ -90,24 +89,6 @@ def transformed_points(symmetry: Symmetry, points: Any) -> np.ndarray:
     else:
         raise TypeError(f"symmetry must be a Reflection or a Rotation, got {type(symmetry)}")
     return out.reshape(-1, 3).numpy()
-
-
-_controller = None
-
-
-@contextlib.contextmanager
-def _single_threaded(enabled: bool) -> Iterator[None]:
-    """BLAS and OpenMP pools limited to one thread inside the block (threadpoolctl)."""
-    global _controller
-    if not enabled:
-        yield
-        return
-    if _controller is None:
-        from threadpoolctl import ThreadpoolController  # a scikit-learn dependency
-
-        _controller = ThreadpoolController()
-    with _controller.limit(limits=1):
-        yield
 
 
 def _t(a: np.ndarray) -> torch.Tensor:
@@ -195,7 +176,7 @@ def verify(
     pts, d, K = _points(points), _depth(depth), check_intrinsics(K)
     if not symmetries or len(pts) == 0:
         return list(symmetries)
-    with _single_threaded(config.single_thread):
+    with single_threaded(config.single_thread):
         moved = [transformed_points(s, pts) for s in symmetries]
         free = free_mask(np.concatenate(moved), d, K, config.margin, config.window)
     kept = []
