@@ -7,14 +7,13 @@ ROOT defaults to $YCB_SAMPLE_ROOT or ../shared/data/ycbv_mini beside the project
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import platform
 import tempfile
 import time
 from pathlib import Path
 
 import torch
+from common import emit
 
 from ycb_tools.dataset import PoseDataset, SampleConfig
 from ycb_tools.reader import YCBVideo
@@ -52,11 +51,8 @@ def main() -> None:
         "index_seconds_per_frame": index_s / len(names),
         "samples": args.samples,
         "config": "N=1000 points, 160 px crop, 500 model points, colour jitter + noise",
-        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
     }
-    print(json.dumps(result, indent=2))
-    if args.json:
-        args.json.write_text(json.dumps(result, indent=2) + "\n")
+    emit(result, args.json)
 
 
 if __name__ == "__main__":

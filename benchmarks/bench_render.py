@@ -12,13 +12,12 @@ the first 5 objects.
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import platform
 import time
 from pathlib import Path
 
 import numpy as np
+from common import emit
 from scipy.spatial.transform import Rotation
 
 from ycb_tools import registry
@@ -103,12 +102,9 @@ def main() -> None:
             round(v / a, 3) if a else None for v, a in zip(visible, alone, strict=True)
         ],
         "image_coverage": float((out.depth > 0).mean()),
-        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
         "lp_num_threads": os.environ.get("LP_NUM_THREADS", "default"),
     }
-    print(json.dumps(result, indent=2))
-    if args.json:
-        args.json.write_text(json.dumps(result, indent=2) + "\n")
+    emit(result, args.json)
 
 
 if __name__ == "__main__":

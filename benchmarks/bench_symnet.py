@@ -9,14 +9,13 @@ aggregation time depends somewhat on how the candidates cluster).
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import platform
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
+from common import emit
 
 from symmetrynet.model import SymmetryNet
 from symmetrynet.predictor import SymmetryPredictor, aggregate, candidates
@@ -69,11 +68,8 @@ def main() -> None:
         "points": 1000,
         "torch_threads": torch.get_num_threads(),
         "checkpoint": str(args.checkpoint) if args.checkpoint else None,
-        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
     }
-    print(json.dumps(result, indent=2))
-    if args.json:
-        args.json.write_text(json.dumps(result, indent=2) + "\n")
+    emit(result, args.json)
 
 
 if __name__ == "__main__":

@@ -6,12 +6,11 @@ Usage: python benchmarks/bench_synth.py [--frames N] [--workers K] [--json OUT]
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import tempfile
 import time
 from pathlib import Path
+
+from common import emit
 
 from ycb_tools.synth import SynthConfig, synthesize, ycb_meshes
 
@@ -48,11 +47,8 @@ def main() -> None:
         "frames_per_second_including_setup": args.frames / total,
         "setup_seconds": stamps[1] - start if len(stamps) > 1 else float("nan"),
         "total_seconds": total,
-        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
     }
-    print(json.dumps(result, indent=2))
-    if args.json:
-        args.json.write_text(json.dumps(result, indent=2) + "\n")
+    emit(result, args.json)
 
 
 if __name__ == "__main__":
