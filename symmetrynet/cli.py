@@ -4,11 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 import sys
 from pathlib import Path
-
-import numpy as np
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -29,13 +26,19 @@ def _train(args: argparse.Namespace) -> int:
         missing = [f"--{n}" for n in ("data", "train_list", "out") if not getattr(args, n)]
         if missing:
             raise ValueError(f"{', '.join(missing)} required (or --resume RUN)")
-        model = ModelConfig(use_rgb=not args.no_rgb, counterparts=not args.no_counterparts)
+        model = ModelConfig(
+            use_rgb=not args.no_rgb,
+            counterparts=not args.no_counterparts,
+            explicit_normals=not args.paper_normals,
+        )
         cfg = TrainConfig(
             data=str(args.data), train_list=str(args.train_list),
             val_list=str(args.val_list or ""), out=str(args.out), epochs=args.epochs or 10,
             batch_size=args.batch_size, lr=args.lr, workers=args.workers, seed=args.seed,
             max_val_samples=args.max_val, device=args.device, model=model,
         )  # fmt: skip
+        cfg.loss.distance_unit = args.distance_unit
+        cfg.loss.__post_init__()
         cfg.predict.num_points = args.points
         cfg.predict.verify = not args.no_verify
     bar = None
@@ -58,20 +61,9 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _read_intrinsics(path: Path) -> np.ndarray:
-    data = json.loads(path.read_text())
-    if "K" in data:
-        return np.asarray(data["K"], dtype=np.float64)
-    try:
-        fx, fy, cx, cy = (float(data[k]) for k in ("fx", "fy", "cx", "cy"))
-    except KeyError as e:
-        raise ValueError(f"{path}: intrinsics need 'K' or fx, fy, cx, cy (missing {e})") from None
-    return np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
-
-
 def _inputs(args: argparse.Namespace):
     """(rgb, depth in metres, mask, K) from a YCB-Video frame or raw image files."""
-    from ycb_tools.reader import YCBVideo, read_png
+    from ycb_tools.reader import YCBVideo, read_color, read_depth, read_intrinsics, read_mask
 
     if args.root:
         if not args.frame or args.class_id is None:
@@ -82,27 +74,17 @@ def _inputs(args: argparse.Namespace):
         return frame.rgb, frame.depth, frame.mask(args.class_id), frame.K
     if not (args.rgb and args.depth and args.mask and args.intrinsics):
         raise ValueError("give --root/--frame/--class-id, or --rgb --depth --mask --intrinsics")
-    import cv2
-
-    bgr = read_png(args.rgb) if args.rgb.suffix.lower() == ".png" else cv2.imread(str(args.rgb))
-    if bgr is None:
-        raise ValueError(f"{args.rgb}: cannot read image")
-    if bgr.ndim != 3 or bgr.shape[2] not in (3, 4):
-        raise ValueError(f"{args.rgb}: colour image must have 3 or 4 channels")
-    rgb = cv2.cvtColor(bgr, cv2.COLOR_BGRA2RGB if bgr.shape[2] == 4 else cv2.COLOR_BGR2RGB)
-    raw = read_png(args.depth)
-    if raw.ndim != 2:
-        raise ValueError(f"{args.depth}: depth must be a single-channel image")
-    depth = raw.astype(np.float32) / float(args.depth_scale)
-    mask = read_png(args.mask)
-    mask = (mask if mask.ndim == 2 else mask[..., 0]) > 0
-    return rgb, depth, mask, _read_intrinsics(args.intrinsics)
+    rgb = read_color(args.rgb)
+    depth = read_depth(args.depth, args.depth_scale)
+    return rgb, depth, read_mask(args.mask) > 0, read_intrinsics(args.intrinsics)
 
 
 def _predict(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from symmetrynet.predictor import SymmetryPredictor
     from symmetrynet.viz import draw_symmetries
-    from ycb_tools.writer import write_bytes_atomic
+    from ycb_tools.writer import encode_png, write_bytes_atomic
 
     rgb, depth, mask, K = _inputs(args)
     predictor = SymmetryPredictor.from_checkpoint(args.checkpoint, device=args.device)
@@ -115,13 +97,9 @@ def _predict(args: argparse.Namespace) -> int:
     else:
         print(text, end="")
     if args.viz:
-        import cv2
-
         image = draw_symmetries(rgb, depth, mask, K, found)
-        ok, buf = cv2.imencode(".png", cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
-        if not ok:
-            raise ValueError(f"{args.viz}: cannot encode the picture")
-        write_bytes_atomic(args.viz, buf.tobytes())
+        bgr = np.ascontiguousarray(image[..., ::-1])
+        write_bytes_atomic(args.viz, encode_png(bgr, args.viz))
     return 0
 
 
@@ -159,27 +137,25 @@ def _annotate(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from ycb_tools.cli_common import add_rgbd_arguments, add_training_arguments
+
     parser = argparse.ArgumentParser(prog="symnet", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress")
     sub = parser.add_subparsers(dest="command", required=True)
 
     t = sub.add_parser("train", help="train SymmetryNet on a YCB-Video-format dataset")
-    t.add_argument("--data", type=Path, help="dataset root")
-    t.add_argument("--train-list", type=Path, help="list file of training frames")
-    t.add_argument("--val-list", type=Path, help="list file of validation frames")
-    t.add_argument("--out", type=Path, help="run folder")
-    t.add_argument("--resume", type=Path, help="continue the run in this folder")
-    t.add_argument("--epochs", type=int, default=0, help="epochs (default 10)")
-    t.add_argument("--batch-size", type=int, default=8)
-    t.add_argument("--lr", type=float, default=1e-4)
-    t.add_argument("--workers", type=int, default=0, help="DataLoader workers")
-    t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--points", type=int, default=1000, help="points per object")
-    t.add_argument("--max-val", type=int, default=200, help="validation objects per epoch")
-    t.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
+    add_training_arguments(t)
     t.add_argument("--no-rgb", action="store_true", help="ablation: geometry only")
     t.add_argument("--no-counterparts", action="store_true", help="ablation: no counterparts")
+    t.add_argument(
+        "--paper-normals",
+        action="store_true",
+        help="plane normals from the counterpart offsets (the paper) instead of their own head",
+    )
     t.add_argument("--no-verify", action="store_true", help="ablation: no verification")
+    t.add_argument(
+        "--distance-unit", type=float, default=0.1, help="metres; unit of the regression losses"
+    )
     t.set_defaults(run=_train)
 
     p = sub.add_parser("predict", help="predict the symmetries of one object")
@@ -187,11 +163,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--root", type=Path, help="YCB-Video root")
     p.add_argument("--frame", help="frame, e.g. 0048/000001")
     p.add_argument("--class-id", type=int, help="object of the frame (1-based)")
-    p.add_argument("--rgb", type=Path, help="colour image")
-    p.add_argument("--depth", type=Path, help="16-bit depth PNG")
+    add_rgbd_arguments(p)
     p.add_argument("--mask", type=Path, help="mask PNG (non-zero = object)")
-    p.add_argument("--intrinsics", type=Path, help='JSON {"fx","fy","cx","cy"} or {"K"}')
-    p.add_argument("--depth-scale", type=float, default=1000.0, help="depth units per metre")
     p.add_argument("--out", type=Path, help="JSON to write (default: print)")
     p.add_argument("--viz", type=Path, help="PNG with planes (red) and axes (green)")
     p.add_argument("--no-verify", action="store_true", help="skip the visibility check")
@@ -207,16 +180,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from symmetrynet.checkpoint import CheckpointError
-    from ycb_tools.errors import YCBFormatError
+    from ycb_tools.cli_common import run
 
-    args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING)
-    try:
-        return args.run(args)
-    except (CheckpointError, YCBFormatError, ValueError, OSError, FloatingPointError) as e:
-        print(f"symnet {args.command}: error: {e}", file=sys.stderr)
-        return 2
+    return run(build_parser(), argv, (ValueError, OSError, FloatingPointError))
 
 
 if __name__ == "__main__":

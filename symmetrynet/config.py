@@ -55,7 +55,8 @@ class TrainConfig:
         return asdict(self)
 
 
-def _build(cls, values: dict):
+def dataclass_from_dict(cls, values: dict):
+    """``cls(**values)``, with a clear error for keys that are not fields of ``cls``."""
     known = {f.name for f in fields(cls)}
     unknown = sorted(set(values) - known)
     if unknown:
@@ -65,14 +66,14 @@ def _build(cls, values: dict):
 
 def predict_config_from_dict(d: dict) -> PredictConfig:
     d = dict(d)
-    agg = _build(AggregationConfig, d.pop("aggregation", {}))
-    ver = _build(VerificationConfig, d.pop("verification", {}))
-    return _build(PredictConfig, {**d, "aggregation": agg, "verification": ver})
+    agg = dataclass_from_dict(AggregationConfig, d.pop("aggregation", {}))
+    ver = dataclass_from_dict(VerificationConfig, d.pop("verification", {}))
+    return dataclass_from_dict(PredictConfig, {**d, "aggregation": agg, "verification": ver})
 
 
 def train_config_from_dict(d: dict) -> TrainConfig:
     d = dict(d)
-    model = _build(ModelConfig, d.pop("model", {}))
-    loss = _build(LossConfig, d.pop("loss", {}))
+    model = dataclass_from_dict(ModelConfig, d.pop("model", {}))
+    loss = dataclass_from_dict(LossConfig, d.pop("loss", {}))
     predict = predict_config_from_dict(d.pop("predict", {}))
-    return _build(TrainConfig, {**d, "model": model, "loss": loss, "predict": predict})
+    return dataclass_from_dict(TrainConfig, {**d, "model": model, "loss": loss, "predict": predict})

@@ -1,7 +1,7 @@
 """SymmetryNet losses (the paper's Eqs. point_loss, symmetry_loss, ref_reg, ref_cp, rot_reg,
 rot_cp) with the optimal assignment of output slots to GT symmetries (Eq. assignment).
 
-Conventions: camera frame; distances are measured in the model's ``length_unit`` (0.1 m by
+Conventions: camera frame; distances are measured in ``LossConfig.distance_unit`` (0.1 m by
 default) so that squared distances and cross-entropies have comparable sizes; every loss is a
 mean over points and samples.
 """
@@ -31,11 +31,19 @@ class LossConfig:
         w_ref: weight of the reflection counterpart loss (paper 0.5).
         w_rot: weight of the rotation counterpart loss (paper 0.5).
         match_tolerance: metres; a point is a counterpart within it.
+        distance_unit: metres; the squared distances of the regression terms are measured in
+            it (the paper does not say). Smaller values weigh the regression terms up against
+            the type and presence cross-entropies.
     """
 
     w_ref: float = 0.5
     w_rot: float = 0.5
     match_tolerance: float = 0.01
+    distance_unit: float = 0.1
+
+    def __post_init__(self) -> None:
+        if not self.distance_unit > 0:
+            raise ValueError(f"distance_unit must be > 0 metres, got {self.distance_unit}")
 
 
 def _principal(directions: torch.Tensor) -> torch.Tensor:
@@ -48,7 +56,7 @@ def _principal(directions: torch.Tensor) -> torch.Tensor:
 def slot_reflections(points: torch.Tensor, pred: PointPredictions):
     """One plane per reflection slot (detached): (B, Mr, 3) points and normals."""
     with torch.no_grad():
-        normals = F.normalize(pred.ref_counterpart, dim=-1, eps=1e-9).transpose(1, 2)
+        normals = pred.ref_normal.transpose(1, 2)
         feet = (points[:, :, None] + pred.ref_foot).mean(dim=1)
         return feet, _principal(normals)
 
@@ -93,7 +101,7 @@ def symmetry_loss(
     pred: PointPredictions,
     targets: Targets,
     config: LossConfig,
-    length_unit: float,
+    normal_term: bool = True,
 ) -> dict[str, torch.Tensor]:
     """The total loss and its parts (each a scalar tensor). ``"total"`` is differentiable.
 
@@ -101,7 +109,8 @@ def symmetry_loss(
     (d^2(O_i, O^_i) + w_ref [mean_j BCE(p_ij, p^_ij) + d^2(Q_i, Q^_i)]) + sum over assigned
     rotation slots of (d^2(O_i, O^_i) + |1 - |n_i . n^_i|| + w_rot [mean_j BCE + CE(order)]).
     Without counterpart heat maps (ablation) the BCE and counterpart terms are left out and the
-    order term stays.
+    order term stays. With ``normal_term`` (the model's explicit normals) each assigned
+    reflection slot also gets the sign-free normal term 2 (1 - (n_i . n^)^2).
     """
     b, n, _ = points.shape
     sub = points[:, :: max(1, n // BENEFIT_POINTS)]
@@ -130,12 +139,17 @@ def symmetry_loss(
         logits, present[:, None].expand_as(logits)
     )
 
-    unit2 = length_unit**2
+    unit2 = config.distance_unit**2
     ref_w = (ref_assigned >= 0).to(points.dtype)  # (B, Mr)
     if mr:
         foot = _gather(targets.ref_foot, ref_assigned).transpose(1, 2)  # (B, N, Mr, 3)
         cp = _gather(targets.ref_counterpart, ref_assigned).transpose(1, 2)
         reg = ((pred.ref_foot - foot) ** 2).sum(-1) / unit2  # (B, N, Mr)
+        if normal_term:
+            # ||n n^T - n^ n^T||_F^2 = 2 sin^2 of the angle: sign-free, and as steep for small
+            # errors as the squared foot distance (|1 - |cos|| is flat there)
+            normal = _gather(targets.ref_normal, ref_assigned)[:, None]  # (B, 1, Mr, 3)
+            reg = reg + 2 * (1 - (pred.ref_normal * normal).sum(-1) ** 2)
         parts["ref_reg"] = (reg.mean(1) * ref_w).sum(1).mean()
         ref_cp = ((pred.ref_counterpart - cp) ** 2).sum(-1).mean(1) / unit2  # (B, Mr)
         if pred.ref_match is not None:

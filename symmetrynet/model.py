@@ -38,6 +38,10 @@ class ModelConfig:
         embed_dim: size of the per-slot embeddings of the counterpart heat maps.
         length_unit: metres per network unit.
         match_sigma: metres; scale of the geometric term of the counterpart logits.
+        explicit_normals: a unit plane normal per reflection slot from its own head. Off, the
+            normal is the direction of the predicted counterpart offset Q_i - P_i (the paper's
+            parametrisation), which is ill-defined for points near the plane (the offset is
+            2 d n for a point at distance d) and gave candidate planes too scattered to cluster.
     """
 
     num_reflections: int = 3
@@ -50,6 +54,7 @@ class ModelConfig:
     embed_dim: int = 16
     length_unit: float = 0.1
     match_sigma: float = 0.02
+    explicit_normals: bool = True
 
     def __post_init__(self) -> None:
         if self.num_reflections < 0 or self.num_rotations < 0:
@@ -69,6 +74,7 @@ class PointPredictions:
         ref_presence: (B, N, Mr) logits that slot m holds a symmetry.
         ref_foot: (B, N, Mr, 3) O_i - P_i, the foot of P_i on the predicted plane.
         ref_counterpart: (B, N, Mr, 3) Q_i - P_i, the reflection of P_i.
+        ref_normal: (B, N, Mr, 3) unit plane normals (sign arbitrary).
         ref_match: (B, Mr, N, N) logits that P_j is the counterpart of P_i, or None.
         rot_presence: (B, N, Ma) logits.
         rot_foot: (B, N, Ma, 3) O_i - P_i, the foot of P_i on the predicted axis.
@@ -81,6 +87,7 @@ class PointPredictions:
     ref_presence: torch.Tensor
     ref_foot: torch.Tensor
     ref_counterpart: torch.Tensor
+    ref_normal: torch.Tensor
     ref_match: torch.Tensor | None
     rot_presence: torch.Tensor
     rot_foot: torch.Tensor
@@ -147,6 +154,7 @@ class SymmetryNet(nn.Module):
             "ref_presence": mr,
             "ref_foot": 3 * mr,
             "ref_counterpart": 3 * mr,
+            "ref_normal": 3 * mr if cfg.explicit_normals else 0,
             "rot_presence": ma,
             "rot_foot": 3 * ma,
             "rot_axis": 3 * ma,
@@ -187,6 +195,10 @@ class SymmetryNet(nn.Module):
         mr, ma = cfg.num_reflections, cfg.num_rotations
         ref_foot = parts["ref_foot"].reshape(b, n, mr, 3) * unit
         ref_cp = parts["ref_counterpart"].reshape(b, n, mr, 3) * unit
+        if cfg.explicit_normals:
+            ref_normal = F.normalize(parts["ref_normal"].reshape(b, n, mr, 3), dim=-1, eps=1e-8)
+        else:
+            ref_normal = F.normalize(ref_cp, dim=-1, eps=1e-8)
         rot_foot = parts["rot_foot"].reshape(b, n, ma, 3) * unit
         rot_axis = F.normalize(parts["rot_axis"].reshape(b, n, ma, 3), dim=-1, eps=1e-8)
         ref_match = rot_match = None
@@ -198,6 +210,7 @@ class SymmetryNet(nn.Module):
             ref_presence=parts["ref_presence"],
             ref_foot=ref_foot,
             ref_counterpart=ref_cp,
+            ref_normal=ref_normal,
             ref_match=ref_match,
             rot_presence=parts["rot_presence"],
             rot_foot=rot_foot,

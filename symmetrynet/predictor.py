@@ -76,7 +76,7 @@ class Candidates:
 
 
 def candidates(points: torch.Tensor, pred: PointPredictions) -> list[Candidates]:
-    """Candidates of each sample: a plane through P_i + foot with normal along Q_i - P_i, an
+    """Candidates of each sample: a plane through P_i + foot with the predicted normal, an
     axis through P_i + foot; confidence = slot presence x probability of the symmetry type."""
     with torch.no_grad():
         type_p = torch.softmax(pred.type_logits, dim=-1)
@@ -92,7 +92,7 @@ def candidates(points: torch.Tensor, pred: PointPredictions) -> list[Candidates]
         out.append(
             Candidates(
                 ref_points=ref_pts[b].reshape(-1, 3).double().cpu().numpy(),
-                ref_normals=pred.ref_counterpart[b].reshape(-1, 3).double().cpu().numpy(),
+                ref_normals=pred.ref_normal[b].reshape(-1, 3).double().cpu().numpy(),
                 ref_conf=ref_conf[b].reshape(-1).double().cpu().numpy(),
                 rot_points=rot_pts[b].reshape(-1, 3).double().cpu().numpy(),
                 rot_axes=pred.rot_axis[b].reshape(-1, 3).double().cpu().numpy(),

@@ -7,7 +7,6 @@ The loop lives apart from the model: :func:`train_step` is one optimisation step
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 from collections.abc import Callable
@@ -20,6 +19,7 @@ from torch.utils.data import DataLoader
 from symmetrynet.checkpoint import load_checkpoint, save_checkpoint
 from symmetrynet.config import TrainConfig, train_config_from_dict
 from symmetrynet.geometry import Reflection, Rotation, Symmetry
+from symmetrynet.loop import append_log, make_loaders, run_epoch
 from symmetrynet.losses import symmetry_loss
 from symmetrynet.metrics import MatchRecords, match, pr_curve
 from symmetrynet.model import SymmetryNet
@@ -38,7 +38,8 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
-def _to(batch: dict, device: torch.device) -> dict:
+def batch_to(batch: dict, device: torch.device) -> dict:
+    """The tensors of a collated batch moved to ``device``; other values as they are."""
     return {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
 
 
@@ -56,7 +57,7 @@ def train_step(
         cfg.loss.match_tolerance,
         matches=cfg.model.counterparts,
     )
-    parts = symmetry_loss(points, pred, targets, cfg.loss, cfg.model.length_unit)
+    parts = symmetry_loss(points, pred, targets, cfg.loss, cfg.model.explicit_normals)
     total = parts["total"]
     if not torch.isfinite(total):
         raise FloatingPointError(f"loss is {float(total)}")
@@ -94,7 +95,7 @@ def validate(model: SymmetryNet, loader: DataLoader, cfg: TrainConfig) -> dict:
     seen = 0
     with torch.no_grad():
         for batch in loader:
-            batch = _to(batch, device)
+            batch = batch_to(batch, device)
             pred = model(batch["img"], batch["points"], batch["choose"], matches=False)
             for b, cand in enumerate(candidates(batch["points"], pred)):
                 points = batch["points"][b].double().cpu().numpy()
@@ -150,35 +151,21 @@ def train(
         start_epoch, best = state["epoch"] + 1, state["best_score"]
         torch.set_rng_state(state["rng"]["torch"])
         logger.info("resumed from %s at epoch %d", out / "last.pt", start_epoch)
-    generator = torch.Generator().manual_seed(cfg.seed)
-    loader = DataLoader(
-        train_set, batch_size=cfg.batch_size, shuffle=True, num_workers=cfg.workers,
-        generator=generator, drop_last=len(train_set) > cfg.batch_size,
-    )  # fmt: skip
-    val_loader = None
-    if val_set is not None:
-        val_loader = DataLoader(val_set, batch_size=cfg.batch_size, num_workers=cfg.workers)
+    loader, val_loader = make_loaders(train_set, val_set, cfg.batch_size, cfg.workers, cfg.seed)
     summary: dict = {}
     out.mkdir(parents=True, exist_ok=True)
     for epoch in range(start_epoch, cfg.epochs):
-        totals: dict[str, float] = {}
-        for step, batch in enumerate(loader):
-            try:
-                losses = train_step(model, optimizer, _to(batch, device), cfg)
-            except FloatingPointError as e:
-                raise FloatingPointError(
-                    f"epoch {epoch} step {step}: {e}; the last good checkpoint is {out / 'last.pt'}"
-                ) from None
-            for k, v in losses.items():
-                totals[k] = totals.get(k, 0.0) + v
-            if progress:
-                progress(step + 1, len(loader), losses)
-        means = {k: v / max(1, len(loader)) for k, v in totals.items()}
+        means = run_epoch(
+            loader,
+            lambda batch: train_step(model, optimizer, batch_to(batch, device), cfg),
+            epoch,
+            out,
+            progress,
+        )
         summary = validate(model, val_loader, cfg) if val_loader is not None else {}
         score = summary.get("score", -means.get("total", 0.0))
         record = {"epoch": epoch, "train": means, "val": _brief(summary)}
-        with (out / "log.jsonl").open("a") as f:
-            f.write(json.dumps(record) + "\n")
+        append_log(out, record)
         logger.info("epoch %d: %s", epoch, record)
         payload = {
             "config": cfg.to_dict(),

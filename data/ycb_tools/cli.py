@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
 import time
 from pathlib import Path
 
+from ycb_tools.cli_common import run
 from ycb_tools.errors import YCBFormatError
 
 
@@ -118,13 +118,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING)
-    try:
-        return args.run(args)
-    except (YCBFormatError, ValueError, OSError, RuntimeError) as e:
-        print(f"ycb-tools {args.command}: error: {e}", file=sys.stderr)
-        return 2
+    return run(build_parser(), argv, (YCBFormatError, ValueError, OSError, RuntimeError))
 
 
 if __name__ == "__main__":

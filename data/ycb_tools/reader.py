@@ -100,6 +100,84 @@ def read_png(path: Path, problems: list[str] | None = None) -> np.ndarray | None
     return None
 
 
+def read_color(path: str | Path) -> np.ndarray:
+    """A colour image (PNG, or anything OpenCV reads) as (H, W, 3) uint8 RGB; alpha dropped.
+
+    Raises:
+        YCBFormatError: missing, unreadable, or not 3- or 4-channel 8-bit.
+    """
+    path = Path(path)
+    if path.suffix.lower() == ".png":
+        image = read_png(path)
+    else:
+        if not path.is_file():
+            raise YCBFormatError(path, "file is missing")
+        image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if image is None:
+            raise YCBFormatError(path, "cannot decode the image")
+    if image.ndim != 3 or image.shape[2] not in (3, 4):
+        raise YCBFormatError(path, f"colour image must have 3 or 4 channels, got {image.shape}")
+    if image.dtype != np.uint8:
+        raise YCBFormatError(path, f"colour image must be 8-bit, got {image.dtype}")
+    code = cv2.COLOR_BGRA2RGB if image.shape[2] == 4 else cv2.COLOR_BGR2RGB
+    return cv2.cvtColor(image, code)
+
+
+def read_depth(path: str | Path, depth_scale: float) -> np.ndarray:
+    """A 16-bit single-channel depth PNG as (H, W) float32 metres (value / ``depth_scale``).
+
+    Raises:
+        YCBFormatError: unreadable, not single-channel, or not 16-bit.
+        ValueError: ``depth_scale`` not positive.
+    """
+    if not depth_scale > 0:
+        raise ValueError(f"depth scale must be > 0 (units per metre), got {depth_scale}")
+    path = Path(path)
+    raw = read_png(path)
+    if raw.ndim != 2:
+        raise YCBFormatError(path, f"depth must be a single-channel image, got {raw.shape}")
+    if raw.dtype != np.uint16:
+        raise YCBFormatError(path, f"depth must be 16-bit, got {raw.dtype}")
+    return raw.astype(np.float32) / float(depth_scale)
+
+
+def read_mask(path: str | Path) -> np.ndarray:
+    """A mask or label PNG as stored: (H, W) (the first channel of a colour PNG)."""
+    path = Path(path)
+    image = read_png(path)
+    return image if image.ndim == 2 else image[..., 0]
+
+
+def read_intrinsics(path: str | Path) -> np.ndarray:
+    """(3, 3) intrinsics from a JSON file with ``"K"`` (3x3) or ``fx, fy, cx, cy``.
+
+    Raises:
+        YCBFormatError: missing or unparsable file, or missing keys; ValueError: a bad K.
+    """
+    import json
+
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise YCBFormatError(path, "file is missing") from None
+    except (OSError, ValueError) as e:
+        raise YCBFormatError(path, f"not a JSON file ({type(e).__name__})") from None
+    if not isinstance(data, dict):
+        raise YCBFormatError(path, "intrinsics JSON must be an object")
+    if "K" in data:
+        K = np.asarray(data["K"], dtype=np.float64)
+    else:
+        try:
+            fx, fy, cx, cy = (float(data[k]) for k in ("fx", "fy", "cx", "cy"))
+        except KeyError as e:
+            raise YCBFormatError(
+                path, f"intrinsics need 'K' or fx, fy, cx, cy (missing {e})"
+            ) from None
+        K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
+    return check_intrinsics(K, str(path))
+
+
 def read_points_xyz(path: str | Path) -> np.ndarray:
     """(P, 3) float64 model points (metres, model frame) of a ``points.xyz`` file.
 

@@ -77,18 +77,10 @@ def test_assignment_recovers_shuffled_slots():
 
 
 @pytest.fixture(scope="module")
-def synthetic_batch(tmp_path_factory):
+def synthetic_batch(tmp_path_factory, render_dataset):
     """A small rendered dataset and one batch of it."""
-    render = pytest.importorskip("ycb_tools.render")
-    from ycb_tools.synth import SynthConfig, synthesize, ycb_meshes
-
-    try:
-        render.Renderer(16, 16).release()
-    except render.RendererUnavailable as e:
-        pytest.skip(str(e))
-    root = tmp_path_factory.mktemp("symnet") / "data"
     names = ("003_cracker_box", "005_tomato_soup_can", "024_bowl", "025_mug", "061_foam_brick")
-    synthesize(root, SynthConfig(frames=6, seed=5, test_fraction=0.3), ycb_meshes(names))
+    root = render_dataset(tmp_path_factory.mktemp("symnet") / "data", names, 6, 5)
     ds = PoseDataset([(root, root / "image_sets" / "train.txt")], SampleConfig(num_points=96))
     torch.manual_seed(0)
     batch = next(iter(DataLoader(ds, batch_size=4, shuffle=True)))
@@ -110,7 +102,7 @@ def test_every_loss_has_finite_gradients(synthetic_batch):
     model = SymmetryNet(SMALL)
     pred = model(batch["img"], batch["points"], batch["choose"])
     targets = build_targets(batch["points"], batch, SMALL.max_order)
-    parts = symmetry_loss(batch["points"], pred, targets, LossConfig(), SMALL.length_unit)
+    parts = symmetry_loss(batch["points"], pred, targets, LossConfig())
     for name in ("type", "presence", "ref_reg", "ref_cp", "rot_reg", "rot_cp"):
         model.zero_grad()
         assert torch.isfinite(parts[name]) and parts[name] > 0, name

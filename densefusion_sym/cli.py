@@ -1,0 +1,167 @@
+"""``dfsym``: train the symmetry-aware pose estimator and estimate poses."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def _progress_bar(desc: str):
+    from tqdm import tqdm
+
+    bar = None
+
+    def progress(step: int, total: int, losses: dict) -> None:
+        nonlocal bar
+        if bar is None or step == 1:
+            if bar is not None:
+                bar.close()
+            bar = tqdm(total=total, desc=desc, unit="batch", file=sys.stderr)
+        bar.update(1)
+        bar.set_postfix({k: f"{v:.4f}" for k, v in losses.items() if k != "total"}, refresh=False)
+
+    def close() -> None:
+        if bar is not None:
+            bar.close()
+
+    return progress, close
+
+
+def _train(args: argparse.Namespace) -> int:
+    from densefusion_sym.config import TrainConfig, train_config_from_dict
+    from densefusion_sym.train import CHECKPOINT_KIND, train
+    from symmetrynet.checkpoint import load_checkpoint
+
+    if args.resume:
+        state = load_checkpoint(Path(args.resume) / "last.pt", CHECKPOINT_KIND)
+        cfg = train_config_from_dict(state["config"])
+        if args.epochs:
+            cfg.epochs = args.epochs
+    else:
+        missing = [f"--{n.replace('_', '-')}" for n in ("data", "train_list", "out")
+                   if not getattr(args, n)]  # fmt: skip
+        if missing:
+            raise ValueError(f"{', '.join(missing)} required (or --resume RUN)")
+        cfg = TrainConfig(
+            data=str(args.data), train_list=str(args.train_list),
+            val_list=str(args.val_list or ""), out=str(args.out), sym=args.sym,
+            symnet_checkpoint=str(args.symnet or ""), epochs=args.epochs or 10,
+            batch_size=args.batch_size, lr=args.lr, workers=args.workers, seed=args.seed,
+            device=args.device, num_points=args.points, num_model_points=args.model_points,
+            refine_iterations=args.refine_iterations, symmetric_list=args.symmetric_list,
+            max_val_samples=args.max_val,
+        )  # fmt: skip
+        cfg.schedule.sym_weight = args.sym_weight
+        cfg.schedule.refine_start_epoch = args.refine_start_epoch
+        cfg.schedule.__post_init__()
+    progress, close = _progress_bar(f"dfsym train ({cfg.sym})")
+    try:
+        summary = train(cfg, resume=bool(args.resume), progress=progress)
+    finally:
+        close()
+    brief = {k: v for k, v in summary.items() if k != "per_class"}
+    print(f"done: {cfg.out} (last.pt, best.pt); validation {json.dumps(brief)}")
+    return 0
+
+
+def _inputs(args: argparse.Namespace):
+    """(rgb, depth in metres, label, K, model points or None) from a frame or raw files."""
+    from ycb_tools.reader import YCBVideo, read_color, read_depth, read_intrinsics, read_mask
+
+    if args.root:
+        if not args.frame:
+            raise ValueError("--root needs --frame")
+        dataset = YCBVideo(args.root)
+        frame = dataset.frame(args.frame)
+        models = {}
+        for cid in frame.class_ids:
+            try:
+                models[cid] = dataset.model_points(cid)
+            except (OSError, ValueError):
+                pass
+        return frame.rgb, frame.depth, frame.label, frame.K, models
+    if not (args.rgb and args.depth and args.label and args.intrinsics):
+        raise ValueError("give --root/--frame, or --rgb --depth --label --intrinsics")
+    rgb = read_color(args.rgb)
+    depth = read_depth(args.depth, args.depth_scale)
+    return rgb, depth, read_mask(args.label), read_intrinsics(args.intrinsics), None
+
+
+def _predict(args: argparse.Namespace) -> int:
+
+    import numpy as np
+
+    from densefusion_sym.estimator import PoseEstimator
+    from densefusion_sym.viz import draw_poses
+    from ycb_tools.writer import encode_png, write_bytes_atomic
+
+    rgb, depth, label, K, models = _inputs(args)
+    estimator = PoseEstimator.from_checkpoint(args.checkpoint, device=args.device)
+    found = estimator.estimate(rgb, depth, label, K, refine=not args.no_refine)
+    text = json.dumps({"objects": [o.to_dict() for o in found]}, indent=1) + "\n"
+    if args.out:
+        write_bytes_atomic(args.out, text.encode())
+    else:
+        print(text, end="")
+    if args.viz:
+        image = draw_poses(rgb, K, found, models)
+        bgr = np.ascontiguousarray(image[..., ::-1])
+        write_bytes_atomic(args.viz, encode_png(bgr, args.viz))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from ycb_tools import registry
+    from ycb_tools.cli_common import add_rgbd_arguments, add_training_arguments
+
+    parser = argparse.ArgumentParser(prog="dfsym", description=__doc__)
+    parser.add_argument("-v", "--verbose", action="store_true", help="log progress")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    t = sub.add_parser("train", help="train DenseFusion-sym on a YCB-Video-format dataset")
+    add_training_arguments(t)
+    t.add_argument("--sym", default="joint", choices=("none", "frozen", "joint"),
+                   help="symmetry features: none (plain DenseFusion), a frozen SymmetryNet, "
+                   "or SymmetryNet trained jointly")  # fmt: skip
+    t.add_argument("--symnet", type=Path, help="symnet train checkpoint (frozen; joint: init)")
+    t.add_argument("--sym-weight", type=float, default=1.0, help="lambda of the SymmetryNet loss")
+    t.add_argument("--model-points", type=int, default=500, help="model points in the loss")
+    t.add_argument("--refine-iterations", type=int, default=2)
+    t.add_argument(
+        "--refine-start-epoch",
+        type=int,
+        default=-1,
+        help="train the refiner from this epoch (-1: when under the refine margin)",
+    )
+    t.add_argument(
+        "--symmetric-list",
+        default=registry.DEFAULT_SYMMETRIC_LIST,
+        choices=sorted(registry.SYMMETRIC_CLASSES),
+        help="classes trained with ADD-S",
+    )
+    t.set_defaults(run=_train)
+
+    p = sub.add_parser("predict", help="estimate the poses of the objects of one image")
+    p.add_argument("--checkpoint", type=Path, required=True, help="best.pt or last.pt")
+    p.add_argument("--root", type=Path, help="YCB-Video root")
+    p.add_argument("--frame", help="frame, e.g. 0048/000001 (its label image gives the masks)")
+    add_rgbd_arguments(p)
+    p.add_argument("--label", type=Path, help="label PNG: class id per pixel, 0 = background")
+    p.add_argument("--out", type=Path, help="JSON to write (default: print)")
+    p.add_argument("--viz", type=Path, help="PNG with the projected model points")
+    p.add_argument("--no-refine", action="store_true", help="skip the refiner")
+    p.add_argument("--device", default="cpu")
+    p.set_defaults(run=_predict)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from ycb_tools.cli_common import run
+
+    return run(build_parser(), argv, (ValueError, OSError, FloatingPointError))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

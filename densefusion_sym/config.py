@@ -1,0 +1,120 @@
+"""The typed configuration of ``dfsym train``, saved in every checkpoint as plain dicts."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+from densefusion_sym.model import SYM_MODES
+from densefusion_sym.network import PoseNetConfig
+from symmetrynet.config import dataclass_from_dict, predict_config_from_dict
+from symmetrynet.losses import LossConfig
+from symmetrynet.model import ModelConfig
+from symmetrynet.predictor import PredictConfig
+from ycb_tools import registry
+
+
+@dataclass
+class ScheduleConfig:
+    """DenseFusion's loss weight and schedule.
+
+    Attributes:
+        w: confidence regulariser of the estimator loss (0.015).
+        decay_margin: metres; when the mean validation distance first falls under it, lr and w
+            are multiplied by ``lr_rate`` and ``w_rate`` (0.016, 0.3, 0.3).
+        refine_margin: metres; under it the estimator is frozen and the refiner trains (0.013).
+        refine_start_epoch: start the refiner at this epoch whatever the distance (-1 = only by
+            the margin, as released; short runs never reach the margin).
+        sym_weight: lambda of the SymmetryNet loss in mode "joint".
+    """
+
+    w: float = 0.015
+    decay_margin: float = 0.016
+    refine_margin: float = 0.013
+    lr_rate: float = 0.3
+    w_rate: float = 0.3
+    refine_start_epoch: int = -1
+    sym_weight: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not self.w > 0:
+            raise ValueError(f"w must be > 0, got {self.w}")
+        for name in ("decay_margin", "refine_margin"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0 metres, got {getattr(self, name)}")
+        for name in ("lr_rate", "w_rate"):
+            if not 0 < getattr(self, name) <= 1:
+                raise ValueError(f"{name} must be in (0, 1], got {getattr(self, name)}")
+        if self.sym_weight < 0:
+            raise ValueError(f"sym_weight must be >= 0, got {self.sym_weight}")
+
+
+@dataclass
+class TrainConfig:
+    """Everything a DenseFusion-sym training run depends on.
+
+    Attributes:
+        data, train_list, val_list, out: dataset root, list files, run folder.
+        sym: "none", "frozen" or "joint" (see :mod:`densefusion_sym.model`).
+        symnet_checkpoint: a ``symnet train`` checkpoint: the fixed provider in mode "frozen"
+            (required), the starting weights in mode "joint" (optional).
+        epochs, batch_size, lr: Adam, DenseFusion's lr 1e-4.
+        num_points, num_model_points, crop_size: samples (1000 points, 500 model points).
+        refine_iterations: refiner iterations (2).
+        symmetric_list: registry list of classes trained with ADD-S ("posecnn" or "bop").
+        max_val_samples: validation objects per epoch (0 = all).
+    """
+
+    data: str = ""
+    train_list: str = ""
+    val_list: str = ""
+    out: str = "runs/dfsym"
+    sym: str = "none"
+    symnet_checkpoint: str = ""
+    epochs: int = 10
+    batch_size: int = 8
+    lr: float = 1e-4
+    workers: int = 0
+    seed: int = 0
+    device: str = "auto"
+    num_points: int = 1000
+    num_model_points: int = 500
+    crop_size: int = 160
+    refine_iterations: int = 2
+    symmetric_list: str = registry.DEFAULT_SYMMETRIC_LIST
+    max_val_samples: int = 200
+    network: PoseNetConfig = field(default_factory=PoseNetConfig)
+    schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
+    symnet_model: ModelConfig = field(default_factory=ModelConfig)
+    symnet_loss: LossConfig = field(default_factory=LossConfig)
+    symnet_predict: PredictConfig = field(default_factory=PredictConfig)
+
+    def __post_init__(self) -> None:
+        if self.sym not in SYM_MODES:
+            raise ValueError(f"sym must be one of {SYM_MODES}, got {self.sym!r}")
+        if self.sym == "frozen" and not self.symnet_checkpoint:
+            raise ValueError("sym 'frozen' needs symnet_checkpoint (a symnet train checkpoint)")
+        for name in ("epochs", "batch_size", "num_points", "num_model_points"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.refine_iterations < 0:
+            raise ValueError(f"refine_iterations must be >= 0, got {self.refine_iterations}")
+        if not self.lr > 0:
+            raise ValueError(f"lr must be > 0, got {self.lr}")
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise ValueError(f"device must be auto, cpu or cuda, got {self.device!r}")
+        registry.symmetric_class_list(self.symmetric_list)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def train_config_from_dict(d: dict) -> TrainConfig:
+    d = dict(d)
+    parts = {
+        "network": dataclass_from_dict(PoseNetConfig, d.pop("network", {})),
+        "schedule": dataclass_from_dict(ScheduleConfig, d.pop("schedule", {})),
+        "symnet_model": dataclass_from_dict(ModelConfig, d.pop("symnet_model", {})),
+        "symnet_loss": dataclass_from_dict(LossConfig, d.pop("symnet_loss", {})),
+        "symnet_predict": predict_config_from_dict(d.pop("symnet_predict", {})),
+    }
+    return dataclass_from_dict(TrainConfig, {**d, **parts})

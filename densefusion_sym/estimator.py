@@ -1,0 +1,184 @@
+"""PoseEstimator: the 6D pose of every object in an RGB-D image and its label image.
+
+All objects of an image run through the networks as one batch: sampled points and crops as in
+training, PoseNet (with the symmetry features of SymmetryNet unless the checkpoint is plain
+DenseFusion), the most confident point's pose, then the refiner's iterations. The symmetries
+used are reported as the SymmetryPredictor would find them (aggregated and verified, camera
+frame).
+
+Conventions: camera frame, metres; depth in metres (0 = missing); K the 3x3 intrinsics; class
+ids 1-based; pose x_cam = R x_model + t; quaternions wxyz with w >= 0.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from densefusion_sym.config import TrainConfig, train_config_from_dict
+from densefusion_sym.model import DenseFusionSym
+from densefusion_sym.train import CHECKPOINT_KIND, build_model
+from symmetrynet.checkpoint import load_checkpoint
+from symmetrynet.geometry import Symmetry
+from symmetrynet.predictor import aggregate, candidates, check_inputs
+from symmetrynet.verify import verify
+from ycb_tools import registry
+from ycb_tools.dataset import observe_object
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class ObjectPose:
+    """The estimate of one object.
+
+    Attributes:
+        class_id: 1-based; name: its class name.
+        R: (3, 3), t: (3,) metres, or None when not estimated; quaternion_wxyz: (4,) or None.
+        confidence: the chosen point's confidence (0 when not estimated).
+        symmetries: what SymmetryNet found (camera frame), empty without it.
+        reason: why the object was not estimated ("" when it was).
+    """
+
+    class_id: int
+    name: str
+    R: np.ndarray | None = None
+    t: np.ndarray | None = None
+    quaternion_wxyz: np.ndarray | None = None
+    confidence: float = 0.0
+    symmetries: list[Symmetry] = field(default_factory=list)
+    reason: str = ""
+
+    @property
+    def estimated(self) -> bool:
+        return self.R is not None
+
+    def to_dict(self) -> dict:
+        """The DESIGN JSON entry (``estimated: false`` and ``reason`` when not estimated)."""
+        d = {"class_id": self.class_id, "name": self.name}
+        if not self.estimated:
+            return {**d, "estimated": False, "reason": self.reason}
+        return {
+            **d,
+            "R": self.R.tolist(),
+            "t": self.t.tolist(),
+            "quaternion_wxyz": self.quaternion_wxyz.tolist(),
+            "confidence": self.confidence,
+            "symmetries": [s.to_dict() for s in self.symmetries],
+        }
+
+
+class PoseEstimator:
+    """A trained DenseFusion-sym model with its sampling settings."""
+
+    def __init__(self, model: DenseFusionSym, config: TrainConfig, device: str = "cpu"):
+        self.model = model.to(device).eval()
+        self.config = config
+        self.device = torch.device(device)
+        self.class_names: Sequence[str] = registry.CLASS_NAMES
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path, device: str = "cpu") -> PoseEstimator:
+        """Load a ``dfsym train`` checkpoint (``weights_only=True``); a checkpoint of another
+        model is refused by name."""
+        data = load_checkpoint(path, CHECKPOINT_KIND, map_location=device)
+        cfg = train_config_from_dict(data["config"])
+        model = build_model(cfg, device, load_symnet=False)
+        model.load_state_dict(data["model"])
+        return cls(model, cfg, device)
+
+    def _name(self, class_id: int) -> str:
+        if 1 <= class_id <= len(self.class_names):
+            return self.class_names[class_id - 1]
+        return f"class_{class_id}"
+
+    def estimate(
+        self,
+        rgb: np.ndarray,
+        depth: np.ndarray,
+        label: np.ndarray | None,
+        K: np.ndarray,
+        masks: Sequence[tuple[int, np.ndarray]] | None = None,
+        seed: int = 0,
+        refine: bool = True,
+    ) -> list[ObjectPose]:
+        """Poses of every object of ``label`` (H, W) uint8 class ids (0 = background), or of
+        the given ``masks`` as (class id, (H, W) bool) pairs.
+
+        Args:
+            rgb: (H, W, 3) uint8; depth: (H, W) metres; K: (3, 3).
+            refine: run the refiner's iterations.
+
+        Returns:
+            One :class:`ObjectPose` per object, in class-id order (label) or the masks' order;
+            objects with too few valid depth points are returned with ``reason`` set.
+
+        Raises:
+            ValueError: bad inputs (named).
+        """
+        rgb, depth, _, K = check_inputs(rgb, depth, np.ones(np.shape(depth), bool), K)
+        if masks is None:
+            if label is None:
+                raise ValueError("give a label image or a list of (class id, mask)")
+            label = np.asarray(label)
+            if label.shape != depth.shape:
+                raise ValueError(f"label must be (H, W) = {depth.shape}, got {label.shape}")
+            masks = [(int(c), label == c) for c in np.unique(label) if c != 0]
+        num_objects = self.model.posenet.config.num_objects
+        min_points = self.config.symnet_predict.min_points
+        results: list[ObjectPose] = []
+        observed = []
+        for class_id, mask in masks:
+            if not 1 <= class_id <= num_objects:
+                raise ValueError(f"class id {class_id} is outside 1..{num_objects} of this model")
+            mask = np.asarray(mask)
+            if mask.shape != depth.shape:
+                raise ValueError(
+                    f"mask of class {class_id} must be {depth.shape}, got {mask.shape}"
+                )
+            result = ObjectPose(class_id, self._name(class_id))
+            results.append(result)
+            valid = int((mask.astype(bool) & (depth > 0)).sum())
+            if valid < min_points:
+                result.reason = f"{valid} valid depth points in the mask, fewer than {min_points}"
+                continue
+            obs = observe_object(
+                rgb, depth, K, mask.astype(bool), self.config.num_points, self.config.crop_size,
+                np.random.default_rng(seed), min_points=min_points,
+            )  # fmt: skip
+            observed.append((result, obs))
+        if not observed:
+            return results
+        dev = self.device
+        points = torch.from_numpy(np.stack([o.points for _, o in observed])).float().to(dev)
+        img = torch.from_numpy(np.stack([o.img for _, o in observed])).to(dev)
+        choose = torch.from_numpy(np.stack([o.choose for _, o in observed])).to(dev)
+        cls = torch.tensor([r.class_id - 1 for r, _ in observed], device=dev)
+        with torch.no_grad():
+            fwd = self.model(img, points, choose, cls)
+            pose = fwd.pose
+            for _ in range(self.config.refine_iterations if refine else 0):
+                pose = self.model.refine_step(points, fwd, cls, pose)
+            quat = pose.quaternion()
+            conf = fwd.dense.confidence.max(dim=1).values
+        found: list[list[Symmetry]] = [[] for _ in observed]
+        if fwd.symmetry is not None:
+            pcfg = self.config.symnet_predict
+            for b, cand in enumerate(candidates(points, fwd.symmetry)):
+                obs = observed[b][1]
+                syms = aggregate(obs.points, cand, pcfg.aggregation)
+                if pcfg.verify:
+                    syms = verify(syms, obs.points, depth, K, pcfg.verification)
+                found[b] = syms
+        for b, (result, _) in enumerate(observed):
+            result.R = pose.R[b].double().cpu().numpy()
+            result.t = pose.t[b].double().cpu().numpy()
+            result.quaternion_wxyz = quat[b].double().cpu().numpy()
+            result.confidence = float(conf[b])
+            result.symmetries = found[b]
+        return results

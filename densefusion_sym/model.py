@@ -1,0 +1,122 @@
+"""DenseFusion-sym: PoseNet and PoseRefineNet with SymmetryNet as the symmetry-feature
+provider, in one module so that the three training modes share one forward pass.
+
+Modes (``sym``):
+- ``"none"``: plain DenseFusion, no SymmetryNet.
+- ``"frozen"``: a trained SymmetryNet, kept in eval mode and out of the graph.
+- ``"joint"``: SymmetryNet trained with the pose networks; the pose loss reaches it through the
+  differentiable summary (:func:`densefusion_sym.symfeatures.summarize`).
+
+Conventions: camera frame, metres; points (B, N, 3); class indices 0-based (class id - 1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from densefusion_sym.network import PoseNet, PoseNetConfig, PoseOutput, PoseRefineNet
+from densefusion_sym.pose import Pose, quaternion_rotation, select
+from densefusion_sym.symfeatures import SymmetrySummary, summarize
+from symmetrynet.model import PointPredictions, SymmetryNet
+
+SYM_MODES = ("none", "frozen", "joint")
+
+
+@dataclass
+class Forward:
+    """One forward pass of the estimator.
+
+    Attributes:
+        dense: PoseNet's per-point predictions.
+        pose: (B) the most confident point's pose.
+        best: (B,) that point's index.
+        symmetry: SymmetryNet's point-wise predictions, or None (mode "none").
+        summary: their summary, or None.
+    """
+
+    dense: PoseOutput
+    pose: Pose
+    best: torch.Tensor
+    symmetry: PointPredictions | None
+    summary: SymmetrySummary | None
+
+
+class DenseFusionSym(nn.Module):
+    """The pose estimator, its refiner and (unless mode "none") SymmetryNet."""
+
+    def __init__(self, config: PoseNetConfig, sym: str, symnet: SymmetryNet | None = None):
+        super().__init__()
+        if sym not in SYM_MODES:
+            raise ValueError(f"sym must be one of {SYM_MODES}, got {sym!r}")
+        if (sym == "none") != (symnet is None):
+            need = "takes no" if sym == "none" else "needs a"
+            raise ValueError(f"mode {sym!r} {need} SymmetryNet")
+        if sym != "none" and not config.sym_input:
+            raise ValueError("PoseNetConfig.sym_input must be set when symmetry features are on")
+        self.sym = sym
+        self.posenet = PoseNet(config)
+        self.refiner = PoseRefineNet(config)
+        self.symnet = symnet
+        if sym == "frozen":
+            symnet.requires_grad_(False)
+
+    def train(self, mode: bool = True) -> DenseFusionSym:
+        super().train(mode)
+        if self.sym == "frozen":
+            self.symnet.eval()
+        return self
+
+    def forward(
+        self,
+        img: torch.Tensor,
+        points: torch.Tensor,
+        choose: torch.Tensor,
+        class_index: torch.Tensor,
+        matches: bool = False,
+    ) -> Forward:
+        """img (B, 3, S, S), points (B, N, 3), choose (B, N), class_index (B,) 0-based.
+        ``matches``: also compute SymmetryNet's counterpart heat maps (its training loss)."""
+        pred = summary = None
+        vector = None
+        if self.symnet is not None:
+            with torch.set_grad_enabled(self.sym == "joint" and torch.is_grad_enabled()):
+                pred = self.symnet(img, points, choose, matches=matches and self.sym == "joint")
+                summary = summarize(points, pred)
+            vector = summary.vector()
+        dense = self.posenet(img, points, choose, class_index, vector)
+        best = dense.confidence.argmax(dim=1)
+        R = quaternion_rotation(select(dense.quaternion, best))
+        pose = Pose(R, select(dense.translation, best))
+        return Forward(dense, pose, best, pred, summary)
+
+    def refine_step(
+        self,
+        points: torch.Tensor,
+        forward: Forward,
+        class_index: torch.Tensor,
+        pose: Pose,
+    ) -> Pose:
+        """One refinement of ``pose`` (B): the cloud and the symmetry summary are carried into
+        the estimate's frame, the refiner predicts the residual, and the poses compose as
+        T_est @ T_r. The estimate and the PoseNet embedding enter detached (DenseFusion)."""
+        pose = pose.detach()
+        local = pose.inverse_apply(points)
+        vector = None
+        if forward.summary is not None:
+            s = forward.summary
+            detached = SymmetrySummary(
+                s.confidence.detach(), s.outer.detach(), s.point.detach(), s.order.detach()
+            )
+            vector = detached.in_frame(pose.R).vector()
+        residual = self.refiner(local, forward.dense.embedding.detach(), class_index, vector)
+        return pose.compose(residual)
+
+    def estimator_parameters(self) -> list[nn.Parameter]:
+        """What the estimator stage trains: PoseNet, and SymmetryNet in mode "joint"."""
+        params = list(self.posenet.parameters())
+        if self.sym == "joint":
+            params += list(self.symnet.parameters())
+        return params

@@ -1,0 +1,227 @@
+"""DenseFusion-style networks with symmetry features: PoseNet (dense per-point pose) and
+PoseRefineNet (iterative refinement).
+
+Layout as released (REFERENCE.md): a per-pixel colour embedding (here the small
+fully-convolutional encoder of :mod:`symmetrynet.model`, sampled at each point's pixel),
+PointNet geometry fused with it per point at two depths (128 + 256 channels), a 1024 global
+feature averaged over the points and repeated, so 1408 channels a point; heads 640-256-128 to a
+quaternion (w, x, y, z), a translation offset from the point and a confidence, one output group
+per class, chosen per sample (any batch size). With symmetry features on, the summary of
+SymmetryNet's predictions (:mod:`densefusion_sym.symfeatures`) goes through an MLP and is
+concatenated to every point's feature before the heads (and to the refiner's global feature,
+expressed in the current estimate's frame).
+
+Conventions: camera frame, metres; points (B, N, 3); class indices 0-based internally
+(``class_id - 1``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from densefusion_sym.pose import Pose, quaternion_rotation
+from symmetrynet.model import ColorEncoder
+
+
+@dataclass
+class PoseNetConfig:
+    """Sizes of the pose networks (saved in every checkpoint).
+
+    Attributes:
+        num_objects: classes; one head output group each.
+        color_channels: colour embedding per point (DenseFusion: 32).
+        sym_input: length of the symmetry summary vector; 0 = no symmetry features.
+        sym_feature: width of the symmetry-feature MLP's output.
+    """
+
+    num_objects: int = 21
+    color_channels: int = 32
+    sym_input: int = 0
+    sym_feature: int = 128
+
+    def __post_init__(self) -> None:
+        if self.num_objects < 1:
+            raise ValueError(f"num_objects must be >= 1, got {self.num_objects}")
+        if self.sym_input < 0 or self.sym_feature < 1:
+            raise ValueError("sym_input must be >= 0 and sym_feature >= 1")
+
+    @property
+    def sym_dim(self) -> int:
+        """Channels the symmetry features add (0 without them)."""
+        return self.sym_feature if self.sym_input else 0
+
+
+@dataclass
+class PoseOutput:
+    """Dense predictions of :class:`PoseNet` for the selected class of each sample.
+
+    Attributes:
+        quaternion: (B, N, 4) unit wxyz rotations (sign not standardised).
+        translation: (B, N, 3) metres: each point plus its predicted offset.
+        confidence: (B, N) in (0, 1).
+        embedding: (B, N, C) per-point colour embedding (the refiner reuses it).
+    """
+
+    quaternion: torch.Tensor
+    translation: torch.Tensor
+    confidence: torch.Tensor
+    embedding: torch.Tensor
+
+    def rotation(self) -> torch.Tensor:
+        """(B, N, 3, 3)."""
+        return quaternion_rotation(self.quaternion)
+
+
+def _conv(cin: int, cout: int) -> nn.Linear:
+    """A per-point layer on channel-last (B, N, C) features: the released 1x1 Conv1d as a
+    Linear (the same function; several times faster on CPU, forward and backward)."""
+    return nn.Linear(cin, cout)
+
+
+def _head(cin: int, cout: int) -> nn.Sequential:
+    return nn.Sequential(
+        _conv(cin, 640), nn.ReLU(True), _conv(640, 256), nn.ReLU(True),
+        _conv(256, 128), nn.ReLU(True), _conv(128, cout),
+    )  # fmt: skip
+
+
+def symmetry_mlp(cin: int, cout: int) -> nn.Sequential:
+    """The MLP from the symmetry summary to the symmetry features."""
+    return nn.Sequential(nn.Linear(cin, 256), nn.ReLU(True), nn.Linear(256, cout), nn.ReLU(True))
+
+
+def _pick(x: torch.Tensor, class_index: torch.Tensor, size: int) -> torch.Tensor:
+    """x (B, ..., K * size) -> the group of each sample's class, (B, ..., size)."""
+    b = x.shape[0]
+    groups = x.reshape(*x.shape[:-1], -1, size)  # (B, ..., K, size)
+    index = class_index.reshape(b, *([1] * (x.ndim - 1)), 1).expand(*x.shape[:-1], 1, size)
+    return groups.gather(-2, index).squeeze(-2)
+
+
+def _check_class(class_index: torch.Tensor, num_objects: int, batch: int) -> None:
+    if class_index.shape != (batch,):
+        raise ValueError(f"class_index must be ({batch},), got {tuple(class_index.shape)}")
+    if len(class_index) and (int(class_index.min()) < 0 or int(class_index.max()) >= num_objects):
+        raise ValueError(
+            f"class_index must be in [0, {num_objects}) (class id - 1), got {class_index.tolist()}"
+        )
+
+
+class PoseNet(nn.Module):
+    """Dense per-point 6D pose with confidences (DenseFusion's estimator)."""
+
+    def __init__(self, config: PoseNetConfig | None = None):
+        super().__init__()
+        self.config = cfg = config or PoseNetConfig()
+        c, k = cfg.color_channels, cfg.num_objects
+        self.color = ColorEncoder(c)
+        self.conv1, self.e_conv1 = _conv(3, 64), _conv(c, 64)
+        self.conv2, self.e_conv2 = _conv(64, 128), _conv(64, 128)
+        self.conv5, self.conv6 = _conv(256, 512), _conv(512, 1024)
+        self.sym_mlp = symmetry_mlp(cfg.sym_input, cfg.sym_feature) if cfg.sym_input else None
+        width = 1408 + cfg.sym_dim
+        self.rot_head = _head(width, 4 * k)
+        self.trans_head = _head(width, 3 * k)
+        self.conf_head = _head(width, k)
+        self.relu = nn.ReLU(True)
+
+    def forward(
+        self,
+        img: torch.Tensor,
+        points: torch.Tensor,
+        choose: torch.Tensor,
+        class_index: torch.Tensor,
+        symmetry: torch.Tensor | None = None,
+    ) -> PoseOutput:
+        """img (B, 3, S, S), points (B, N, 3) metres, choose (B, N) crop pixel indices,
+        class_index (B,) 0-based, symmetry (B, sym_input) summary vector or None."""
+        if points.ndim != 3 or points.shape[-1] != 3:
+            raise ValueError(f"points must be (B, N, 3), got {tuple(points.shape)}")
+        b, n, _ = points.shape
+        _check_class(class_index, self.config.num_objects, b)
+        emb = self.color(img, choose).transpose(1, 2)  # (B, N, C)
+        x = self.relu(self.conv1(points))
+        e = self.relu(self.e_conv1(emb))
+        feat1 = torch.cat([x, e], dim=-1)  # 128
+        x = self.relu(self.conv2(x))
+        e = self.relu(self.e_conv2(e))
+        feat2 = torch.cat([x, e], dim=-1)  # 256
+        x = self.relu(self.conv6(self.relu(self.conv5(feat2))))
+        pooled = x.mean(dim=1, keepdim=True).expand(-1, n, -1)
+        feats = [feat1, feat2, pooled]
+        if self.sym_mlp is not None:
+            if symmetry is None or symmetry.shape != (b, self.config.sym_input):
+                got = None if symmetry is None else tuple(symmetry.shape)
+                raise ValueError(f"symmetry must be ({b}, {self.config.sym_input}), got {got}")
+            feats.append(self.sym_mlp(symmetry)[:, None].expand(-1, n, -1))
+        feat = torch.cat(feats, dim=-1)
+        q = _pick(self.rot_head(feat), class_index, 4)
+        q = q / torch.linalg.vector_norm(q, dim=-1, keepdim=True).clamp_min(1e-8)
+        offset = _pick(self.trans_head(feat), class_index, 3)
+        conf = torch.sigmoid(_pick(self.conf_head(feat), class_index, 1)[..., 0])
+        return PoseOutput(q, points + offset, conf, emb)
+
+
+class PoseRefineNet(nn.Module):
+    """One refinement step: the residual pose of the cloud seen in the current estimate's
+    frame (DenseFusion's PoseRefineNet)."""
+
+    def __init__(self, config: PoseNetConfig | None = None):
+        super().__init__()
+        self.config = cfg = config or PoseNetConfig()
+        c, k = cfg.color_channels, cfg.num_objects
+        self.conv1, self.e_conv1 = _conv(3, 64), _conv(c, 64)
+        self.conv2, self.e_conv2 = _conv(64, 128), _conv(64, 128)
+        self.conv5, self.conv6 = _conv(384, 512), _conv(512, 1024)
+        self.sym_mlp = symmetry_mlp(cfg.sym_input, cfg.sym_feature) if cfg.sym_input else None
+        width = 1024 + cfg.sym_dim
+        self.rot_head = nn.Sequential(
+            nn.Linear(width, 512), nn.ReLU(True), nn.Linear(512, 128), nn.ReLU(True),
+            nn.Linear(128, 4 * k),
+        )  # fmt: skip
+        self.trans_head = nn.Sequential(
+            nn.Linear(width, 512), nn.ReLU(True), nn.Linear(512, 128), nn.ReLU(True),
+            nn.Linear(128, 3 * k),
+        )  # fmt: skip
+        self.relu = nn.ReLU(True)
+        # Start near the identity refinement so that early refiner steps do not undo the
+        # estimate (the released code starts from random residual rotations).
+        starts = ((self.rot_head, (1.0, 0.0, 0.0, 0.0)), (self.trans_head, (0.0, 0.0, 0.0)))
+        for head, identity in starts:
+            last = head[-1]
+            nn.init.normal_(last.weight, std=1e-3)
+            with torch.no_grad():
+                last.bias.copy_(torch.tensor(identity).repeat(k))
+
+    def forward(
+        self,
+        points: torch.Tensor,
+        embedding: torch.Tensor,
+        class_index: torch.Tensor,
+        symmetry: torch.Tensor | None = None,
+    ) -> Pose:
+        """points (B, N, 3) in the current estimate's frame, embedding (B, N, C) from PoseNet,
+        class_index (B,), symmetry (B, sym_input) summary in the estimate's frame or None.
+        Returns the refinement (R_r, t_r) to compose as T_est @ T_r."""
+        b = points.shape[0]
+        _check_class(class_index, self.config.num_objects, b)
+        x = self.relu(self.conv1(points))
+        e = self.relu(self.e_conv1(embedding))
+        feat1 = torch.cat([x, e], dim=-1)
+        x = self.relu(self.conv2(x))
+        e = self.relu(self.e_conv2(e))
+        feat2 = torch.cat([x, e], dim=-1)
+        x = torch.cat([feat1, feat2], dim=-1)  # 384
+        x = self.relu(self.conv6(self.relu(self.conv5(x))))
+        feat = x.mean(dim=1)  # (B, 1024)
+        if self.sym_mlp is not None:
+            if symmetry is None or symmetry.shape != (b, self.config.sym_input):
+                got = None if symmetry is None else tuple(symmetry.shape)
+                raise ValueError(f"symmetry must be ({b}, {self.config.sym_input}), got {got}")
+            feat = torch.cat([feat, self.sym_mlp(symmetry)], dim=1)
+        q = _pick(self.rot_head(feat), class_index, 4)
+        t = _pick(self.trans_head(feat), class_index, 3)
+        return Pose(quaternion_rotation(q), t)

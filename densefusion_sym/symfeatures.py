@@ -1,0 +1,109 @@
+"""A fixed-size, differentiable summary of SymmetryNet's point-wise predictions, the input of
+the pose network's symmetry-feature MLP (the paper's Applications section).
+
+For each output slot (M_ref reflection slots, then M_rot rotation slots) the summary holds:
+- ``confidence``: the mean over points of the point's slot confidence c_i = sigmoid(presence)
+  x P(symmetry type includes the slot's type), the same confidence the predictor clusters;
+- ``outer``: the confidence-weighted mean of n_i n_i^T of the points' plane normals (axis
+  directions): sign-free (n and -n are the same plane) and smooth, its top eigenvector is the
+  slot's direction and its spread says how much the points agree;
+- ``point``: the confidence-weighted mean of the points' feet on the plane (axis), relative to
+  the cloud's centroid;
+- ``order``: the mean order probabilities (continuous, 2..R) for rotation slots, zero for
+  reflection slots.
+
+Conventions: camera frame, metres, column vectors. :meth:`SymmetrySummary.in_frame` carries
+the summary into a frame whose axes are the columns of R (the current pose estimate's, for the
+refiner): directions d -> R^T d, so outer -> R^T outer R and point -> R^T point.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from symmetrynet.model import TYPE_BOTH, TYPE_REFLECTION, TYPE_ROTATION, PointPredictions
+
+LENGTH_UNIT = 0.1
+"""Metres per unit of the summary's points in :meth:`SymmetrySummary.vector`."""
+
+
+@dataclass
+class SymmetrySummary:
+    """Per-slot summary of one batch (S = M_ref + M_rot slots, R order classes).
+
+    Attributes:
+        confidence: (B, S) in [0, 1].
+        outer: (B, S, 3, 3) symmetric, trace <= 1.
+        point: (B, S, 3) metres, relative to the cloud's centroid.
+        order: (B, S, R) probabilities (zeros for reflection slots).
+    """
+
+    confidence: torch.Tensor
+    outer: torch.Tensor
+    point: torch.Tensor
+    order: torch.Tensor
+
+    def in_frame(self, R: torch.Tensor) -> SymmetrySummary:
+        """The summary in the frame of the columns of R (B, 3, 3)."""
+        Rt = R.transpose(-1, -2)[:, None]
+        return SymmetrySummary(
+            confidence=self.confidence,
+            outer=Rt @ self.outer @ R[:, None],
+            point=(Rt @ self.point[..., None])[..., 0],
+            order=self.order,
+        )
+
+    def vector(self) -> torch.Tensor:
+        """(B, S * (1 + 9 + 3 + R)) flat features, points in units of ``LENGTH_UNIT``."""
+        b, s = self.confidence.shape
+        parts = [
+            self.confidence[..., None],
+            self.outer.reshape(b, s, 9),
+            self.point / LENGTH_UNIT,
+            self.order,
+        ]
+        return torch.cat(parts, dim=-1).reshape(b, -1)
+
+
+def summary_size(num_reflections: int, num_rotations: int, max_order: int) -> int:
+    """Length of :meth:`SymmetrySummary.vector` for a SymmetryNet configuration."""
+    return (num_reflections + num_rotations) * (1 + 9 + 3 + max_order)
+
+
+def _weighted(x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """Mean over points (dim 1) of x (B, N, S, ...) with weights w (B, N, S)."""
+    w = w / w.sum(dim=1, keepdim=True).clamp_min(1e-8)
+    while w.ndim < x.ndim:
+        w = w[..., None]
+    return (x * w).sum(dim=1)
+
+
+def summarize(points: torch.Tensor, pred: PointPredictions) -> SymmetrySummary:
+    """The summary of point-wise predictions for clouds ``points`` (B, N, 3), metres.
+
+    Differentiable in every output of the network that it uses (presence, type, feet, normals,
+    axes, orders), so a pose loss on features built from it trains SymmetryNet too.
+    """
+    type_p = torch.softmax(pred.type_logits, dim=-1)
+    p_ref = (type_p[..., TYPE_REFLECTION] + type_p[..., TYPE_BOTH])[..., None]
+    p_rot = (type_p[..., TYPE_ROTATION] + type_p[..., TYPE_BOTH])[..., None]
+    ref_c = torch.sigmoid(pred.ref_presence) * p_ref  # (B, N, Mr)
+    rot_c = torch.sigmoid(pred.rot_presence) * p_rot  # (B, N, Ma)
+    centroid = points.mean(dim=1, keepdim=True)[:, :, None]  # (B, 1, 1, 3)
+    rel = points[:, :, None] - centroid  # (B, N, 1, 3)
+
+    conf = torch.cat([ref_c, rot_c], dim=2)  # (B, N, S)
+    directions = torch.cat([pred.ref_normal, pred.rot_axis], dim=2)  # (B, N, S, 3)
+    feet = torch.cat([rel + pred.ref_foot, rel + pred.rot_foot], dim=2)
+    outer = directions[..., :, None] * directions[..., None, :]  # (B, N, S, 3, 3)
+    mr = ref_c.shape[2]
+    order_p = torch.softmax(pred.rot_order, dim=-1)  # (B, N, Ma, R)
+    order = torch.cat([order_p.new_zeros(*order_p.shape[:2], mr, order_p.shape[-1]), order_p], 2)
+    return SymmetrySummary(
+        confidence=conf.mean(dim=1),
+        outer=_weighted(outer, conf),
+        point=_weighted(feet, conf),
+        order=_weighted(order, conf),
+    )
