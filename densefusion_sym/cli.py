@@ -112,6 +112,57 @@ def _predict(args: argparse.Namespace) -> int:
     return 0
 
 
+def _demo(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from densefusion_sym.demo import DemoConfig, run_demo
+
+    values = {
+        k: getattr(args, k)
+        for k in (
+            "out",
+            "root",
+            "train_list",
+            "test_list",
+            "frames",
+            "symnet_epochs",
+            "pose_epochs",
+            "points",
+            "model_points",
+            "batch_size",
+            "max_test_frames",
+            "workers",
+            "seed",
+            "device",
+        )  # fmt: skip
+        if getattr(args, k) is not None
+    }
+    values = {k: str(v) if isinstance(v, Path) else v for k, v in values.items()}
+    values["baseline"] = not args.no_baseline
+    cfg = DemoConfig.quick(**values) if args.quick else DemoConfig(**values)
+    bars: dict[str, tqdm] = {}
+
+    def progress(stage: str, done: int, total: int, info: dict) -> None:
+        bar = bars.get(stage)
+        if bar is None or done < bar.n:
+            if bar is not None:
+                bar.close()
+            bar = bars[stage] = tqdm(total=total, desc=f"demo: {stage}", file=sys.stderr)
+        bar.update(done - bar.n)
+        shown = {k: f"{v:.3f}" for k, v in info.items() if k in ("total", "dis", "pose")}
+        if shown:
+            bar.set_postfix(shown, refresh=False)
+
+    try:
+        result = run_demo(cfg, progress)
+    finally:
+        for bar in bars.values():
+            bar.close()
+    print(result["table"])
+    print(f"report: {Path(cfg.out) / 'report'} ({result['timings_s']['total_s'] / 60:.1f} min)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from ycb_tools import registry
     from ycb_tools.cli_common import add_rgbd_arguments, add_training_arguments
@@ -154,6 +205,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-refine", action="store_true", help="skip the refiner")
     p.add_argument("--device", default="cpu")
     p.set_defaults(run=_predict)
+
+    d = sub.add_parser(
+        "demo",
+        help="synthesise data, train SymmetryNet and DenseFusion-sym (and plain DenseFusion), "
+        "evaluate, write a report",
+    )
+    d.add_argument("--out", type=Path, default=Path("runs/demo"), help="run folder")
+    d.add_argument("--quick", action="store_true", help="a first look (about 3 minutes)")
+    d.add_argument("--root", type=Path, help="a YCB-Video root instead of synthetic data")
+    d.add_argument("--train-list", type=Path, help="with --root (default image_sets/train.txt)")
+    d.add_argument("--test-list", type=Path, help="with --root (default image_sets/test.txt)")
+    d.add_argument("--frames", type=int, help="synthetic frames (default 160)")
+    d.add_argument("--symnet-epochs", type=int, help="SymmetryNet epochs (default 4)")
+    d.add_argument("--pose-epochs", type=int, help="pose network epochs (default 4)")
+    d.add_argument("--points", type=int, help="points per object (default 256)")
+    d.add_argument("--model-points", type=int, help="model points in the loss (default 300)")
+    d.add_argument("--batch-size", type=int)
+    d.add_argument("--max-test-frames", type=int, help="test frames evaluated (default all)")
+    d.add_argument("--no-baseline", action="store_true", help="skip plain DenseFusion")
+    d.add_argument("--workers", type=int, help="rendering processes (default 2)")
+    d.add_argument("--seed", type=int)
+    d.add_argument("--device", choices=("auto", "cpu", "cuda"))
+    d.set_defaults(run=_demo)
     return parser
 
 

@@ -110,7 +110,7 @@ def symmetry_loss(
     rotation slots of (d^2(O_i, O^_i) + |1 - |n_i . n^_i|| + w_rot [mean_j BCE + CE(order)]).
     Without counterpart heat maps (ablation) the BCE and counterpart terms are left out and the
     order term stays. With ``normal_term`` (the model's explicit normals) each assigned
-    reflection slot also gets the sign-free normal term 2 (1 - (n_i . n^)^2).
+    reflection slot also gets the sign-free |1 - |n_i . n^|| that the paper uses for axes.
     """
     b, n, _ = points.shape
     sub = points[:, :: max(1, n // BENEFIT_POINTS)]
@@ -146,10 +146,8 @@ def symmetry_loss(
         cp = _gather(targets.ref_counterpart, ref_assigned).transpose(1, 2)
         reg = ((pred.ref_foot - foot) ** 2).sum(-1) / unit2  # (B, N, Mr)
         if normal_term:
-            # ||n n^T - n^ n^T||_F^2 = 2 sin^2 of the angle: sign-free, and as steep for small
-            # errors as the squared foot distance (|1 - |cos|| is flat there)
             normal = _gather(targets.ref_normal, ref_assigned)[:, None]  # (B, 1, Mr, 3)
-            reg = reg + 2 * (1 - (pred.ref_normal * normal).sum(-1) ** 2)
+            reg = reg + (1 - (pred.ref_normal * normal).sum(-1).abs()).abs()
         parts["ref_reg"] = (reg.mean(1) * ref_w).sum(1).mean()
         ref_cp = ((pred.ref_counterpart - cp) ** 2).sum(-1).mean(1) / unit2  # (B, Mr)
         if pred.ref_match is not None:
