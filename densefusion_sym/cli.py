@@ -212,7 +212,7 @@ def build_parser() -> argparse.ArgumentParser:
         "evaluate, write a report",
     )
     d.add_argument("--out", type=Path, default=Path("runs/demo"), help="run folder")
-    d.add_argument("--quick", action="store_true", help="a first look (about 3 minutes)")
+    d.add_argument("--quick", action="store_true", help="a first look (about a minute on 2 cores)")
     d.add_argument("--root", type=Path, help="a YCB-Video root instead of synthetic data")
     d.add_argument("--train-list", type=Path, help="with --root (default image_sets/train.txt)")
     d.add_argument("--test-list", type=Path, help="with --root (default image_sets/test.txt)")

@@ -11,7 +11,7 @@ the PR plots with the geometric baseline), ``overlays/`` (a few test frames with
 model points of the joint model's estimates).
 
 Conventions: metres, 1-based class ids. Budgets are in epochs; the defaults fit in about
-20 minutes on a 2-core CPU, ``quick`` in about 3.
+17 minutes on a 2-core CPU, ``quick`` in about 1 (limits: 20 and 3).
 """
 
 from __future__ import annotations
@@ -85,7 +85,7 @@ class DemoConfig:
 
     @classmethod
     def quick(cls, **overrides) -> DemoConfig:
-        """A first look in about 3 minutes: 24 frames, 1 epoch each, 128 points."""
+        """A first look in about a minute: 24 frames, 1 epoch each, 128 points."""
         values = dict(frames=24, symnet_epochs=1, pose_epochs=1, points=128, model_points=200,
                       max_test_frames=6, overlays=2)  # fmt: skip
         return cls(**{**values, **overrides})
