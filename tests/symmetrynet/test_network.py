@@ -40,6 +40,23 @@ def test_output_shapes(b: int, n: int, device: str):
     assert pred.ref_match.shape == (b, 3, n, n) and pred.rot_match.shape == (b, 1, n, n)
     assert pred.rot_order.shape == (b, n, 1, 10)
     torch.testing.assert_close(pred.rot_axis.norm(dim=-1), torch.ones(b, n, 1, device=device))
+    torch.testing.assert_close(pred.ref_normal.norm(dim=-1), torch.ones(b, n, 3, device=device))
+
+
+def test_paper_normals_follow_the_counterpart_offsets():
+    """Without explicit normals the plane normal is the direction of Q_i - P_i (the paper)."""
+    torch.manual_seed(0)
+    paper = SymmetryNet(ModelConfig(**{**SMALL.__dict__, "explicit_normals": False})).eval()
+    explicit = SymmetryNet(SMALL).eval()
+    inputs = _inputs(2, 40)
+    with torch.no_grad():
+        pred = paper(*inputs, matches=False)
+        own = explicit(*inputs, matches=False)
+    direction = torch.nn.functional.normalize(pred.ref_counterpart, dim=-1)
+    torch.testing.assert_close(pred.ref_normal, direction)
+    assert explicit.out.out_channels == paper.out.out_channels + 9  # 3 slots x 3
+    cos = (own.ref_normal * torch.nn.functional.normalize(own.ref_counterpart, dim=-1)).sum(-1)
+    assert cos.abs().min() < 0.99  # an untrained explicit head is not tied to the offsets
 
 
 def test_pooled_feature_ignores_point_order():
