@@ -165,11 +165,9 @@ def _demo(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from ycb_tools import registry
-    from ycb_tools.cli_common import add_rgbd_arguments, add_training_arguments
+    from ycb_tools.cli import add_rgbd_arguments, add_training_arguments, new_parser
 
-    parser = argparse.ArgumentParser(prog="dfsym", description=__doc__)
-    parser.add_argument("-v", "--verbose", action="store_true", help="log progress")
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser, sub = new_parser("dfsym", __doc__)
 
     t = sub.add_parser("train", help="train DenseFusion-sym on a YCB-Video-format dataset")
     add_training_arguments(t)
@@ -232,7 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from ycb_tools.cli_common import run
+    from ycb_tools.cli import run
 
     return run(build_parser(), argv, (ValueError, OSError, FloatingPointError))
 

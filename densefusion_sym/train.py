@@ -24,14 +24,20 @@ from densefusion_sym.model import DenseFusionSym
 from densefusion_sym.pose import Pose
 from densefusion_sym.symfeatures import summary_size
 from symmetrynet.checkpoint import load_checkpoint, save_checkpoint
-from symmetrynet.loop import append_log, make_loaders, run_epoch
+from symmetrynet.loop import (
+    append_log,
+    load_resume_state,
+    make_datasets,
+    make_loaders,
+    run_epoch,
+)
 from symmetrynet.losses import symmetry_loss
 from symmetrynet.model import ModelConfig, SymmetryNet
 from symmetrynet.predictor import CHECKPOINT_KIND as SYMNET_KIND
 from symmetrynet.targets import build_targets
 from symmetrynet.train import batch_to, resolve_device
 from ycb_tools import registry
-from ycb_tools.dataset import PoseDataset, SampleConfig
+from ycb_tools.dataset import SampleConfig
 
 logger = logging.getLogger(__name__)
 
@@ -193,20 +199,6 @@ def validate(model: DenseFusionSym, loader: DataLoader, cfg: TrainConfig, refine
     }
 
 
-def _datasets(cfg: TrainConfig) -> tuple[PoseDataset, PoseDataset | None]:
-    sample = SampleConfig(
-        num_points=cfg.num_points,
-        num_model_points=cfg.num_model_points,
-        crop_size=cfg.crop_size,
-        max_reflections=max(registry.MAX_REFLECTIONS, 1),
-    )
-    train = PoseDataset([(cfg.data, cfg.train_list)], sample, augment=True)
-    val = None
-    if cfg.val_list:
-        val = PoseDataset([(cfg.data, cfg.val_list)], sample.without_augmentation(), augment=False)
-    return train, val
-
-
 def _optimizers(model: DenseFusionSym, lr: float) -> dict[str, torch.optim.Optimizer]:
     return {
         "estimator": torch.optim.Adam(model.estimator_parameters(), lr=lr),
@@ -228,14 +220,13 @@ def train(
     out = Path(cfg.out)
     device = resolve_device(cfg.device)
     torch.manual_seed(cfg.seed)
-    train_set, val_set = _datasets(cfg)
+    sample = SampleConfig(
+        num_points=cfg.num_points, num_model_points=cfg.num_model_points, crop_size=cfg.crop_size
+    )
+    train_set, val_set = make_datasets(cfg.data, cfg.train_list, cfg.val_list, sample)
     state = None
     if resume:
-        state = load_checkpoint(out / "last.pt", CHECKPOINT_KIND, map_location=device)
-        saved = train_config_from_dict(state["config"])
-        saved.epochs = cfg.epochs
-        if saved.to_dict() != cfg.to_dict():
-            raise ValueError(f"{out / 'last.pt'}: was trained with another configuration")
+        state = load_resume_state(out, CHECKPOINT_KIND, cfg, train_config_from_dict, device)
     model = build_model(cfg, device, load_symnet=state is None)
     optimizers = _optimizers(model, cfg.lr)
     schedule = Schedule(cfg)

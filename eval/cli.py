@@ -137,10 +137,9 @@ def _symmetry(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from ycb_tools import registry
+    from ycb_tools.cli import new_parser
 
-    parser = argparse.ArgumentParser(prog="ycb-eval", description=__doc__)
-    parser.add_argument("-v", "--verbose", action="store_true", help="log progress")
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser, sub = new_parser("ycb-eval", __doc__)
 
     p = sub.add_parser("pose", help="ADD, ADD-S, ADD(-S) AUC and <2cm of pose estimates")
     p.add_argument("--root", type=Path, required=True, help="YCB-Video root")
@@ -208,7 +207,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from ycb_tools.cli_common import run
+    from ycb_tools.cli import run
 
     return run(build_parser(), argv, (ValueError, OSError))
 

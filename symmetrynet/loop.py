@@ -1,5 +1,6 @@
 """The parts of a training loop that SymmetryNet's and DenseFusion-sym's trainers share: the
-data loaders, one epoch of steps with a progress callback, and the JSON-lines log."""
+datasets and loaders, the resume checkpoint, one epoch of steps with a progress callback, and
+the JSON-lines log."""
 
 from __future__ import annotations
 
@@ -9,6 +10,32 @@ from pathlib import Path
 
 import torch
 from torch.utils.data import DataLoader, Dataset
+
+from symmetrynet.checkpoint import load_checkpoint
+from ycb_tools.dataset import PoseDataset, SampleConfig
+
+
+def make_datasets(
+    data: str, train_list: str, val_list: str, sample: SampleConfig
+) -> tuple[PoseDataset, PoseDataset | None]:
+    """The augmented training set and (when ``val_list`` is given) the plain validation set."""
+    train = PoseDataset([(data, train_list)], sample, augment=True)
+    val = None
+    if val_list:
+        val = PoseDataset([(data, val_list)], sample.without_augmentation(), augment=False)
+    return train, val
+
+
+def load_resume_state(out: Path, kind: str, cfg, from_dict: Callable, device) -> dict:
+    """``out/last.pt`` of ``kind``, checked to have been trained with ``cfg`` (a config
+    dataclass with ``epochs`` and ``to_dict``; ``from_dict`` rebuilds the saved one); only the
+    number of epochs may differ."""
+    state = load_checkpoint(out / "last.pt", kind, map_location=device)
+    saved = from_dict(state["config"])
+    saved.epochs = cfg.epochs
+    if saved.to_dict() != cfg.to_dict():
+        raise ValueError(f"{out / 'last.pt'}: was trained with another configuration")
+    return state
 
 
 def make_loaders(

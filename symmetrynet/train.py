@@ -16,16 +16,22 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
-from symmetrynet.checkpoint import load_checkpoint, save_checkpoint
+from symmetrynet.checkpoint import save_checkpoint
 from symmetrynet.config import TrainConfig, train_config_from_dict
 from symmetrynet.geometry import Reflection, Rotation, Symmetry
-from symmetrynet.loop import append_log, make_loaders, run_epoch
+from symmetrynet.loop import (
+    append_log,
+    load_resume_state,
+    make_datasets,
+    make_loaders,
+    run_epoch,
+)
 from symmetrynet.losses import symmetry_loss
 from symmetrynet.metrics import MatchRecords, match, pr_curve
 from symmetrynet.model import SymmetryNet
 from symmetrynet.predictor import CHECKPOINT_KIND, aggregate, candidates
 from symmetrynet.targets import build_targets
-from ycb_tools.dataset import PoseDataset, SampleConfig
+from ycb_tools.dataset import SampleConfig
 
 logger = logging.getLogger(__name__)
 
@@ -113,15 +119,6 @@ def validate(model: SymmetryNet, loader: DataLoader, cfg: TrainConfig) -> dict:
     return summary
 
 
-def _datasets(cfg: TrainConfig) -> tuple[PoseDataset, PoseDataset | None]:
-    sample = SampleConfig(num_points=cfg.predict.num_points, crop_size=cfg.predict.crop_size)
-    train = PoseDataset([(cfg.data, cfg.train_list)], sample, augment=True)
-    val = None
-    if cfg.val_list:
-        val = PoseDataset([(cfg.data, cfg.val_list)], sample.without_augmentation(), augment=False)
-    return train, val
-
-
 def train(
     cfg: TrainConfig,
     resume: bool = False,
@@ -136,16 +133,13 @@ def train(
     out = Path(cfg.out)
     device = resolve_device(cfg.device)
     torch.manual_seed(cfg.seed)
-    train_set, val_set = _datasets(cfg)
+    sample = SampleConfig(num_points=cfg.predict.num_points, crop_size=cfg.predict.crop_size)
+    train_set, val_set = make_datasets(cfg.data, cfg.train_list, cfg.val_list, sample)
     model = SymmetryNet(cfg.model).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     start_epoch, best = 0, -math.inf
     if resume:
-        state = load_checkpoint(out / "last.pt", CHECKPOINT_KIND, map_location=device)
-        saved = train_config_from_dict(state["config"])
-        saved.epochs = cfg.epochs
-        if saved.to_dict() != cfg.to_dict():
-            raise ValueError(f"{out / 'last.pt'}: was trained with another configuration")
+        state = load_resume_state(out, CHECKPOINT_KIND, cfg, train_config_from_dict, device)
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
         start_epoch, best = state["epoch"] + 1, state["best_score"]
