@@ -1,125 +1,198 @@
-"""DenseFusion-sym speed at N = 1000 points on the real sample frames: per-object inference
-(PoseNet forward with and without symmetry features, one refiner iteration, the symmetry
-features = SymmetryNet forward + summary) in milliseconds, and training samples per second at
+"""DenseFusion-sym speed at N = 1000 points (160 px crops) on the real sample frames:
+per-object inference in milliseconds (PoseNet forward with and without symmetry features, one
+refiner iteration, the symmetry features = SymmetryNet forward + summary, and the public
+``PoseEstimator`` end to end on a real frame, plain / with symmetry features x without / with
+refinement), and the time of one training step (``densefusion_sym.train.train_step``) at
 batch 1 and batch 8 for modes none, frozen and joint.
 
-Usage: python benchmarks/bench_pose.py [--repeats N] [--train-steps N] [--json OUT]
-Untrained networks are timed (the work per object does not depend on the weights); the
-training batches are drawn once, so data loading is not counted (bench_dataset.py times it).
+Usage: python benchmarks/bench_pose.py [--repeats N] [--train-steps N] [--device cpu|cuda]
+       [--json OUT]
+Untrained networks are timed (the work per object does not depend on the weights, except the
+aggregation of the untrained SymmetryNet's candidates inside the PoseEstimator); the training
+batches are drawn once, so data loading is not counted (bench_dataset.py times it).
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import tempfile
-import time
 from pathlib import Path
 
-import numpy as np
 import torch
-from common import emit
-from torch.utils.data import DataLoader
+from common import default_root, emit, fixed_batches, median_ms
 
 from densefusion_sym.config import TrainConfig
+from densefusion_sym.estimator import PoseEstimator
 from densefusion_sym.train import Schedule, build_model, train_step
 from symmetrynet.checkpoint import save_checkpoint
 from symmetrynet.config import TrainConfig as SymTrainConfig
 from symmetrynet.model import SymmetryNet
 from symmetrynet.predictor import CHECKPOINT_KIND as SYMNET_KIND
+from symmetrynet.train import batch_to
 from ycb_tools.dataset import PoseDataset, SampleConfig
+from ycb_tools.reader import YCBVideo
 
-DEFAULT_ROOT = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ycbv_mini"
 FRAMES = ("0000/000001", "0000/000002")
+"""The real sample frames (3 objects each: classes 8, 14 and 21)."""
+ESTIMATOR_FRAME = "0000/000001"
+MODEL_POINTS = 500
 
 
-def _median_ms(fn, repeats: int) -> float:
-    fn()  # warm-up
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1000 * float(np.median(times))
+def _config(
+    root: Path, listing: Path, sym: str, device: str, points: int, crop: int, ckpt=None
+) -> TrainConfig:
+    return TrainConfig(
+        data=str(root), train_list=str(listing), sym=sym, device=device,
+        symnet_checkpoint=str(ckpt) if ckpt else "", num_points=points,
+        num_model_points=MODEL_POINTS, crop_size=crop,
+    )  # fmt: skip
+
+
+def _frames_dataset(root: Path, tmp: Path, points: int, crop: int) -> tuple[Path, PoseDataset]:
+    listing = tmp / "frames.txt"
+    listing.write_text("\n".join(FRAMES) + "\n")
+    sample = SampleConfig(num_points=points, num_model_points=MODEL_POINTS, crop_size=crop)
+    return listing, PoseDataset([(root, listing)], sample)
+
+
+def run_inference(
+    root: Path,
+    repeats: int = 10,
+    device: str = "cpu",
+    points: int = 1000,
+    crop: int = 160,
+    warmup: int = 1,
+) -> dict:
+    """Median milliseconds over ``repeats`` calls (after ``warmup`` calls) of the network
+    parts on one object (``posenet_forward_ms``, ``posenet_forward_with_symmetry_ms``,
+    ``refiner_iteration_ms``, ``symmetry_features_ms``, ``estimate_*_ms``: networks only), and
+    of ``PoseEstimator.estimate`` on every object of frame 0000/000001 (sampling, networks,
+    symmetry aggregation and verification): ``estimator_{plain,sym}[_refined]_ms_per_frame``
+    and ``..._ms_per_object`` (per frame / objects estimated; the objects run as one batch).
+    Samples of ``points`` points and ``crop`` x ``crop`` pixel crops."""
+    dev = torch.device(device)
+    with tempfile.TemporaryDirectory() as tmp:
+        listing, dataset = _frames_dataset(root, Path(tmp), points, crop)
+        one = batch_to(fixed_batches(dataset, (1,))[1], dev)
+    img, cloud, choose = one["img"], one["points"], one["choose"]
+    cls = one["class_id"] - 1
+    torch.manual_seed(0)
+    plain_cfg, joint_cfg = (
+        _config(root, listing, s, device, points, crop) for s in ("none", "joint")
+    )
+    plain, joint = build_model(plain_cfg, dev).eval(), build_model(joint_cfg, dev).eval()
+    result: dict = {"benchmark": "densefusion_sym", "points": points, "crop": crop}
+
+    def ms(fn) -> float:
+        return median_ms(fn, repeats, device, warmup)
+
+    with torch.no_grad():
+        fwd = joint(img, cloud, choose, cls)
+        vector = fwd.summary.vector()
+        result["posenet_forward_ms"] = ms(lambda: plain.posenet(img, cloud, choose, cls))
+        result["posenet_forward_with_symmetry_ms"] = ms(
+            lambda: joint.posenet(img, cloud, choose, cls, vector)
+        )
+        result["refiner_iteration_ms"] = ms(lambda: joint.refine_step(cloud, fwd, cls, fwd.pose))
+        result["symmetry_features_ms"] = ms(lambda: joint.symnet(img, cloud, choose, matches=False))
+
+        def full(model, iterations):
+            f = model(img, cloud, choose, cls)
+            pose = f.pose
+            for _ in range(iterations):
+                pose = model.refine_step(cloud, f, cls, pose)
+
+        result["estimate_plain_ms"] = ms(lambda: full(plain, 0))
+        result["estimate_plain_refined_ms"] = ms(lambda: full(plain, 2))
+        result["estimate_sym_refined_ms"] = ms(lambda: full(joint, 2))
+
+    frame = YCBVideo(root).frame(ESTIMATOR_FRAME)
+    for name, model, cfg in (("plain", plain, plain_cfg), ("sym", joint, joint_cfg)):
+        estimator = PoseEstimator(model, cfg, device)
+        for refine in (False, True):
+
+            def estimate(estimator=estimator, refine=refine):
+                return estimator.estimate(frame.rgb, frame.depth, frame.label, frame.K,
+                                          refine=refine)  # fmt: skip
+
+            objects = sum(p.estimated for p in estimate())
+            key = f"estimator_{name}{'_refined' if refine else ''}"
+            frame_ms = ms(estimate)
+            result[f"{key}_ms_per_frame"] = frame_ms
+            result[f"{key}_ms_per_object"] = frame_ms / max(1, objects)
+    result.update(
+        estimator_frame=ESTIMATOR_FRAME,
+        estimator_objects=objects,
+        refine_iterations=plain_cfg.refine_iterations,
+        repeats=repeats,
+        device=device,
+        torch_threads=torch.get_num_threads(),
+    )
+    return result
+
+
+def run_train(
+    root: Path,
+    steps: int = 3,
+    device: str = "cpu",
+    modes: tuple[str, ...] = ("none", "frozen", "joint"),
+    batch_sizes: tuple[int, ...] = (1, 8),
+    points: int = 1000,
+    crop: int = 160,
+    warmup: int = 1,
+) -> dict:
+    """Median milliseconds of one estimator-stage ``train_step`` (forward, pose loss, plus the
+    SymmetryNet loss in mode joint, backward, Adam step) over ``steps`` steps after ``warmup``
+    steps, per mode and batch size: ``train_{mode}_batch{b}_step_ms`` and
+    ``..._samples_per_s``. Mode frozen uses an untrained SymmetryNet checkpoint; samples of
+    ``points`` points, ``crop`` x ``crop`` pixel crops and 500 model points."""
+    dev = torch.device(device)
+    result: dict = {"benchmark": "densefusion_sym_train_step", "points": points, "crop": crop}
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        symnet_ckpt = save_checkpoint(
+            tmp / "symnet.pt", SYMNET_KIND,
+            {"config": SymTrainConfig().to_dict(), "model": SymmetryNet().state_dict()},
+        )  # fmt: skip
+        listing, dataset = _frames_dataset(root, tmp, points, crop)
+        batches = {b: batch_to(x, dev) for b, x in fixed_batches(dataset, batch_sizes).items()}
+        for sym in modes:
+            ckpt = symnet_ckpt if sym == "frozen" else None
+            cfg = _config(root, listing, sym, device, points, crop, ckpt)
+            torch.manual_seed(0)
+            model = build_model(cfg, dev)
+            optimizers = {
+                "estimator": torch.optim.Adam(model.estimator_parameters(), lr=cfg.lr),
+                "refiner": torch.optim.Adam(model.refiner.parameters(), lr=cfg.lr),
+            }
+            schedule = Schedule(cfg)
+            for b, batch in batches.items():
+                step_ms = median_ms(
+                    lambda batch=batch, cfg=cfg, model=model, opt=optimizers, s=schedule: (
+                        train_step(model, opt, batch, cfg, s)
+                    ),
+                    steps,
+                    device,
+                    warmup,
+                )
+                result[f"train_{sym}_batch{b}_step_ms"] = step_ms
+                result[f"train_{sym}_batch{b}_samples_per_s"] = 1000 * b / step_ms
+    result.update(steps=steps, device=device, torch_threads=torch.get_num_threads())
+    return result
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument(
-        "--root", type=Path, default=Path(os.environ.get("YCB_SAMPLE_ROOT", DEFAULT_ROOT))
-    )
+    parser.add_argument("--root", type=Path, default=default_root())
     parser.add_argument("--repeats", type=int, default=10)
-    parser.add_argument("--train-steps", type=int, default=3)
+    parser.add_argument("--train-steps", type=int, default=3, help="0 = no training steps")
+    parser.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
-    torch.manual_seed(0)
-
-    tmp = Path(tempfile.mkdtemp(prefix="bench_pose_"))
-    listing = tmp / "frames.txt"
-    listing.write_text("\n".join(FRAMES) + "\n")
-    symnet_ckpt = save_checkpoint(
-        tmp / "symnet.pt", SYMNET_KIND,
-        {"config": SymTrainConfig().to_dict(), "model": SymmetryNet().state_dict()},
-    )  # fmt: skip
-    sample = SampleConfig(num_points=1000, num_model_points=500)
-    dataset = PoseDataset([(args.root, listing)], sample)
-    batches = {b: next(iter(DataLoader(dataset, batch_size=b, shuffle=True))) for b in (1, 8)}
-
-    def config(sym: str) -> TrainConfig:
-        ckpt = str(symnet_ckpt) if sym == "frozen" else ""
-        return TrainConfig(
-            data=str(args.root), train_list=str(listing), sym=sym, device="cpu",
-            symnet_checkpoint=ckpt,
-        )  # fmt: skip
-
-    result: dict = {"benchmark": "densefusion_sym", "points": 1000, "model_points": 500}
-    one = batches[1]
-    img, points, choose = one["img"], one["points"], one["choose"]
-    cls = one["class_id"] - 1
-    plain, joint = build_model(config("none")).eval(), build_model(config("joint")).eval()
-    with torch.no_grad():
-        fwd = joint(img, points, choose, cls)
-        result["posenet_forward_ms"] = _median_ms(
-            lambda: plain.posenet(img, points, choose, cls), args.repeats
-        )
-        vector = fwd.summary.vector()
-        result["posenet_forward_with_symmetry_ms"] = _median_ms(
-            lambda: joint.posenet(img, points, choose, cls, vector), args.repeats
-        )
-        result["refiner_iteration_ms"] = _median_ms(
-            lambda: joint.refine_step(points, fwd, cls, fwd.pose), args.repeats
-        )
-        result["symmetry_features_ms"] = _median_ms(
-            lambda: joint.symnet(img, points, choose, matches=False), args.repeats
-        )
-
-        def full(model, iterations):
-            f = model(img, points, choose, cls)
-            pose = f.pose
-            for _ in range(iterations):
-                pose = model.refine_step(points, f, cls, pose)
-
-        result["estimate_plain_ms"] = _median_ms(lambda: full(plain, 0), args.repeats)
-        result["estimate_plain_refined_ms"] = _median_ms(lambda: full(plain, 2), args.repeats)
-        result["estimate_sym_refined_ms"] = _median_ms(lambda: full(joint, 2), args.repeats)
-
-    for sym in ("none", "frozen", "joint"):
-        cfg = config(sym)
-        model = build_model(cfg)
-        optimizers = {
-            "estimator": torch.optim.Adam(model.estimator_parameters(), lr=1e-4),
-            "refiner": torch.optim.Adam(model.refiner.parameters(), lr=1e-4),
-        }
-        for b, batch in batches.items():
-            step_ms = _median_ms(
-                lambda batch=batch, cfg=cfg, model=model, opt=optimizers: train_step(
-                    model, opt, batch, cfg, Schedule(cfg)
-                ),
-                args.train_steps,
-            )
-            result[f"train_{sym}_batch{b}_step_ms"] = step_ms
-            result[f"train_{sym}_batch{b}_samples_per_s"] = 1000 * b / step_ms
-    result["torch_threads"] = torch.get_num_threads()
+    result = run_inference(args.root, args.repeats, args.device)
+    if args.train_steps:
+        train = run_train(args.root, args.train_steps, args.device)
+        result.update({k: v for k, v in train.items() if k.startswith("train_")})
     emit(result, args.json)
 
 

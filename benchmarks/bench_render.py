@@ -63,6 +63,49 @@ def _scene(renderer: Renderer, n_objects: int, seed: int, cull: bool | None):
     return items, (TABLE, table, 0), faces, closed
 
 
+def run(objects: int = 9, renders: int = 20, seed: int = 0) -> dict:
+    """Time the scene of ``objects`` meshes (see the module docstring), ``renders`` renders a
+    figure. Returns milliseconds per render (``render_ms``, ``render_ms_without_table``,
+    ``render_ms_without_culling``, ``visible_alone_ms_5_objects``) and scene facts.
+
+    Raises:
+        ycb_tools.render.RendererUnavailable: no OpenGL (EGL) context can be made.
+    """
+    K = registry.DEFAULT_CAMERA.K
+    light = np.array([0.3, -0.5, -1.0])
+    with Renderer(640, 480) as renderer:
+        items, table, faces, closed = _scene(renderer, objects, seed, cull=None)
+        scene = [table, *items]
+        out = renderer.render(K, scene, light_dir=light)
+        render_ms = _mean_ms(lambda: renderer.render(K, scene, light_dir=light), renders)
+        objects_ms = _mean_ms(lambda: renderer.render(K, items, light_dir=light), renders)
+        alone_ms = _mean_ms(lambda: renderer.visible_alone(K, items[:5]), renders)
+        alone = renderer.visible_alone(K, items[:5])
+        visible = [int((out.label == key).sum()) for key, _, _ in items[:5]]
+
+    with Renderer(640, 480) as renderer:
+        items, table, _, _ = _scene(renderer, objects, seed, cull=False)
+        scene = [table, *items]
+        no_cull_ms = _mean_ms(lambda: renderer.render(K, scene, light_dir=light), renders)
+
+    return {
+        "benchmark": "offscreen_render_ms_640x480",
+        "render_ms": render_ms,
+        "render_ms_without_table": objects_ms,
+        "render_ms_without_culling": no_cull_ms,
+        "visible_alone_ms_5_objects": alone_ms,
+        "faces": faces + 2,
+        "objects": objects,
+        "closed_objects_culled": int(closed),
+        "renders": renders,
+        "visible_fraction_first_5": [
+            round(v / a, 3) if a else None for v, a in zip(visible, alone, strict=True)
+        ],
+        "image_coverage": float((out.depth > 0).mean()),
+        "lp_num_threads": os.environ.get("LP_NUM_THREADS", "default"),
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--objects", type=int, default=9)
@@ -70,41 +113,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
-
-    K = registry.DEFAULT_CAMERA.K
-    light = np.array([0.3, -0.5, -1.0])
-    with Renderer(640, 480) as renderer:
-        items, table, faces, closed = _scene(renderer, args.objects, args.seed, cull=None)
-        scene = [table, *items]
-        out = renderer.render(K, scene, light_dir=light)
-        render_ms = _mean_ms(lambda: renderer.render(K, scene, light_dir=light), args.renders)
-        objects_ms = _mean_ms(lambda: renderer.render(K, items, light_dir=light), args.renders)
-        alone_ms = _mean_ms(lambda: renderer.visible_alone(K, items[:5]), args.renders)
-        alone = renderer.visible_alone(K, items[:5])
-        visible = [int((out.label == key).sum()) for key, _, _ in items[:5]]
-
-    with Renderer(640, 480) as renderer:
-        items, table, _, _ = _scene(renderer, args.objects, args.seed, cull=False)
-        scene = [table, *items]
-        no_cull_ms = _mean_ms(lambda: renderer.render(K, scene, light_dir=light), args.renders)
-
-    result = {
-        "benchmark": "offscreen_render_ms_640x480",
-        "render_ms": render_ms,
-        "render_ms_without_table": objects_ms,
-        "render_ms_without_culling": no_cull_ms,
-        "visible_alone_ms_5_objects": alone_ms,
-        "faces": faces + 2,
-        "objects": args.objects,
-        "closed_objects_culled": int(closed),
-        "renders": args.renders,
-        "visible_fraction_first_5": [
-            round(v / a, 3) if a else None for v, a in zip(visible, alone, strict=True)
-        ],
-        "image_coverage": float((out.depth > 0).mean()),
-        "lp_num_threads": os.environ.get("LP_NUM_THREADS", "default"),
-    }
-    emit(result, args.json)
+    emit(run(args.objects, args.renders, args.seed), args.json)
 
 
 if __name__ == "__main__":

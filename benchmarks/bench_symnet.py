@@ -1,74 +1,134 @@
-"""SymmetryNet per-object inference time at N = 1000, batch 1: network forward, aggregation
-(DBSCAN over every point's slot outputs) and visibility verification, in milliseconds.
+"""SymmetryNet per-object inference time at N = 1000 points, batch 1: network forward,
+aggregation (candidates and DBSCAN over every point's slot outputs) and visibility
+verification, in milliseconds; and the time of one training step
+(``symmetrynet.train.train_step``) at batch 1 and 8.
 
-Usage: python benchmarks/bench_symnet.py [--checkpoint RUN/best.pt] [--repeats N] [--json OUT]
+Usage: python benchmarks/bench_symnet.py [--checkpoint RUN/best.pt] [--repeats N]
+       [--train-steps N] [--device cpu|cuda] [--json OUT]
 Without a checkpoint an untrained network is timed (the work per object is the same; the
-aggregation time depends somewhat on how the candidates cluster).
+aggregation time depends somewhat on how the candidates cluster). The training batches are
+drawn once from the real sample frames, so data loading is not counted.
 """
 
 from __future__ import annotations
 
 import argparse
-import os
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
-from common import emit
+from common import default_root, emit, fixed_batches, median_ms, synchronize
 
+from symmetrynet.config import TrainConfig
 from symmetrynet.model import SymmetryNet
-from symmetrynet.predictor import SymmetryPredictor, aggregate, candidates
+from symmetrynet.predictor import PredictConfig, SymmetryPredictor, aggregate, candidates
+from symmetrynet.train import batch_to, train_step
 from symmetrynet.verify import verify
-from ycb_tools.dataset import observe_object
+from ycb_tools.dataset import PoseDataset, SampleConfig, observe_object
 from ycb_tools.reader import YCBVideo
 
-DEFAULT_ROOT = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ycbv_mini"
+FRAMES = ("0000/000001", "0000/000002")
+"""The real sample frames the training batches are drawn from (3 objects each)."""
+
+
+def run(
+    root: Path,
+    checkpoint: Path | None = None,
+    repeats: int = 10,
+    device: str = "cpu",
+    points: int = 1000,
+    warmup: int = 1,
+) -> dict:
+    """Median milliseconds per object of ``forward_ms``, ``aggregation_ms`` and
+    ``verification_ms`` over ``repeats`` samplings of ``points`` points of class 8 of frame
+    0000/000001, after ``warmup`` samplings."""
+    if checkpoint:
+        predictor = SymmetryPredictor.from_checkpoint(checkpoint, device)
+    else:
+        predictor = SymmetryPredictor(SymmetryNet(), device=device)
+    cfg = predictor.config
+    frame = YCBVideo(root).frame("0000/000001")
+    times = {"forward": [], "aggregation": [], "verification": []}
+    for i in range(warmup + repeats):
+        obs = observe_object(frame.rgb, frame.depth, frame.K, frame.mask(8), points,
+                             cfg.crop_size, np.random.default_rng(i))  # fmt: skip
+        pts = torch.from_numpy(obs.points).float()[None].to(device)
+        img = torch.from_numpy(obs.img)[None].to(device)
+        choose = torch.from_numpy(obs.choose)[None].to(device)
+        synchronize(device)
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            pred = predictor.model(img, pts, choose, matches=False)
+        synchronize(device)
+        t1 = time.perf_counter()
+        found = aggregate(obs.points, candidates(pts, pred)[0], cfg.aggregation)
+        t2 = time.perf_counter()
+        verify(found, obs.points, frame.depth, frame.K, cfg.verification)
+        t3 = time.perf_counter()
+        if i >= warmup:
+            times["forward"].append(t1 - t0)
+            times["aggregation"].append(t2 - t1)
+            times["verification"].append(t3 - t2)
+    return {
+        "benchmark": "symmetrynet_ms_per_object",
+        **{f"{k}_ms": 1000 * float(np.median(v)) for k, v in times.items()},
+        "points": points,
+        "repeats": repeats,
+        "device": device,
+        "torch_threads": torch.get_num_threads(),
+        "checkpoint": str(checkpoint) if checkpoint else None,
+    }
+
+
+def run_train(
+    root: Path,
+    steps: int = 5,
+    device: str = "cpu",
+    batch_sizes: tuple[int, ...] = (1, 8),
+    points: int = 1000,
+    crop: int = 160,
+    warmup: int = 1,
+) -> dict:
+    """Median milliseconds of one ``train_step`` (forward, loss, backward, Adam step) of the
+    default SymmetryNet at each batch size over ``steps`` steps after ``warmup`` steps, and
+    samples per second; samples of ``points`` points and ``crop`` x ``crop`` pixel crops."""
+    predict = PredictConfig(num_points=points, crop_size=crop)
+    cfg = TrainConfig(data=str(root), device=device, predict=predict)
+    sample = SampleConfig(num_points=points, crop_size=crop)
+    with tempfile.TemporaryDirectory() as tmp:
+        listing = Path(tmp) / "frames.txt"
+        listing.write_text("\n".join(FRAMES) + "\n")
+        dataset = PoseDataset([(root, listing)], sample)
+        batches = fixed_batches(dataset, batch_sizes)
+    torch.manual_seed(0)
+    model = SymmetryNet(cfg.model).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    result: dict = {"benchmark": "symmetrynet_train_step", "points": points, "crop": crop}
+    for b, batch in batches.items():
+        batch = batch_to(batch, torch.device(device))
+        step_ms = median_ms(lambda batch=batch: train_step(model, optimizer, batch, cfg),
+                            steps, device, warmup)  # fmt: skip
+        result[f"train_batch{b}_step_ms"] = step_ms
+        result[f"train_batch{b}_samples_per_s"] = 1000 * b / step_ms
+    result.update(steps=steps, device=device, torch_threads=torch.get_num_threads())
+    return result
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", type=Path)
-    parser.add_argument(
-        "--root", type=Path, default=Path(os.environ.get("YCB_SAMPLE_ROOT", DEFAULT_ROOT))
-    )
+    parser.add_argument("--root", type=Path, default=default_root())
     parser.add_argument("--repeats", type=int, default=10)
+    parser.add_argument("--train-steps", type=int, default=5, help="0 = no training steps")
+    parser.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
-
-    if args.checkpoint:
-        predictor = SymmetryPredictor.from_checkpoint(args.checkpoint)
-    else:
-        predictor = SymmetryPredictor(SymmetryNet())
-    cfg = predictor.config
-    frame = YCBVideo(args.root).frame("0000/000001")
-    times = {"forward": [], "aggregation": [], "verification": []}
-    for i in range(args.repeats + 1):
-        obs = observe_object(frame.rgb, frame.depth, frame.K, frame.mask(8), 1000,
-                             cfg.crop_size, np.random.default_rng(i))  # fmt: skip
-        points = torch.from_numpy(obs.points).float()[None]
-        t0 = time.perf_counter()
-        with torch.no_grad():
-            pred = predictor.model(
-                torch.from_numpy(obs.img)[None], points, torch.from_numpy(obs.choose)[None],
-                matches=False,
-            )  # fmt: skip
-        t1 = time.perf_counter()
-        found = aggregate(obs.points, candidates(points, pred)[0], cfg.aggregation)
-        t2 = time.perf_counter()
-        verify(found, obs.points, frame.depth, frame.K, cfg.verification)
-        t3 = time.perf_counter()
-        if i:  # the first round warms up
-            times["forward"].append(t1 - t0)
-            times["aggregation"].append(t2 - t1)
-            times["verification"].append(t3 - t2)
-    result = {
-        "benchmark": "symmetrynet_ms_per_object",
-        **{f"{k}_ms": 1000 * float(np.median(v)) for k, v in times.items()},
-        "points": 1000,
-        "torch_threads": torch.get_num_threads(),
-        "checkpoint": str(args.checkpoint) if args.checkpoint else None,
-    }
+    result = run(args.root, args.checkpoint, args.repeats, args.device)
+    if args.train_steps:
+        train = run_train(args.root, args.train_steps, args.device)
+        result.update({k: v for k, v in train.items() if k.startswith("train_")})
     emit(result, args.json)
 
 
