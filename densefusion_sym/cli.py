@@ -32,37 +32,37 @@ def _progress_bar(desc: str):
 def _train(args: argparse.Namespace) -> int:
     from densefusion_sym.config import TrainConfig, train_config_from_dict
     from densefusion_sym.train import CHECKPOINT_KIND, train
-    from symmetrynet.checkpoint import load_checkpoint
+    from ycb_tools.cli import is_main_process, resumed_config, run_options
 
     if args.resume:
-        state = load_checkpoint(Path(args.resume) / "last.pt", CHECKPOINT_KIND)
-        cfg = train_config_from_dict(state["config"])
-        if args.epochs:
-            cfg.epochs = args.epochs
+        cfg = resumed_config(args.resume, CHECKPOINT_KIND, train_config_from_dict, args.epochs)
     else:
         missing = [f"--{n.replace('_', '-')}" for n in ("data", "train_list", "out")
                    if not getattr(args, n)]  # fmt: skip
         if missing:
             raise ValueError(f"{', '.join(missing)} required (or --resume RUN)")
+        epochs = 10 if args.epochs is None else args.epochs
         cfg = TrainConfig(
             data=str(args.data), train_list=str(args.train_list),
             val_list=str(args.val_list or ""), out=str(args.out), sym=args.sym,
-            symnet_checkpoint=str(args.symnet or ""), epochs=args.epochs or 10,
+            symnet_checkpoint=str(args.symnet or ""), epochs=epochs,
             batch_size=args.batch_size, lr=args.lr, workers=args.workers, seed=args.seed,
             device=args.device, num_points=args.points, num_model_points=args.model_points,
             refine_iterations=args.refine_iterations, symmetric_list=args.symmetric_list,
-            max_val_samples=args.max_val,
+            max_val_samples=args.max_val, crop_size=args.crop_size, **run_options(args),
         )  # fmt: skip
         cfg.schedule.sym_weight = args.sym_weight
         cfg.schedule.refine_start_epoch = args.refine_start_epoch
         cfg.schedule.__post_init__()
+    main_process = is_main_process()
     progress, close = _progress_bar(f"dfsym train ({cfg.sym})")
     try:
-        summary = train(cfg, resume=bool(args.resume), progress=progress)
+        summary = train(cfg, resume=bool(args.resume), progress=progress if main_process else None)
     finally:
         close()
     brief = {k: v for k, v in summary.items() if k != "per_class"}
-    print(f"done: {cfg.out} (last.pt, best.pt); validation {json.dumps(brief)}")
+    if main_process:
+        print(f"done: {cfg.out} (last.pt, best.pt); validation {json.dumps(brief)}")
     return 0
 
 
@@ -89,26 +89,50 @@ def _inputs(args: argparse.Namespace):
     return rgb, depth, read_mask(args.label), read_intrinsics(args.intrinsics), None
 
 
-def _predict(args: argparse.Namespace) -> int:
+def _check_label(label, path: Path, num_objects: int) -> None:
+    """A --label image must hold some object and only class ids 1..``num_objects`` (the
+    checkpoint's); YCBFormatError naming the file otherwise."""
+    import numpy as np
 
+    from ycb_tools.errors import YCBFormatError
+
+    ids = np.flatnonzero(np.bincount(label.ravel()))
+    ids = ids[ids > 0]
+    if ids.size == 0:
+        raise YCBFormatError(path, "label image has no object (every pixel is 0, background)")
+    outside = [int(i) for i in ids if i > num_objects]
+    if outside:
+        raise YCBFormatError(
+            path, f"class ids {outside} are outside 1..{num_objects} of the checkpoint"
+        )
+
+
+def _predict(args: argparse.Namespace) -> int:
     import numpy as np
 
     from densefusion_sym.estimator import PoseEstimator
     from densefusion_sym.viz import draw_poses
+    from ycb_tools.cli import check_output_file
     from ycb_tools.writer import encode_png, write_bytes_atomic
 
+    check_output_file(args.out, "--out")
+    check_output_file(args.viz, "--viz")
     rgb, depth, label, K, models = _inputs(args)
     estimator = PoseEstimator.from_checkpoint(args.checkpoint, device=args.device)
+    if not args.root:
+        _check_label(label, args.label, estimator.model.posenet.config.num_objects)
     found = estimator.estimate(rgb, depth, label, K, refine=not args.no_refine)
     text = json.dumps({"objects": [o.to_dict() for o in found]}, indent=1) + "\n"
+    png = None
+    if args.viz:  # encoded before anything is written: no JSON without its image
+        image = draw_poses(rgb, K, found, models)
+        png = encode_png(np.ascontiguousarray(image[..., ::-1]), args.viz)
     if args.out:
         write_bytes_atomic(args.out, text.encode())
     else:
         print(text, end="")
-    if args.viz:
-        image = draw_poses(rgb, K, found, models)
-        bgr = np.ascontiguousarray(image[..., ::-1])
-        write_bytes_atomic(args.viz, encode_png(bgr, args.viz))
+    if png is not None:
+        write_bytes_atomic(args.viz, png)
     return 0
 
 
@@ -116,6 +140,7 @@ def _demo(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from densefusion_sym.demo import DemoConfig, run_demo
+    from ycb_tools.cli import check_output_folder
 
     values = {
         k: getattr(args, k)
@@ -140,6 +165,7 @@ def _demo(args: argparse.Namespace) -> int:
     values = {k: str(v) if isinstance(v, Path) else v for k, v in values.items()}
     values["baseline"] = not args.no_baseline
     cfg = DemoConfig.quick(**values) if args.quick else DemoConfig(**values)
+    check_output_folder(cfg.out, "--out")
     bars: dict[str, tqdm] = {}
 
     def progress(stage: str, done: int, total: int, info: dict) -> None:
@@ -165,7 +191,12 @@ def _demo(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from ycb_tools import registry
-    from ycb_tools.cli import add_rgbd_arguments, add_training_arguments, new_parser
+    from ycb_tools.cli import (
+        add_rgbd_arguments,
+        add_training_arguments,
+        device_type,
+        new_parser,
+    )
 
     parser, sub = new_parser("dfsym", __doc__)
 
@@ -197,11 +228,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--root", type=Path, help="YCB-Video root")
     p.add_argument("--frame", help="frame, e.g. 0048/000001 (its label image gives the masks)")
     add_rgbd_arguments(p)
-    p.add_argument("--label", type=Path, help="label PNG: class id per pixel, 0 = background")
+    p.add_argument(
+        "--label", type=Path, help="label PNG: class id per pixel, 0 = background (>= 1 object)"
+    )
     p.add_argument("--out", type=Path, help="JSON to write (default: print)")
     p.add_argument("--viz", type=Path, help="PNG with the projected model points")
     p.add_argument("--no-refine", action="store_true", help="skip the refiner")
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--device", default="cpu", type=device_type, help="cpu, cuda or cuda:N")
     p.set_defaults(run=_predict)
 
     d = sub.add_parser(

@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 
 from densefusion_sym.model import SYM_MODES
 from densefusion_sym.network import PoseNetConfig
-from symmetrynet.config import dataclass_from_dict, predict_config_from_dict
+from symmetrynet.config import (
+    check_run_options,
+    dataclass_from_dict,
+    predict_config_from_dict,
+)
 from symmetrynet.losses import LossConfig
 from symmetrynet.model import ModelConfig
 from symmetrynet.predictor import PredictConfig
@@ -62,6 +67,11 @@ class TrainConfig:
         refine_iterations: refiner iterations (2).
         symmetric_list: registry list of classes trained with ADD-S ("posecnn" or "bop").
         max_val_samples: validation objects per epoch (0 = all).
+        device: "auto" (CUDA when available), "cpu" or "cuda"; under torchrun each process
+            takes ``cuda:LOCAL_RANK``.
+        checkpoint_every: also write ``last.pt`` every this many steps (0 = once an epoch).
+        amp: mixed precision of the forward passes: "none", "bf16" or "fp16" (CUDA).
+        sync_bn: synchronise batch norm (SymmetryNet's) across torchrun processes (CUDA).
     """
 
     data: str = ""
@@ -82,6 +92,9 @@ class TrainConfig:
     refine_iterations: int = 2
     symmetric_list: str = registry.DEFAULT_SYMMETRIC_LIST
     max_val_samples: int = 200
+    checkpoint_every: int = 0
+    amp: str = "none"
+    sync_bn: bool = False
     network: PoseNetConfig = field(default_factory=PoseNetConfig)
     schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
     symnet_model: ModelConfig = field(default_factory=ModelConfig)
@@ -98,11 +111,12 @@ class TrainConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.refine_iterations < 0:
             raise ValueError(f"refine_iterations must be >= 0, got {self.refine_iterations}")
-        if not self.lr > 0:
-            raise ValueError(f"lr must be > 0, got {self.lr}")
+        if not 0 < self.lr < math.inf:
+            raise ValueError(f"lr must be > 0 and finite, got {self.lr}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"device must be auto, cpu or cuda, got {self.device!r}")
         registry.symmetric_class_list(self.symmetric_list)
+        check_run_options(self)
 
     def to_dict(self) -> dict:
         return asdict(self)

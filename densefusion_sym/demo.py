@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -91,9 +92,16 @@ class DemoConfig:
         return cls(**{**values, **overrides})
 
     def __post_init__(self) -> None:
-        for name in ("frames", "symnet_epochs", "pose_epochs", "points", "model_points"):
+        names = ("frames", "symnet_epochs", "pose_epochs", "points", "model_points", "batch_size")
+        for name in (*names, "workers"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("max_test_frames", "overlays"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        for name in ("symnet_lr", "pose_lr"):
+            if not 0 < getattr(self, name) < math.inf:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
 
 
 def _data(cfg: DemoConfig, progress: Progress | None) -> tuple[Path, Path, Path]:

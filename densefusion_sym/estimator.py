@@ -23,7 +23,7 @@ import torch
 from densefusion_sym.config import TrainConfig, train_config_from_dict
 from densefusion_sym.model import DenseFusionSym
 from densefusion_sym.train import CHECKPOINT_KIND, build_model
-from symmetrynet.checkpoint import load_checkpoint
+from symmetrynet.checkpoint import checkpoint_contents, load_checkpoint
 from symmetrynet.geometry import Symmetry
 from symmetrynet.predictor import aggregate, candidates, check_inputs
 from symmetrynet.verify import verify
@@ -87,9 +87,10 @@ class PoseEstimator:
         """Load a ``dfsym train`` checkpoint (``weights_only=True``); a checkpoint of another
         model is refused by name."""
         data = load_checkpoint(path, CHECKPOINT_KIND, map_location=device)
-        cfg = train_config_from_dict(data["config"])
-        model = build_model(cfg, device, load_symnet=False)
-        model.load_state_dict(data["model"])
+        with checkpoint_contents(path):
+            cfg = train_config_from_dict(data["config"])
+            model = build_model(cfg, device, load_symnet=False)
+            model.load_state_dict(data["model"])
         return cls(model, cfg, device)
 
     def _name(self, class_id: int) -> str:
@@ -121,7 +122,7 @@ class PoseEstimator:
         Raises:
             ValueError: bad inputs (named).
         """
-        rgb, depth, _, K = check_inputs(rgb, depth, np.ones(np.shape(depth), bool), K)
+        rgb, depth, _, K = check_inputs(rgb, depth, None, K)
         if masks is None:
             if label is None:
                 raise ValueError("give a label image or a list of (class id, mask)")

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch import nn
 from torch.utils.data import DataLoader
 
 from densefusion_sym.config import TrainConfig, train_config_from_dict
@@ -23,19 +24,37 @@ from densefusion_sym.loss import pose_distance, pose_loss
 from densefusion_sym.model import DenseFusionSym
 from densefusion_sym.pose import Pose
 from densefusion_sym.symfeatures import summary_size
-from symmetrynet.checkpoint import load_checkpoint, save_checkpoint
+from symmetrynet.checkpoint import checkpoint_contents, load_checkpoint, save_checkpoint
+from symmetrynet.config import dataclass_from_dict
+from symmetrynet.distributed import (
+    Context,
+    all_finite,
+    gather,
+    setup,
+    teardown,
+    wrap,
+)
 from symmetrynet.loop import (
-    append_log,
+    Position,
+    autocast,
+    check_amp,
+    float32,
+    grad_scaler,
     load_resume_state,
     make_datasets,
-    make_loaders,
-    run_epoch,
+    non_finite_message,
+    optimise,
+    resume_position,
+    rng_state,
+    run_epochs,
+    set_rng_state,
+    validation_loader,
 )
 from symmetrynet.losses import symmetry_loss
 from symmetrynet.model import ModelConfig, SymmetryNet
 from symmetrynet.predictor import CHECKPOINT_KIND as SYMNET_KIND
 from symmetrynet.targets import build_targets
-from symmetrynet.train import batch_to, resolve_device
+from symmetrynet.train import batch_to
 from ycb_tools import registry
 from ycb_tools.dataset import SampleConfig
 
@@ -62,9 +81,10 @@ def build_model(
     if cfg.sym != "none":
         if cfg.symnet_checkpoint and load_symnet:
             state = load_checkpoint(cfg.symnet_checkpoint, SYMNET_KIND, map_location=device)
-            cfg.symnet_model = ModelConfig(**state["config"]["model"])
-            symnet = SymmetryNet(cfg.symnet_model)
-            symnet.load_state_dict(state["model"])
+            with checkpoint_contents(cfg.symnet_checkpoint):
+                cfg.symnet_model = dataclass_from_dict(ModelConfig, state["config"]["model"])
+                symnet = SymmetryNet(cfg.symnet_model)
+                symnet.load_state_dict(state["model"])
         else:
             symnet = SymmetryNet(cfg.symnet_model)
         m = cfg.symnet_model
@@ -109,56 +129,85 @@ class Schedule:
             logger.info("refiner training starts at epoch %d", next_epoch)
 
 
+class PoseTrainingLoss(nn.Module):
+    """DenseFusion-sym's training losses as one module (what DistributedDataParallel wraps,
+    with unused parameters allowed: one stage trains the estimator, the other the refiner):
+    a batch in, the stage's loss parts out (scalars, float32; forwards under ``cfg.amp``).
+
+    Estimator stage: the pose loss (+ lambda x SymmetryNet's loss in mode "joint"); refine
+    stage: the summed distances after each refinement, the estimator under no_grad.
+    """
+
+    def __init__(self, model: DenseFusionSym, cfg: TrainConfig, schedule: Schedule):
+        super().__init__()
+        self.model, self.cfg, self.schedule = model, cfg, schedule
+
+    def forward(self, batch: dict) -> dict[str, torch.Tensor]:
+        model, cfg = self.model, self.cfg
+        points, cls = batch["points"], batch["class_id"] - 1
+        symmetric = symmetric_mask(batch["class_id"], cfg.symmetric_list)
+        device = points.device
+        parts: dict[str, torch.Tensor] = {}
+        if not self.schedule.refining:
+            with autocast(cfg.amp, device):
+                fwd = model(batch["img"], points, batch["choose"], cls, matches=True)
+            fwd = float32(fwd)
+            pl = pose_loss(
+                fwd.dense.rotation(), fwd.dense.translation, fwd.dense.confidence,
+                batch["model_points"], batch["target"], symmetric, self.schedule.w,
+            )  # fmt: skip
+            total = parts["pose"] = pl.loss
+            if model.sym == "joint" and cfg.schedule.sym_weight > 0:
+                m, loss_cfg = cfg.symnet_model, cfg.symnet_loss
+                targets = build_targets(
+                    points, batch, m.max_order, loss_cfg.match_tolerance, matches=m.counterparts
+                )
+                sym = symmetry_loss(points, fwd.symmetry, targets, loss_cfg, m.explicit_normals)
+                parts["sym"] = sym["total"]
+                total = total + cfg.schedule.sym_weight * sym["total"]
+            parts["dis"] = pl.distance.detach().mean()
+        else:
+            with torch.no_grad(), autocast(cfg.amp, device):
+                fwd = model(batch["img"], points, batch["choose"], cls)
+            fwd = float32(fwd)
+            pose, total = fwd.pose, points.new_zeros(())
+            for _ in range(cfg.refine_iterations):
+                pose = model.refine_step(points, fwd, cls, pose)
+                d = pose_distance(pose, batch["model_points"], batch["target"], symmetric)
+                total = total + d.mean()
+            parts["refine"] = total.detach() / max(1, cfg.refine_iterations)
+            parts["dis"] = d.detach().mean()
+        parts["total"] = total
+        return parts
+
+
 def train_step(
     model: DenseFusionSym,
     optimizers: dict[str, torch.optim.Optimizer],
     batch: dict,
     cfg: TrainConfig,
     schedule: Schedule,
+    loss: nn.Module | None = None,
+    ctx: Context | None = None,
+    scaler: torch.amp.GradScaler | None = None,
 ) -> dict[str, float]:
     """One optimisation step: the estimator's (and SymmetryNet's, mode "joint") or, in the
-    refine stage, the refiner's. Returns the loss parts and the mean distance as floats."""
+    refine stage, the refiner's. Returns the loss parts and the mean distance as floats.
+
+    Args:
+        loss: the (possibly DistributedDataParallel-wrapped) :class:`PoseTrainingLoss` of
+            ``model``; built here when None.
+        ctx: the process group (a non-finite loss on any rank stops every rank).
+        scaler: fp16 loss scaling.
+    """
     model.train()
-    points, cls = batch["points"], batch["class_id"] - 1
-    symmetric = symmetric_mask(batch["class_id"], cfg.symmetric_list)
-    out: dict[str, float] = {}
-    if not schedule.refining:
-        fwd = model(batch["img"], points, batch["choose"], cls, matches=True)
-        pl = pose_loss(
-            fwd.dense.rotation(), fwd.dense.translation, fwd.dense.confidence,
-            batch["model_points"], batch["target"], symmetric, schedule.w,
-        )  # fmt: skip
-        total = pl.loss
-        out["pose"] = float(pl.loss.detach())
-        if model.sym == "joint" and cfg.schedule.sym_weight > 0:
-            m = cfg.symnet_model
-            loss_cfg = cfg.symnet_loss
-            targets = build_targets(
-                points, batch, m.max_order, loss_cfg.match_tolerance, matches=m.counterparts
-            )
-            parts = symmetry_loss(points, fwd.symmetry, targets, loss_cfg, m.explicit_normals)
-            total = total + cfg.schedule.sym_weight * parts["total"]
-            out["sym"] = float(parts["total"].detach())
-        out["dis"] = float(pl.distance.mean())
-        optimizer = optimizers["estimator"]
-    else:
-        with torch.no_grad():
-            fwd = model(batch["img"], points, batch["choose"], cls)
-        pose, total = fwd.pose, points.new_zeros(())
-        for _ in range(cfg.refine_iterations):
-            pose = model.refine_step(points, fwd, cls, pose)
-            d = pose_distance(pose, batch["model_points"], batch["target"], symmetric)
-            total = total + d.mean()
-        out["refine"] = float(total.detach()) / max(1, cfg.refine_iterations)
-        out["dis"] = float(d.detach().mean())
-        optimizer = optimizers["refiner"]
-    if not torch.isfinite(total):
-        raise FloatingPointError(f"loss is {float(total)}")
-    optimizer.zero_grad(set_to_none=True)
-    total.backward()
-    optimizer.step()
-    out["total"] = float(total.detach())
-    return out
+    parts = (loss or PoseTrainingLoss(model, cfg, schedule))(batch)
+    total = parts["total"]
+    if not all_finite(total, ctx or Context()):
+        raise FloatingPointError(non_finite_message(total))
+    optimizer = optimizers["refiner" if schedule.refining else "estimator"]
+    optimise(total, optimizer, scaler)
+    return {k: float(v.detach()) for k, v in parts.items()}
 
 
 def estimate_batch(
@@ -176,22 +225,32 @@ def estimate_batch(
     return pose.R, pose.t, fwd.dense.confidence.max(dim=1).values
 
 
-def validate(model: DenseFusionSym, loader: DataLoader, cfg: TrainConfig, refine: bool) -> dict:
+def validate(
+    model: DenseFusionSym,
+    loader: DataLoader,
+    cfg: TrainConfig,
+    refine: bool,
+    ctx: Context | None = None,
+) -> dict:
     """Mean ADD / ADD-S distance (the loss's, per the symmetric list) of the final estimate
-    over the validation objects, overall and per class id."""
+    over the validation objects, overall and per class id. Each rank estimates its share of
+    the objects (``loader``); the distances are gathered, so every rank returns the same."""
     device = next(model.parameters()).device
-    dists: list[float] = []
-    per_class: dict[int, list[float]] = {}
+    found: list[tuple[int, float]] = []
     for batch in loader:
         batch = batch_to(batch, device)
-        R, t, _ = estimate_batch(model, batch, cfg.refine_iterations if refine else 0)
+        with autocast(cfg.amp, device):
+            R, t, _ = estimate_batch(model, batch, cfg.refine_iterations if refine else 0)
         symmetric = symmetric_mask(batch["class_id"], cfg.symmetric_list)
-        d = pose_distance(Pose(R, t), batch["model_points"], batch["target"], symmetric)
-        for cid, v in zip(batch["class_id"].tolist(), d.tolist(), strict=True):
+        pose = Pose(R.float(), t.float())
+        d = pose_distance(pose, batch["model_points"], batch["target"], symmetric)
+        found += zip(batch["class_id"].tolist(), d.tolist(), strict=True)
+    dists: list[float] = []
+    per_class: dict[int, list[float]] = {}
+    for part in gather(found, ctx or Context()):
+        for cid, v in part:
             dists.append(v)
             per_class.setdefault(cid, []).append(v)
-        if cfg.max_val_samples and len(dists) >= cfg.max_val_samples:
-            break
     return {
         "distance": float(np.mean(dists)) if dists else math.inf,
         "objects": len(dists),
@@ -213,12 +272,26 @@ def train(
 ) -> dict:
     """Train DenseFusion-sym; returns the last validation summary (or {}).
 
+    Runs as one process, or as one of the processes of ``torchrun`` (DistributedDataParallel:
+    each rank takes ``cfg.batch_size`` samples a step; rank 0 writes the checkpoints and the
+    log).
+
     Args:
-        resume: continue from ``cfg.out/last.pt`` (its config must match, except epochs).
+        resume: continue from ``cfg.out/last.pt`` (its config must match, except epochs):
+            at the epoch and step it was saved at, with its schedule and RNG states.
         progress: called after every step with (step in epoch, steps per epoch, losses).
     """
+    ctx = setup(cfg.device)
+    try:
+        return _train(cfg, ctx, resume, progress)
+    finally:
+        teardown(ctx)
+
+
+def _train(cfg: TrainConfig, ctx: Context, resume: bool, progress) -> dict:
     out = Path(cfg.out)
-    device = resolve_device(cfg.device)
+    device = ctx.device
+    check_amp(cfg.amp, device)
     torch.manual_seed(cfg.seed)
     sample = SampleConfig(
         num_points=cfg.num_points, num_model_points=cfg.num_model_points, crop_size=cfg.crop_size
@@ -226,53 +299,67 @@ def train(
     train_set, val_set = make_datasets(cfg.data, cfg.train_list, cfg.val_list, sample)
     state = None
     if resume:
-        state = load_resume_state(out, CHECKPOINT_KIND, cfg, train_config_from_dict, device)
+        # what build_model derived from the SymmetryNet checkpoint comes from the run's own
+        derived = ("network.sym_input",) + (("symnet_model",) if cfg.symnet_checkpoint else ())
+        state = load_resume_state(
+            out, CHECKPOINT_KIND, cfg, train_config_from_dict, device, derived
+        )
     model = build_model(cfg, device, load_symnet=state is None)
     optimizers = _optimizers(model, cfg.lr)
     schedule = Schedule(cfg)
-    start_epoch, best = 0, math.inf
+    scaler = grad_scaler(cfg.amp, device)
+    position = Position(world_size=ctx.world_size, batch_size=cfg.batch_size)
+    best = math.inf
     if state is not None:
-        model.load_state_dict(state["model"])
-        for name, opt in optimizers.items():
-            opt.load_state_dict(state["optimizers"][name])
-        schedule.load(state["schedule"])
-        start_epoch, best = state["epoch"] + 1, state["best_distance"]
-        torch.set_rng_state(state["rng"]["torch"])
-        logger.info("resumed from %s at epoch %d", out / "last.pt", start_epoch)
-    loader, val_loader = make_loaders(
-        train_set, val_set, cfg.batch_size, cfg.workers, cfg.seed + start_epoch
-    )
-    summary: dict = {}
-    out.mkdir(parents=True, exist_ok=True)
-    for epoch in range(start_epoch, cfg.epochs):
-        means = run_epoch(
-            loader,
-            lambda batch: train_step(model, optimizers, batch_to(batch, device), cfg, schedule),
-            epoch,
-            out,
-            progress,
+        with checkpoint_contents(out / "last.pt"):
+            model.load_state_dict(state["model"])
+            for name, opt in optimizers.items():
+                opt.load_state_dict(state["optimizers"][name])
+            schedule.load(state["schedule"])
+            if "scaler" in state:
+                scaler.load_state_dict(state["scaler"])
+        position, best = resume_position(state, ctx, cfg.batch_size), state["best_distance"]
+        set_rng_state(state["rng"])
+        logger.info("resumed from %s at epoch %d step %d", out / "last.pt", position.epoch,
+                    position.step)  # fmt: skip
+    loss = wrap(PoseTrainingLoss(model, cfg, schedule), ctx, cfg.sync_bn, find_unused=True)
+    val_loader = None
+    if val_set is not None:
+        val_loader = validation_loader(
+            val_set, cfg.batch_size, cfg.workers, cfg.seed, cfg.max_val_samples, ctx
         )
-        stage = "refiner" if schedule.refining else "estimator"
-        if val_loader is not None:
-            summary = validate(model, val_loader, cfg, refine=schedule.refining)
-        distance = summary.get("distance", means.get("dis", math.inf))
-        record = {"epoch": epoch, "stage": stage, "train": means, "val": summary}
-        append_log(out, record)
-        logger.info("epoch %d (%s): %s", epoch, stage, record)
-        improved = distance < best
-        best = min(best, distance)
-        schedule.update(cfg, distance, epoch + 1, optimizers.values())
-        payload = {
+    summary: dict = {}
+
+    def payload(val: dict) -> dict:
+        return {
             "config": cfg.to_dict(),
             "model": model.state_dict(),
             "optimizers": {k: v.state_dict() for k, v in optimizers.items()},
             "schedule": schedule.state(),
-            "epoch": epoch,
+            "scaler": scaler.state_dict(),
+            "position": position.to_dict(),
+            "epoch": position.epoch - 1,  # the last finished epoch
             "best_distance": best,
-            "val": summary,
-            "rng": {"torch": torch.get_rng_state()},
+            "val": val,
+            "rng": rng_state(),
         }
-        if improved:
-            save_checkpoint(out / "best.pt", CHECKPOINT_KIND, payload)
-        save_checkpoint(out / "last.pt", CHECKPOINT_KIND, payload)
+
+    def end_epoch(epoch: int, means: dict) -> tuple[dict, bool, dict]:
+        nonlocal best, summary
+        stage = "refiner" if schedule.refining else "estimator"
+        if val_loader is not None:
+            summary = validate(model, val_loader, cfg, schedule.refining, ctx)
+        distance = summary.get("distance", means.get("dis", math.inf))
+        improved, best = distance < best, min(best, distance)
+        schedule.update(cfg, distance, epoch + 1, optimizers.values())
+        return {"epoch": epoch, "stage": stage, "train": means, "val": summary}, improved, summary
+
+    def save(name: str, val: dict) -> None:
+        save_checkpoint(out / name, CHECKPOINT_KIND, payload(val))
+
+    def step(batch: dict) -> dict[str, float]:
+        batch = batch_to(batch, device)
+        return train_step(model, optimizers, batch, cfg, schedule, loss, ctx, scaler)
+
+    run_epochs(cfg, train_set, model, ctx, position, step, end_epoch, save, progress)
     return summary

@@ -29,16 +29,11 @@ def _bar(desc: str, total: int | None, unit: str):
     return update, bar.close
 
 
-def _prepare_out(path: Path, what: str) -> None:
-    """Create the folder ``path`` now, so that a bad --out fails before any work."""
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise ValueError(f"{what} {path}: cannot create the folder ({e.strerror or e})") from None
-
-
 def _non_negative(value: str) -> int:
-    n = int(value)
+    try:
+        n = int(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {value!r}") from None
     if n < 0:
         raise argparse.ArgumentTypeError(f"must be >= 0, got {n}")
     return n
@@ -50,14 +45,17 @@ def _pose(args: argparse.Namespace) -> int:
     from ycb_eval.pose_metrics import format_table
     from ycb_eval.report import write_pose_report
     from ycb_tools import registry
+    from ycb_tools.cli import check_output_folder
     from ycb_tools.reader import YCBVideo
     from ycb_tools.writer import write_bytes_atomic
 
     if args.results and args.masks != "gt":
         raise ValueError("--masks applies to --checkpoint only (results carry their own)")
-    _prepare_out(args.out, "--out")
+    check_output_folder(args.out, "--out")  # folders are made when the results are written
     if args.export_bop:
-        _prepare_out(args.export_bop.parent, "--export-bop")
+        if args.export_bop.is_dir():
+            raise ValueError(f"--export-bop {args.export_bop}: is a folder, give a CSV file")
+        check_output_folder(args.export_bop.parent, "--export-bop")
     common = dict(
         root=args.root,
         list_file=args.list,
@@ -79,6 +77,7 @@ def _pose(args: argparse.Namespace) -> int:
         close()
     if args.export_bop:
         rows = bop_rows(ev.estimates, YCBVideo(args.root).model_points, ev.times)
+        args.export_bop.parent.mkdir(parents=True, exist_ok=True)
         write_bytes_atomic(args.export_bop, format_bop_csv(rows).encode())
         print(f"BOP19 CSV: {args.export_bop} ({len(rows)} estimates)")
     symmetric = registry.symmetric_class_list(args.symmetric_list).class_ids
@@ -94,10 +93,11 @@ def _symmetry(args: argparse.Namespace) -> int:
     from symmetrynet.predictor import SymmetryPredictor
     from ycb_eval.report import write_symmetry_report
     from ycb_eval.symmetry_eval import SYMMETRY_TYPES, evaluate_symmetries
+    from ycb_tools.cli import check_output_folder
     from ycb_tools.reader import YCBVideo
 
     threshold = {"paper": PAPER_THRESHOLD, "released": RELEASED_THRESHOLD}[args.threshold]
-    _prepare_out(args.out, "--out")
+    check_output_folder(args.out, "--out")  # made when the report is written
     predictor = SymmetryPredictor.from_checkpoint(args.checkpoint, device=args.device)
     dataset = YCBVideo(args.root)
     names = listed_frames(dataset, args.list)
@@ -137,7 +137,7 @@ def _symmetry(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from ycb_tools import registry
-    from ycb_tools.cli import new_parser
+    from ycb_tools.cli import device_type, new_parser
 
     parser, sub = new_parser("ycb-eval", __doc__)
 
@@ -174,7 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--export-bop", metavar="CSV", type=Path, help="also write a BOP19 results CSV here"
     )
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--device", default="cpu", type=device_type, help="cpu, cuda or cuda:N")
     p.set_defaults(run=_pose)
 
     s = sub.add_parser("symmetry", help="symmetry precision-recall of a SymmetryNet checkpoint")
@@ -201,7 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="first N evaluated objects (0: all)",
     )
     s.add_argument("--seed", type=int, default=0, help="point sampling seed")
-    s.add_argument("--device", default="cpu")
+    s.add_argument("--device", default="cpu", type=device_type, help="cpu, cuda or cuda:N")
     s.set_defaults(run=_symmetry)
     return parser
 

@@ -4,6 +4,8 @@ the kind of model they hold."""
 from __future__ import annotations
 
 import io
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import torch
@@ -43,3 +45,20 @@ def load_checkpoint(path: str | Path, kind: str, map_location: str | torch.devic
     if data["kind"] != kind:
         raise CheckpointError(f"{path}: holds a {data['kind']!r} model, expected {kind!r}")
     return data
+
+
+@contextmanager
+def checkpoint_contents(path: str | Path) -> Iterator[None]:
+    """Turn what goes wrong while building a model from a checkpoint of the right kind
+    (missing entries, a config of another version, weights of other shapes) into one
+    :class:`CheckpointError` line naming the file."""
+    try:
+        yield
+    except KeyError as e:
+        raise CheckpointError(f"{path}: incomplete checkpoint (no {e} entry)") from None
+    except RuntimeError:
+        raise CheckpointError(
+            f"{path}: the weights do not fit the model configuration saved with them"
+        ) from None
+    except (TypeError, ValueError) as e:
+        raise CheckpointError(f"{path}: unusable checkpoint configuration ({e})") from None

@@ -11,17 +11,14 @@ from pathlib import Path
 def _train(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from symmetrynet.checkpoint import load_checkpoint
     from symmetrynet.config import TrainConfig, train_config_from_dict
     from symmetrynet.model import ModelConfig
     from symmetrynet.predictor import CHECKPOINT_KIND
     from symmetrynet.train import train
+    from ycb_tools.cli import is_main_process, resumed_config, run_options
 
     if args.resume:
-        state = load_checkpoint(Path(args.resume) / "last.pt", CHECKPOINT_KIND)
-        cfg = train_config_from_dict(state["config"])
-        if args.epochs:
-            cfg.epochs = args.epochs
+        cfg = resumed_config(args.resume, CHECKPOINT_KIND, train_config_from_dict, args.epochs)
     else:
         missing = [f"--{n}" for n in ("data", "train_list", "out") if not getattr(args, n)]
         if missing:
@@ -31,15 +28,18 @@ def _train(args: argparse.Namespace) -> int:
             counterparts=not args.no_counterparts,
             explicit_normals=not args.paper_normals,
         )
+        epochs = 10 if args.epochs is None else args.epochs
         cfg = TrainConfig(
             data=str(args.data), train_list=str(args.train_list),
-            val_list=str(args.val_list or ""), out=str(args.out), epochs=args.epochs or 10,
+            val_list=str(args.val_list or ""), out=str(args.out), epochs=epochs,
             batch_size=args.batch_size, lr=args.lr, workers=args.workers, seed=args.seed,
             max_val_samples=args.max_val, device=args.device, model=model,
+            lr_step_epochs=args.lr_step, lr_gamma=args.lr_gamma, **run_options(args),
         )  # fmt: skip
         cfg.loss.distance_unit = args.distance_unit
         cfg.loss.__post_init__()
         cfg.predict.num_points = args.points
+        cfg.predict.crop_size = args.crop_size
         cfg.predict.verify = not args.no_verify
     bar = None
 
@@ -53,16 +53,21 @@ def _train(args: argparse.Namespace) -> int:
         bar.set_postfix({k: f"{v:.3f}" for k, v in losses.items() if k != "total"}, refresh=False)
         bar.set_description(f"symnet train loss {losses['total']:.3f}")
 
-    summary = train(cfg, resume=bool(args.resume), progress=progress)
-    if bar is not None:
-        bar.close()
+    main_process = is_main_process()
+    try:
+        summary = train(cfg, resume=bool(args.resume), progress=progress if main_process else None)
+    finally:  # an error message starts on a line of its own
+        if bar is not None:
+            bar.close()
     brief = {k: v.get("best_f1") if isinstance(v, dict) else v for k, v in summary.items()}
-    print(f"done: {cfg.out} (last.pt, best.pt); validation {json.dumps(brief)}")
+    if main_process:
+        print(f"done: {cfg.out} (last.pt, best.pt); validation {json.dumps(brief)}")
     return 0
 
 
 def _inputs(args: argparse.Namespace):
     """(rgb, depth in metres, mask, K) from a YCB-Video frame or raw image files."""
+    from ycb_tools.errors import YCBFormatError
     from ycb_tools.reader import YCBVideo, read_color, read_depth, read_intrinsics, read_mask
 
     if args.root:
@@ -71,12 +76,18 @@ def _inputs(args: argparse.Namespace):
         frame = YCBVideo(args.root).frame(args.frame)
         if args.class_id not in frame.class_ids:
             raise ValueError(f"class {args.class_id} is not in frame {frame.name}")
-        return frame.rgb, frame.depth, frame.mask(args.class_id), frame.K
+        mask = frame.mask(args.class_id)
+        if not mask.any():
+            raise ValueError(f"class {args.class_id} has no labelled pixel in frame {frame.name}")
+        return frame.rgb, frame.depth, mask, frame.K
     if not (args.rgb and args.depth and args.mask and args.intrinsics):
         raise ValueError("give --root/--frame/--class-id, or --rgb --depth --mask --intrinsics")
     rgb = read_color(args.rgb)
     depth = read_depth(args.depth, args.depth_scale)
-    return rgb, depth, read_mask(args.mask) > 0, read_intrinsics(args.intrinsics)
+    mask = read_mask(args.mask) > 0
+    if not mask.any():
+        raise YCBFormatError(args.mask, "mask is empty (no non-zero pixel)")
+    return rgb, depth, mask, read_intrinsics(args.intrinsics)
 
 
 def _predict(args: argparse.Namespace) -> int:
@@ -84,22 +95,27 @@ def _predict(args: argparse.Namespace) -> int:
 
     from symmetrynet.predictor import SymmetryPredictor
     from symmetrynet.viz import draw_symmetries
+    from ycb_tools.cli import check_output_file
     from ycb_tools.writer import encode_png, write_bytes_atomic
 
+    check_output_file(args.out, "--out")
+    check_output_file(args.viz, "--viz")
     rgb, depth, mask, K = _inputs(args)
     predictor = SymmetryPredictor.from_checkpoint(args.checkpoint, device=args.device)
     if args.no_verify:
         predictor.config.verify = False
     found = predictor.predict(rgb, depth, mask, K)
     text = json.dumps({"symmetries": [s.to_dict() for s in found]}, indent=1) + "\n"
+    png = None
+    if args.viz:  # encoded before anything is written: no JSON without its image
+        image = draw_symmetries(rgb, depth, mask, K, found)
+        png = encode_png(np.ascontiguousarray(image[..., ::-1]), args.viz)
     if args.out:
         write_bytes_atomic(args.out, text.encode())
     else:
         print(text, end="")
-    if args.viz:
-        image = draw_symmetries(rgb, depth, mask, K, found)
-        bgr = np.ascontiguousarray(image[..., ::-1])
-        write_bytes_atomic(args.viz, encode_png(bgr, args.viz))
+    if png is not None:
+        write_bytes_atomic(args.viz, png)
     return 0
 
 
@@ -107,9 +123,13 @@ def _annotate(args: argparse.Namespace) -> int:
     import trimesh
 
     from symmetrynet.detect import detect_symmetries, to_registry_entry
+    from ycb_tools.cli import check_output_file
     from ycb_tools.reader import read_points_xyz
     from ycb_tools.writer import write_bytes_atomic
 
+    check_output_file(args.out, "--out")
+    if args.samples < 1:
+        raise ValueError(f"--samples must be >= 1, got {args.samples}")
     objects = {}
     for path in args.inputs:
         if path.suffix == ".xyz":
@@ -137,7 +157,12 @@ def _annotate(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from ycb_tools.cli import add_rgbd_arguments, add_training_arguments, new_parser
+    from ycb_tools.cli import (
+        add_rgbd_arguments,
+        add_training_arguments,
+        device_type,
+        new_parser,
+    )
 
     parser, sub = new_parser("symnet", __doc__)
 
@@ -154,6 +179,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument(
         "--distance-unit", type=float, default=0.1, help="metres; unit of the regression losses"
     )
+    t.add_argument(
+        "--lr-step", type=int, default=0, help="multiply the lr by --lr-gamma every N epochs"
+    )
+    t.add_argument("--lr-gamma", type=float, default=0.1)
     t.set_defaults(run=_train)
 
     p = sub.add_parser("predict", help="predict the symmetries of one object")
@@ -166,7 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, help="JSON to write (default: print)")
     p.add_argument("--viz", type=Path, help="PNG with planes (red) and axes (green)")
     p.add_argument("--no-verify", action="store_true", help="skip the visibility check")
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--device", default="cpu", type=device_type, help="cpu, cuda or cuda:N")
     p.set_defaults(run=_predict)
 
     a = sub.add_parser("annotate", help="detect symmetries of complete meshes or points.xyz")

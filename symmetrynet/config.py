@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field, fields
 
 from symmetrynet.aggregate import AggregationConfig
+from symmetrynet.loop import AMP_MODES
 from symmetrynet.losses import LossConfig
 from symmetrynet.model import ModelConfig
 from symmetrynet.predictor import PredictConfig
@@ -23,7 +25,13 @@ class TrainConfig:
         workers: DataLoader worker processes.
         seed: torch seed of the run.
         max_val_samples: validation objects per epoch (0 = all).
-        device: "auto" (CUDA when available), "cpu" or "cuda".
+        device: "auto" (CUDA when available), "cpu" or "cuda"; under torchrun each process
+            takes ``cuda:LOCAL_RANK``.
+        lr_step_epochs, lr_gamma: multiply the lr by ``lr_gamma`` every ``lr_step_epochs``
+            epochs (0 = constant lr, the paper).
+        checkpoint_every: also write ``last.pt`` every this many steps (0 = once an epoch).
+        amp: mixed precision of the forward passes: "none", "bf16" or "fp16" (CUDA).
+        sync_bn: synchronise batch norm across the processes of a torchrun run (CUDA).
     """
 
     data: str = ""
@@ -37,6 +45,11 @@ class TrainConfig:
     seed: int = 0
     max_val_samples: int = 200
     device: str = "auto"
+    lr_step_epochs: int = 0
+    lr_gamma: float = 0.1
+    checkpoint_every: int = 0
+    amp: str = "none"
+    sync_bn: bool = False
     model: ModelConfig = field(default_factory=ModelConfig)
     loss: LossConfig = field(default_factory=LossConfig)
     predict: PredictConfig = field(default_factory=PredictConfig)
@@ -46,13 +59,26 @@ class TrainConfig:
             raise ValueError(f"epochs must be >= 1, got {self.epochs}")
         if self.batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
-        if not self.lr > 0:
-            raise ValueError(f"lr must be > 0, got {self.lr}")
+        if not 0 < self.lr < math.inf:
+            raise ValueError(f"lr must be > 0 and finite, got {self.lr}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"device must be auto, cpu or cuda, got {self.device!r}")
+        check_run_options(self)
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+def check_run_options(cfg) -> None:
+    """The checks both trainers' configs share: seed, workers, validation size, checkpoint
+    interval, lr schedule and mixed precision."""
+    for name in ("seed", "workers", "max_val_samples", "checkpoint_every", "lr_step_epochs"):
+        if getattr(cfg, name, 0) < 0:
+            raise ValueError(f"{name} must be >= 0, got {getattr(cfg, name)}")
+    if hasattr(cfg, "lr_gamma") and not 0 < cfg.lr_gamma <= 1:
+        raise ValueError(f"lr_gamma must be in (0, 1], got {cfg.lr_gamma}")
+    if cfg.amp not in AMP_MODES:
+        raise ValueError(f"amp must be one of {AMP_MODES}, got {cfg.amp!r}")
 
 
 def dataclass_from_dict(cls, values: dict):

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from symmetrynet.aggregate import AggregationConfig, aggregate_reflections, aggregate_rotations
-from symmetrynet.checkpoint import load_checkpoint
+from symmetrynet.checkpoint import checkpoint_contents, load_checkpoint
 from symmetrynet.geometry import Symmetry
 from symmetrynet.model import (
     TYPE_BOTH,
@@ -28,14 +28,14 @@ from symmetrynet.model import (
     SymmetryNet,
 )
 from symmetrynet.verify import VerificationConfig, verify
-from ycb_tools.camera import check_intrinsics
+from ycb_tools.camera import PLAUSIBLE_DEPTH, check_intrinsics
 from ycb_tools.dataset import observe_object
 
 logger = logging.getLogger(__name__)
 
 CHECKPOINT_KIND = "symmetrynet"
-MAX_PLAUSIBLE_DEPTH = 20.0
-"""Metres; larger depths in the mask are taken for millimetres."""
+MIN_PLAUSIBLE_DEPTH, MAX_PLAUSIBLE_DEPTH = PLAUSIBLE_DEPTH
+"""Metres; a median depth in the mask outside this range is taken for wrong units."""
 
 
 @dataclass
@@ -119,28 +119,52 @@ def aggregate(points: np.ndarray, cand: Candidates, config: AggregationConfig) -
     return out
 
 
-def check_inputs(rgb, depth, mask, K) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Validate one image's inputs; ValueError naming the argument and the problem."""
-    rgb, depth, mask = np.asarray(rgb), np.asarray(depth), np.asarray(mask)
+def check_inputs(
+    rgb, depth, mask, K
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
+    """Validate one image's inputs; ValueError naming the argument and the problem.
+
+    Args:
+        rgb: (H, W, 3) uint8 (RGBA and grayscale arrays are refused; ``read_color`` drops
+            alpha); depth: (H, W) float metres, 0 = missing; mask: (H, W) bool, or None to
+            check the depth of the whole image; K: (3, 3).
+
+    Returns:
+        (rgb, depth as float32, mask as bool or None, K as float64).
+    """
+    rgb, depth = np.asarray(rgb), np.asarray(depth)
     if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
-        raise ValueError(f"rgb must be (H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
+        raise ValueError(f"rgb must be (H, W, 3) uint8 RGB, got {rgb.shape} {rgb.dtype}")
     if depth.ndim != 2 or depth.shape != rgb.shape[:2]:
         raise ValueError(f"depth must be (H, W) = {rgb.shape[:2]}, got {depth.shape}")
-    if mask.shape != depth.shape:
-        raise ValueError(f"mask must be (H, W) = {depth.shape}, got {mask.shape}")
+    if depth.dtype.kind != "f":
+        raise ValueError(
+            f"depth must be float metres, got {depth.dtype}: divide raw sensor values by the "
+            "depth scale (units per metre)"
+        )
     depth = depth.astype(np.float32)
     if not np.all(np.isfinite(depth)):
         raise ValueError("depth contains NaN or inf; use 0 for missing values")
-    mask = mask.astype(bool)
-    if not mask.any():
-        raise ValueError("mask is empty")
-    valid = depth[mask & (depth > 0)]
+    if depth.min() < 0:
+        raise ValueError(f"depth has negative values (min {depth.min():.3g}); use 0 for missing")
+    where = "in the image"
+    if mask is not None:
+        mask = np.asarray(mask)
+        if mask.shape != depth.shape:
+            raise ValueError(f"mask must be (H, W) = {depth.shape}, got {mask.shape}")
+        mask = mask.astype(bool)
+        if not mask.any():
+            raise ValueError("mask is empty")
+        where = "inside the mask"
+    valid = depth[depth > 0] if mask is None else depth[mask & (depth > 0)]
     if valid.size == 0:
-        raise ValueError("depth is zero everywhere inside the mask")
-    if np.median(valid) > MAX_PLAUSIBLE_DEPTH:
+        raise ValueError(f"depth is zero everywhere {where}")
+    median = float(np.median(valid))
+    if not MIN_PLAUSIBLE_DEPTH <= median <= MAX_PLAUSIBLE_DEPTH:
+        units = "millimetres or raw sensor units" if median > MAX_PLAUSIBLE_DEPTH else "too small"
         raise ValueError(
-            f"depth inside the mask has median {np.median(valid):.0f}: that looks like "
-            "millimetres or raw sensor units; pass metres (divide by the depth scale)"
+            f"depth {where} has median {median:.4g} m, outside {MIN_PLAUSIBLE_DEPTH:g} to "
+            f"{MAX_PLAUSIBLE_DEPTH:g} m ({units}?); pass metres (raw values / depth scale)"
         )
     return rgb, depth, mask, check_intrinsics(K, "K")
 
@@ -161,10 +185,11 @@ class SymmetryPredictor:
         from symmetrynet.config import predict_config_from_dict
 
         data = load_checkpoint(path, CHECKPOINT_KIND, map_location=device)
-        model_cfg = ModelConfig(**data["config"]["model"])
-        model = SymmetryNet(model_cfg)
-        model.load_state_dict(data["model"])
-        return cls(model, predict_config_from_dict(data["config"].get("predict", {})), device)
+        with checkpoint_contents(path):
+            model = SymmetryNet(ModelConfig(**data["config"]["model"]))
+            model.load_state_dict(data["model"])
+            config = predict_config_from_dict(data["config"].get("predict", {}))
+        return cls(model, config, device)
 
     def predict(
         self,

@@ -14,17 +14,35 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch import nn
 from torch.utils.data import DataLoader
 
-from symmetrynet.checkpoint import save_checkpoint
+from symmetrynet.checkpoint import checkpoint_contents, save_checkpoint
 from symmetrynet.config import TrainConfig, train_config_from_dict
+from symmetrynet.distributed import (
+    Context,
+    all_finite,
+    gather,
+    setup,
+    teardown,
+    wrap,
+)
 from symmetrynet.geometry import Reflection, Rotation, Symmetry
 from symmetrynet.loop import (
-    append_log,
+    Position,
+    autocast,
+    check_amp,
+    float32,
+    grad_scaler,
     load_resume_state,
     make_datasets,
-    make_loaders,
-    run_epoch,
+    non_finite_message,
+    optimise,
+    resume_position,
+    rng_state,
+    run_epochs,
+    set_rng_state,
+    validation_loader,
 )
 from symmetrynet.losses import symmetry_loss
 from symmetrynet.metrics import MatchRecords, match, pr_curve
@@ -49,28 +67,52 @@ def batch_to(batch: dict, device: torch.device) -> dict:
     return {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
 
 
+class SymmetryNetLoss(nn.Module):
+    """SymmetryNet and its multi-task loss as one module (what DistributedDataParallel wraps):
+    a batch in, the loss parts out (scalars, float32; the forward under ``cfg.amp``)."""
+
+    def __init__(self, model: SymmetryNet, cfg: TrainConfig):
+        super().__init__()
+        self.model, self.cfg = model, cfg
+
+    def forward(self, batch: dict) -> dict[str, torch.Tensor]:
+        cfg = self.cfg
+        points = batch["points"]
+        with autocast(cfg.amp, points.device):
+            pred = self.model(batch["img"], points, batch["choose"])
+        pred = float32(pred)
+        m = cfg.model
+        targets = build_targets(
+            points, batch, m.max_order, cfg.loss.match_tolerance, matches=m.counterparts
+        )
+        parts = symmetry_loss(points, pred, targets, cfg.loss, m.explicit_normals)
+        return {k: v for k, v in parts.items() if v.ndim == 0}
+
+
 def train_step(
-    model: SymmetryNet, optimizer: torch.optim.Optimizer, batch: dict, cfg: TrainConfig
+    model: SymmetryNet,
+    optimizer: torch.optim.Optimizer,
+    batch: dict,
+    cfg: TrainConfig,
+    loss: nn.Module | None = None,
+    ctx: Context | None = None,
+    scaler: torch.amp.GradScaler | None = None,
 ) -> dict[str, float]:
-    """One optimisation step on a batch; returns the loss parts as floats."""
+    """One optimisation step on a batch; returns the loss parts as floats.
+
+    Args:
+        loss: the (possibly DistributedDataParallel-wrapped) :class:`SymmetryNetLoss` of
+            ``model``; built here when None.
+        ctx: the process group (a non-finite loss on any rank stops every rank).
+        scaler: fp16 loss scaling.
+    """
     model.train()
-    points = batch["points"]
-    pred = model(batch["img"], points, batch["choose"])
-    targets = build_targets(
-        points,
-        batch,
-        cfg.model.max_order,
-        cfg.loss.match_tolerance,
-        matches=cfg.model.counterparts,
-    )
-    parts = symmetry_loss(points, pred, targets, cfg.loss, cfg.model.explicit_normals)
+    parts = (loss or SymmetryNetLoss(model, cfg))(batch)
     total = parts["total"]
-    if not torch.isfinite(total):
-        raise FloatingPointError(f"loss is {float(total)}")
-    optimizer.zero_grad(set_to_none=True)
-    total.backward()
-    optimizer.step()
-    return {k: float(v.detach()) for k, v in parts.items() if v.ndim == 0}
+    if not all_finite(total, ctx or Context()):
+        raise FloatingPointError(non_finite_message(total))
+    optimise(total, optimizer, scaler)
+    return {k: float(v.detach()) for k, v in parts.items()}
 
 
 def gt_symmetries(batch: dict, b: int) -> list[Symmetry]:
@@ -91,10 +133,13 @@ def gt_symmetries(batch: dict, b: int) -> list[Symmetry]:
     return out
 
 
-def validate(model: SymmetryNet, loader: DataLoader, cfg: TrainConfig) -> dict:
+def validate(
+    model: SymmetryNet, loader: DataLoader, cfg: TrainConfig, ctx: Context | None = None
+) -> dict:
     """Aggregated predictions against the GT of every validation object (no visibility
-    verification: the samples carry no depth image). Returns per-type PR summaries and
-    ``"score"``, the mean best-F1 over the types that have GT."""
+    verification: the samples carry no depth image). Each rank predicts its share of the
+    objects (``loader``); the matches are gathered, so every rank returns the same summary:
+    per-type PR summaries and ``"score"``, the mean best-F1 over the types that have GT."""
     model.eval()
     device = next(model.parameters()).device
     records: dict[str, MatchRecords] = {}
@@ -102,20 +147,26 @@ def validate(model: SymmetryNet, loader: DataLoader, cfg: TrainConfig) -> dict:
     with torch.no_grad():
         for batch in loader:
             batch = batch_to(batch, device)
-            pred = model(batch["img"], batch["points"], batch["choose"], matches=False)
-            for b, cand in enumerate(candidates(batch["points"], pred)):
+            with autocast(cfg.amp, device):
+                pred = model(batch["img"], batch["points"], batch["choose"], matches=False)
+            for b, cand in enumerate(candidates(batch["points"], float32(pred))):
                 points = batch["points"][b].double().cpu().numpy()
                 found = aggregate(points, cand, cfg.predict.aggregation)
                 match(found, gt_symmetries(batch, b), points, records)
                 seen += 1
-                if cfg.max_val_samples and seen >= cfg.max_val_samples:
-                    break
-            if cfg.max_val_samples and seen >= cfg.max_val_samples:
-                break
-    summary = {kind: pr_curve(rec).to_dict() for kind, rec in records.items()}
-    scored = [summary[k]["best_f1"] for k, rec in records.items() if rec.num_gt]
+    merged: dict[str, MatchRecords] = {}
+    total_seen = 0
+    for part, count in gather((records, seen), ctx or Context()):
+        total_seen += count
+        for kind, rec in part.items():
+            m = merged.setdefault(kind, MatchRecords.empty())
+            m.confidences += rec.confidences
+            m.true_positive += rec.true_positive
+            m.num_gt += rec.num_gt
+    summary = {kind: pr_curve(rec).to_dict() for kind, rec in merged.items()}
+    scored = [summary[k]["best_f1"] for k, rec in merged.items() if rec.num_gt]
     summary["score"] = float(np.mean(scored)) if scored else 0.0
-    summary["objects"] = seen
+    summary["objects"] = total_seen
     return summary
 
 
@@ -126,54 +177,85 @@ def train(
 ) -> dict:
     """Train SymmetryNet; returns the summary of the last validation (or {}).
 
+    Runs as one process, or as one of the processes of ``torchrun`` (DistributedDataParallel:
+    each rank takes ``cfg.batch_size`` samples a step; rank 0 writes the checkpoints and the
+    log).
+
     Args:
-        resume: continue from ``cfg.out/last.pt`` (its config must match, except epochs).
+        resume: continue from ``cfg.out/last.pt`` (its config must match, except epochs):
+            at the epoch and step it was saved at, with its RNG states.
         progress: called after every step with (step in epoch, steps per epoch, losses).
     """
+    ctx = setup(cfg.device)
+    try:
+        return _train(cfg, ctx, resume, progress)
+    finally:
+        teardown(ctx)
+
+
+def _train(cfg: TrainConfig, ctx: Context, resume: bool, progress) -> dict:
     out = Path(cfg.out)
-    device = resolve_device(cfg.device)
+    device = ctx.device
+    check_amp(cfg.amp, device)
     torch.manual_seed(cfg.seed)
     sample = SampleConfig(num_points=cfg.predict.num_points, crop_size=cfg.predict.crop_size)
     train_set, val_set = make_datasets(cfg.data, cfg.train_list, cfg.val_list, sample)
     model = SymmetryNet(cfg.model).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    start_epoch, best = 0, -math.inf
+    step, gamma = (cfg.lr_step_epochs, cfg.lr_gamma) if cfg.lr_step_epochs else (1, 1.0)
+    scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step_size=step, gamma=gamma)
+    scaler = grad_scaler(cfg.amp, device)
+    position = Position(world_size=ctx.world_size, batch_size=cfg.batch_size)
+    best = -math.inf
     if resume:
         state = load_resume_state(out, CHECKPOINT_KIND, cfg, train_config_from_dict, device)
-        model.load_state_dict(state["model"])
-        optimizer.load_state_dict(state["optimizer"])
-        start_epoch, best = state["epoch"] + 1, state["best_score"]
-        torch.set_rng_state(state["rng"]["torch"])
-        logger.info("resumed from %s at epoch %d", out / "last.pt", start_epoch)
-    loader, val_loader = make_loaders(train_set, val_set, cfg.batch_size, cfg.workers, cfg.seed)
-    summary: dict = {}
-    out.mkdir(parents=True, exist_ok=True)
-    for epoch in range(start_epoch, cfg.epochs):
-        means = run_epoch(
-            loader,
-            lambda batch: train_step(model, optimizer, batch_to(batch, device), cfg),
-            epoch,
-            out,
-            progress,
+        with checkpoint_contents(out / "last.pt"):
+            model.load_state_dict(state["model"])
+            optimizer.load_state_dict(state["optimizer"])
+            if "scheduler" in state:
+                scheduler.load_state_dict(state["scheduler"])
+                scaler.load_state_dict(state["scaler"])
+        position, best = resume_position(state, ctx, cfg.batch_size), state["best_score"]
+        set_rng_state(state["rng"])
+        logger.info("resumed from %s at epoch %d step %d", out / "last.pt", position.epoch,
+                    position.step)  # fmt: skip
+    loss = wrap(SymmetryNetLoss(model, cfg), ctx, sync_bn=cfg.sync_bn)
+    val_loader = None
+    if val_set is not None:
+        val_loader = validation_loader(
+            val_set, cfg.batch_size, cfg.workers, cfg.seed, cfg.max_val_samples, ctx
         )
-        summary = validate(model, val_loader, cfg) if val_loader is not None else {}
-        score = summary.get("score", -means.get("total", 0.0))
-        record = {"epoch": epoch, "train": means, "val": _brief(summary)}
-        append_log(out, record)
-        logger.info("epoch %d: %s", epoch, record)
-        payload = {
+    summary: dict = {}
+
+    def payload(val: dict) -> dict:
+        return {
             "config": cfg.to_dict(),
             "model": model.state_dict(),
             "optimizer": optimizer.state_dict(),
-            "epoch": epoch,
-            "best_score": max(best, score),
-            "val": _brief(summary),
-            "rng": {"torch": torch.get_rng_state()},
+            "scheduler": scheduler.state_dict(),
+            "scaler": scaler.state_dict(),
+            "position": position.to_dict(),
+            "epoch": position.epoch - 1,  # the last finished epoch
+            "best_score": best,
+            "val": val,
+            "rng": rng_state(),
         }
-        if score > best:
-            best = score
-            save_checkpoint(out / "best.pt", CHECKPOINT_KIND, payload)
-        save_checkpoint(out / "last.pt", CHECKPOINT_KIND, payload)
+
+    def end_epoch(epoch: int, means: dict) -> tuple[dict, bool, dict]:
+        nonlocal best, summary
+        scheduler.step()
+        summary = validate(model, val_loader, cfg, ctx) if val_loader is not None else {}
+        score = summary.get("score", -means.get("total", 0.0))
+        improved, best = score > best, max(best, score)
+        return {"epoch": epoch, "train": means, "val": _brief(summary)}, improved, _brief(summary)
+
+    def save(name: str, val: dict) -> None:
+        save_checkpoint(out / name, CHECKPOINT_KIND, payload(val))
+
+    def step(batch: dict) -> dict[str, float]:
+        return train_step(model, optimizer, batch_to(batch, device), cfg, loss, ctx, scaler)
+
+    run_epochs(cfg, train_set, model, ctx, position, step, end_epoch, save, progress)
     return summary
 
 

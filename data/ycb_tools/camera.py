@@ -9,6 +9,23 @@ from __future__ import annotations
 
 import numpy as np
 
+PLAUSIBLE_DEPTH = (0.05, 20.0)
+"""Metres; a median valid depth outside this range means wrong units (a depth scale off by
+powers of ten), not a real scene."""
+
+
+def implausible_depth(depth: np.ndarray) -> str | None:
+    """Why a (H, W) depth image in metres (0 = missing) cannot be right, or None: no valid
+    pixel, or a median valid depth outside :data:`PLAUSIBLE_DEPTH`."""
+    valid = depth[depth > 0]
+    if valid.size == 0:
+        return "depth is 0 everywhere (no valid pixel)"
+    median = float(np.median(valid))
+    lo, hi = PLAUSIBLE_DEPTH
+    if not lo <= median <= hi:
+        return f"median valid depth {median:.4g} m is implausible (expected {lo:g} to {hi:g} m)"
+    return None
+
 
 def check_intrinsics(K: np.ndarray, name: str = "K") -> np.ndarray:
     """Return K as (3, 3) float64, or raise ValueError naming ``name`` and the problem."""
@@ -19,8 +36,10 @@ def check_intrinsics(K: np.ndarray, name: str = "K") -> np.ndarray:
         raise ValueError(f"{name} has non-finite entries")
     if K[0, 0] <= 0 or K[1, 1] <= 0:
         raise ValueError(f"{name} needs positive focal lengths, got fx={K[0, 0]}, fy={K[1, 1]}")
-    if not np.allclose(K[2], [0.0, 0.0, 1.0]) or abs(np.linalg.det(K)) < 1e-9:
-        raise ValueError(f"{name} is not an invertible intrinsic matrix (last row {K[2]})")
+    if not np.allclose(K[2], [0.0, 0.0, 1.0]):
+        raise ValueError(f"{name} needs the last row [0, 0, 1], got {K[2].tolist()}")
+    if abs(np.linalg.det(K)) < 1e-9:
+        raise ValueError(f"{name} is not invertible (det = {np.linalg.det(K):.3g})")
     return K
 
 

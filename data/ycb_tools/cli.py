@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -14,9 +15,17 @@ from pathlib import Path
 from ycb_tools.errors import YCBFormatError
 
 
+class OneLineErrorParser(argparse.ArgumentParser):
+    """An ArgumentParser whose usage errors are one line on stderr, ``PROG COMMAND: error:
+    MESSAGE``, like the commands' own errors (exit status 2); ``--help`` shows the usage."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def new_parser(prog: str, description: str | None):
     """A parser with ``-v/--verbose`` and its required subcommands: (parser, subparsers)."""
-    parser = argparse.ArgumentParser(prog=prog, description=description)
+    parser = OneLineErrorParser(prog=prog, description=description)
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress")
     return parser, parser.add_subparsers(dest="command", required=True)
 
@@ -36,14 +45,114 @@ def add_training_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--val-list", type=Path, help="list file of validation frames")
     parser.add_argument("--out", type=Path, help="run folder")
     parser.add_argument("--resume", type=Path, help="continue the run in this folder")
-    parser.add_argument("--epochs", type=int, default=0, help="epochs (default 10)")
+    parser.add_argument("--epochs", type=int, help="epochs (default 10)")
     parser.add_argument("--batch-size", type=int, default=8)
     parser.add_argument("--lr", type=float, default=1e-4)
     parser.add_argument("--workers", type=int, default=0, help="DataLoader workers")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--points", type=int, default=1000, help="points per object")
+    parser.add_argument("--crop-size", type=int, default=160, help="side of the RGB crop")
     parser.add_argument("--max-val", type=int, default=200, help="validation objects per epoch")
     parser.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
+    parser.add_argument(
+        "--checkpoint-every", type=int, default=0, help="also save last.pt every N steps"
+    )
+    parser.add_argument(
+        "--amp", default="none", choices=("none", "bf16", "fp16"), help="mixed precision"
+    )
+    parser.add_argument(
+        "--sync-bn", action="store_true", help="synchronised batch norm under torchrun (CUDA)"
+    )
+
+
+def is_main_process() -> bool:
+    """Rank 0 of a torchrun run (or a plain run): the process that prints progress."""
+    return os.environ.get("RANK", "0") in ("", "0")
+
+
+def resumed_config(run_folder: Path, kind: str, from_dict, epochs: int):
+    """The config of the run in ``run_folder`` (its ``last.pt``), moved there if the folder
+    was moved, with ``epochs`` when given (not None)."""
+    from symmetrynet.checkpoint import checkpoint_contents, load_checkpoint
+
+    path = Path(run_folder) / "last.pt"
+    state = load_checkpoint(path, kind)
+    with checkpoint_contents(path):
+        cfg = from_dict(state["config"])
+    cfg.out = str(run_folder)
+    if epochs is not None:
+        cfg.epochs = epochs
+        cfg.__post_init__()
+    return cfg
+
+
+def run_options(args: argparse.Namespace) -> dict:
+    """The TrainConfig values of the run flags both trainers share."""
+    return {
+        "checkpoint_every": args.checkpoint_every,
+        "amp": args.amp,
+        "sync_bn": args.sync_bn,
+    }
+
+
+def device_type(value: str) -> str:
+    """The argparse ``type`` of the inference commands' ``--device``: a torch device name
+    (``cpu``, ``cuda``, ``cuda:N``) of a device this machine has."""
+    import torch
+
+    try:
+        device = torch.device(value)
+    except (RuntimeError, ValueError):
+        raise argparse.ArgumentTypeError(
+            f"not a device name: {value!r} (cpu, cuda, cuda:N)"
+        ) from None
+    if device.type not in ("cpu", "cuda"):
+        raise argparse.ArgumentTypeError(f"must be cpu, cuda or cuda:N, got {value!r}")
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            raise argparse.ArgumentTypeError(f"{value!r}: CUDA is not available on this machine")
+        if device.index is not None and device.index >= torch.cuda.device_count():
+            raise argparse.ArgumentTypeError(
+                f"{value!r}: this machine has {torch.cuda.device_count()} CUDA device(s)"
+            )
+    return value
+
+
+def check_output_file(path: Path | None, flag: str) -> None:
+    """Refuse, before any work, an output file that cannot be written: ValueError naming
+    ``flag`` unless ``path``'s folder exists and is writable and ``path`` is not a folder.
+    None (the flag not given) passes."""
+    if path is None:
+        return
+    path, folder = Path(path), Path(path).parent
+    if path.is_dir():
+        problem = "it is a folder"
+    elif not folder.exists():
+        problem = f"folder {folder} does not exist"
+    elif not folder.is_dir():
+        problem = f"{folder} is not a folder"
+    elif not os.access(folder, os.W_OK | os.X_OK):
+        problem = f"folder {folder} is not writable"
+    else:
+        return
+    raise ValueError(f"{flag} {path}: cannot write the file ({problem})")
+
+
+def check_output_folder(path: Path, flag: str) -> None:
+    """Refuse, before any work, an output folder that cannot be created or written: ValueError
+    naming ``flag`` unless ``path`` is a writable folder or its nearest existing ancestor is.
+    Nothing is created (a failing command leaves no empty folder behind)."""
+    path = Path(path)
+    existing = path
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        problem = f"{'it' if existing == path else existing} is a file, so not writable"
+    elif not os.access(existing, os.W_OK | os.X_OK):
+        problem = f"{existing} is not writable"
+    else:
+        return
+    raise ValueError(f"{flag} {path}: cannot create the folder ({problem})")
 
 
 def run(
@@ -52,13 +161,14 @@ def run(
     user_errors: tuple[type[BaseException], ...] = (ValueError, OSError),
 ) -> int:
     """Parse ``argv``, set up logging (``-v``), call ``args.run(args)``; an error of
-    ``user_errors`` prints ``PROG COMMAND: error: MESSAGE`` and returns 2."""
+    ``user_errors`` prints ``PROG COMMAND: error: MESSAGE`` (on one line) and returns 2."""
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING)
     try:
         return args.run(args)
     except user_errors as e:
-        print(f"{parser.prog} {args.command}: error: {e}", file=sys.stderr)
+        message = "; ".join(line.strip() for line in str(e).splitlines() if line.strip())
+        print(f"{parser.prog} {args.command}: error: {message}", file=sys.stderr)
         return 2
 
 
@@ -82,6 +192,7 @@ def _check(args: argparse.Namespace) -> int:
 def _align_meshes(args: argparse.Namespace) -> int:
     from ycb_tools.meshes import fit_translations, write_translation_table
 
+    check_output_file(args.out, "--out")
     fits = fit_translations(args.models, args.names or None)
     for name, fit in fits.items():
         t = ", ".join(f"{v:+.5f}" for v in fit.t)
@@ -94,6 +205,8 @@ def _align_meshes(args: argparse.Namespace) -> int:
 def _synth(args: argparse.Namespace) -> int:
     from ycb_tools.synth import SynthConfig, folder_meshes, synthesize, ycb_meshes
 
+    if args.workers < 1:
+        raise ValueError(f"--workers must be >= 1 (rendering processes), got {args.workers}")
     cfg = SynthConfig(
         frames=args.frames,
         seed=args.seed,
@@ -109,6 +222,7 @@ def _synth(args: argparse.Namespace) -> int:
     )
     if args.meshes and args.classes:
         raise ValueError("give --meshes or --classes, not both")
+    check_output_folder(args.out, "--out")
     meshes = folder_meshes(args.meshes) if args.meshes else ycb_meshes(args.classes or None)
 
     def progress(done: int, total: int) -> None:

@@ -244,6 +244,8 @@ class PoseDataset(Dataset):
         self.sources = [Source(Path(r), Path(f)) for r, f in sources]
         self.datasets = [YCBVideo(s.root) for s in self.sources]
         self.index = self._build_index(Path(index_cache) if index_cache else None)
+        self.seed: int | None = None
+        self.epoch = 0
         if not self.index:
             raise ValueError(
                 f"no (frame, object) pair has {self.config.min_points} valid depth points "
@@ -301,10 +303,24 @@ class PoseDataset(Dataset):
         k, name, class_id, _ = self.index[i]
         dataset = self.datasets[k]
         frame = dataset.frame(name)
-        # A generator per item, seeded from torch: reproducible under torch.manual_seed and
-        # different in every DataLoader worker and epoch.
-        rng = np.random.default_rng(int(torch.randint(0, 2**62, ()).item()))
+        if self.seed is None:
+            # A generator per item, seeded from torch: reproducible under torch.manual_seed
+            # and different in every DataLoader worker and epoch.
+            rng = np.random.default_rng(int(torch.randint(0, 2**62, ()).item()))
+        else:
+            # Keyed by (seed, epoch, item): the same sample in any process, worker or rank,
+            # and after a resume.
+            rng = np.random.default_rng([self.seed, self.epoch, i])
         return self.sample(frame, dataset, class_id, rng, index=i)
+
+    def set_epoch(self, epoch: int, seed: int | None = None) -> None:
+        """Key each item's randomness (points, augmentation) to ``(seed, epoch, index)``
+        instead of the torch generator of the process; ``seed`` None keeps the current one."""
+        if seed is not None:
+            self.seed = int(seed)
+        if self.seed is None:
+            raise ValueError("set_epoch needs a seed the first time")
+        self.epoch = int(epoch)
 
     def sample(
         self,

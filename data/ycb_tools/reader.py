@@ -22,7 +22,7 @@ import numpy as np
 import scipy.io
 
 from ycb_tools import registry
-from ycb_tools.camera import check_intrinsics
+from ycb_tools.camera import check_intrinsics, implausible_depth
 from ycb_tools.errors import YCBFormatError
 from ycb_tools.frame import Frame
 
@@ -39,6 +39,8 @@ META_KEYS = (
     "rotation_translation_matrix",
 )
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_PNG_GRAY_ALPHA = 4
+"""IHDR colour type of a grayscale + alpha PNG (OpenCV decodes it as 4 channels)."""
 ROTATION_TOLERANCE = 1e-3
 """Largest |R^T R - I| entry accepted for a pose rotation (float32 files reach ~1e-6)."""
 
@@ -100,11 +102,46 @@ def read_png(path: Path, problems: list[str] | None = None) -> np.ndarray | None
     return None
 
 
+def _png_color_type(path: Path) -> int | None:
+    """The IHDR colour type of a PNG file (0 gray, 2 RGB, 3 palette, 4 gray + alpha, 6 RGBA),
+    or None for another or unreadable file."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(26)
+    except OSError:
+        return None
+    if len(head) < 26 or not head.startswith(_PNG_SIGNATURE) or head[12:16] != b"IHDR":
+        return None
+    return head[25]
+
+
+def _color_problem(image: np.ndarray, path: Path) -> str | None:
+    """Why a decoded image (as OpenCV returns it) is not a colour image, or None: it must be
+    8-bit with 3 (BGR) or 4 (BGRA) channels; grayscale, with or without alpha, is refused."""
+    channels = 1 if image.ndim == 2 else image.shape[2]
+    if channels == 4 and _png_color_type(path) == _PNG_GRAY_ALPHA:
+        channels = 2
+    if channels in (3, 4) and image.dtype == np.uint8:
+        return None
+    kinds = {1: " channel (grayscale)", 2: " channels (grayscale + alpha)"}
+    kind = kinds.get(channels, " channels")
+    return f"colour image must be 8-bit RGB or RGBA, got {channels}{kind} of {image.dtype}"
+
+
+def _to_rgb(image: np.ndarray) -> np.ndarray:
+    """(H, W, 3) RGB of an OpenCV BGR or BGRA image (alpha dropped)."""
+    code = cv2.COLOR_BGRA2RGB if image.shape[2] == 4 else cv2.COLOR_BGR2RGB
+    return cv2.cvtColor(image, code)
+
+
 def read_color(path: str | Path) -> np.ndarray:
-    """A colour image (PNG, or anything OpenCV reads) as (H, W, 3) uint8 RGB; alpha dropped.
+    """A colour image (PNG, or anything OpenCV reads) as (H, W, 3) uint8 RGB.
+
+    RGBA images are converted by dropping the alpha channel. Grayscale images (one channel, or
+    grayscale + alpha) are refused rather than replicated: the networks were trained on colour.
 
     Raises:
-        YCBFormatError: missing, unreadable, or not 3- or 4-channel 8-bit.
+        YCBFormatError: missing, unreadable, grayscale, or not 8-bit with 3 or 4 channels.
     """
     path = Path(path)
     if path.suffix.lower() == ".png":
@@ -115,22 +152,21 @@ def read_color(path: str | Path) -> np.ndarray:
         image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
         if image is None:
             raise YCBFormatError(path, "cannot decode the image")
-    if image.ndim != 3 or image.shape[2] not in (3, 4):
-        raise YCBFormatError(path, f"colour image must have 3 or 4 channels, got {image.shape}")
-    if image.dtype != np.uint8:
-        raise YCBFormatError(path, f"colour image must be 8-bit, got {image.dtype}")
-    code = cv2.COLOR_BGRA2RGB if image.shape[2] == 4 else cv2.COLOR_BGR2RGB
-    return cv2.cvtColor(image, code)
+    problem = _color_problem(image, path)
+    if problem:
+        raise YCBFormatError(path, problem)
+    return _to_rgb(image)
 
 
 def read_depth(path: str | Path, depth_scale: float) -> np.ndarray:
     """A 16-bit single-channel depth PNG as (H, W) float32 metres (value / ``depth_scale``).
 
     Raises:
-        YCBFormatError: unreadable, not single-channel, or not 16-bit.
-        ValueError: ``depth_scale`` not positive.
+        YCBFormatError: unreadable, not single-channel, not 16-bit, 0 everywhere, or a median
+            valid depth outside ``camera.PLAUSIBLE_DEPTH`` (a wrong ``depth_scale``).
+        ValueError: ``depth_scale`` not a positive number.
     """
-    if not depth_scale > 0:
+    if not 0 < depth_scale < np.inf:
         raise ValueError(f"depth scale must be > 0 (units per metre), got {depth_scale}")
     path = Path(path)
     raw = read_png(path)
@@ -138,7 +174,17 @@ def read_depth(path: str | Path, depth_scale: float) -> np.ndarray:
         raise YCBFormatError(path, f"depth must be a single-channel image, got {raw.shape}")
     if raw.dtype != np.uint16:
         raise YCBFormatError(path, f"depth must be 16-bit, got {raw.dtype}")
-    return raw.astype(np.float32) / float(depth_scale)
+    if not raw.any():
+        raise YCBFormatError(path, "depth is 0 everywhere (no valid pixel)")
+    depth = raw.astype(np.float32) / float(depth_scale)
+    problem = implausible_depth(depth)
+    if problem:
+        raise YCBFormatError(
+            path,
+            f"{problem} at depth scale {depth_scale:g} (units per metre): is the depth scale "
+            "right? (1000 for millimetres, 10000 for YCB-Video)",
+        )
+    return depth
 
 
 def read_mask(path: str | Path) -> np.ndarray:
@@ -152,7 +198,8 @@ def read_intrinsics(path: str | Path) -> np.ndarray:
     """(3, 3) intrinsics from a JSON file with ``"K"`` (3x3) or ``fx, fy, cx, cy``.
 
     Raises:
-        YCBFormatError: missing or unparsable file, or missing keys; ValueError: a bad K.
+        YCBFormatError: missing or unparsable file, missing or non-numeric values, or a K that
+            is not an invertible intrinsic matrix (fx, fy > 0, last row [0, 0, 1], finite).
     """
     import json
 
@@ -166,16 +213,25 @@ def read_intrinsics(path: str | Path) -> np.ndarray:
     if not isinstance(data, dict):
         raise YCBFormatError(path, "intrinsics JSON must be an object")
     if "K" in data:
-        K = np.asarray(data["K"], dtype=np.float64)
+        try:
+            K = np.asarray(data["K"], dtype=np.float64)
+        except (TypeError, ValueError):
+            raise YCBFormatError(path, "'K' must be a 3x3 array of numbers") from None
     else:
+        missing = [k for k in ("fx", "fy", "cx", "cy") if k not in data]
+        if missing:
+            raise YCBFormatError(
+                path, f"intrinsics need 'K' or fx, fy, cx, cy (missing {', '.join(missing)})"
+            )
         try:
             fx, fy, cx, cy = (float(data[k]) for k in ("fx", "fy", "cx", "cy"))
-        except KeyError as e:
-            raise YCBFormatError(
-                path, f"intrinsics need 'K' or fx, fy, cx, cy (missing {e})"
-            ) from None
+        except (TypeError, ValueError):
+            raise YCBFormatError(path, "fx, fy, cx and cy must be numbers") from None
         K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
-    return check_intrinsics(K, str(path))
+    try:
+        return check_intrinsics(K, "K")
+    except ValueError as e:
+        raise YCBFormatError(path, str(e)) from None
 
 
 def read_points_xyz(path: str | Path) -> np.ndarray:
@@ -326,6 +382,18 @@ def _read_boxes(path: Path, names: Sequence[str], problems: list[str]) -> dict |
     return boxes
 
 
+def _depth_problem(raw: np.ndarray, factor: float) -> str | None:
+    """Why a frame's (H, W) uint16 depth cannot be right at its meta's ``factor_depth``: no
+    valid pixel, or implausible metres (the median is taken on every 4th row and column)."""
+    if not raw.any():
+        return "depth is 0 everywhere (no valid pixel)"
+    sample = raw[::4, ::4]
+    if not sample.any():
+        sample = raw
+    problem = implausible_depth(sample.astype(np.float32) / np.float32(factor))
+    return f"{problem} at factor_depth {factor:g} of the meta" if problem else None
+
+
 def load_frame(
     root: Path, name: str, class_names: Sequence[str] = registry.CLASS_NAMES
 ) -> tuple[Frame | None, list[str]]:
@@ -342,16 +410,12 @@ def load_frame(
 
     color = read_png(paths["-color.png"], problems)
     if color is not None:
-        if color.dtype != np.uint8 or color.ndim != 3 or color.shape[2] not in (3, 4):
-            channels = 1 if color.ndim == 2 else color.shape[2]
-            problems.append(
-                f"{paths['-color.png']}: colour image must be 8-bit RGB or RGBA, got "
-                f"{channels} channel(s) of {color.dtype}"
-            )
+        problem = _color_problem(color, paths["-color.png"])
+        if problem:
+            problems.append(f"{paths['-color.png']}: {problem}")
             color = None
         else:
-            code = cv2.COLOR_BGRA2RGB if color.shape[2] == 4 else cv2.COLOR_BGR2RGB
-            color = cv2.cvtColor(color, code)
+            color = _to_rgb(color)
     depth_raw = read_png(paths["-depth.png"], problems)
     if depth_raw is not None and (depth_raw.ndim != 2 or depth_raw.dtype != np.uint16):
         problems.append(
@@ -368,6 +432,10 @@ def load_frame(
         label = None
     meta = _read_meta(paths["-meta.mat"], num_classes, problems)
     boxes = _read_boxes(Path(f"{prefix}{BOX_SUFFIX}"), class_names, problems)
+    if depth_raw is not None and meta is not None and "factor_depth" in meta:
+        problem = _depth_problem(depth_raw, meta["factor_depth"])
+        if problem:
+            problems.append(f"{paths['-depth.png']}: {problem}")
 
     images = {"colour": color, "depth": depth_raw, "label": label}
     sizes = {k: v.shape[:2] for k, v in images.items() if v is not None}
@@ -450,6 +518,12 @@ class YCBVideo:
         Raises:
             YCBFormatError: on the first problem, naming the file.
         """
+        if not frame_exists(self.root, name):
+            raise YCBFormatError(
+                self.root / normalize_frame_name(name),
+                "no such frame (none of its -color.png, -depth.png, -label.png, -meta.mat "
+                "files exists)",
+            )
         frame, problems = load_frame(self.root, name, self.class_names)
         if frame is None:
             path, _, problem = problems[0].partition(": ")

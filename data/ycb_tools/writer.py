@@ -27,11 +27,23 @@ from ycb_tools.frame import Frame
 from ycb_tools.reader import normalize_frame_name
 
 
+def _naming(e: OSError, path: Path) -> OSError:
+    """The same error about ``path`` (not the temporary file that failed)."""
+    return type(e)(e.errno, e.strerror, str(path)) if e.errno is not None else e
+
+
 def write_bytes_atomic(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` through a temporary file in the same folder, fsync and a
-    rename, so that ``path`` is either absent, the old file, or complete."""
+    rename, so that ``path`` is either absent, the old file, or complete.
+
+    Raises:
+        OSError: naming ``path`` (the temporary file is removed).
+    """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as e:
+        raise _naming(e, path) from None
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
@@ -39,6 +51,9 @@ def write_bytes_atomic(path: Path, data: bytes) -> None:
             os.fsync(f.fileno())
         os.chmod(tmp, 0o644)
         os.replace(tmp, path)
+    except OSError as e:
+        Path(tmp).unlink(missing_ok=True)
+        raise _naming(e, path) from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
