@@ -24,7 +24,7 @@ from torch.utils.data import DataLoader, DistributedSampler
 from symmetrynet.checkpoint import checkpoint_contents, load_checkpoint
 from symmetrynet.distributed import Context, mean_over_ranks, sync_buffers
 from ycb_tools.dataset import PoseDataset, SampleConfig
-from ycb_tools.writer import write_bytes_atomic
+from ycb_tools.writer import remove_stale_temporaries, write_bytes_atomic
 
 logger = logging.getLogger(__name__)
 
@@ -304,7 +304,7 @@ def run_epochs(
 ) -> None:
     """The epochs of a run from ``position`` to ``cfg.epochs`` (a trainer's config: out,
     epochs, batch_size, workers, seed, checkpoint_every), into ``cfg.out`` (its log trimmed
-    to the epochs before ``position``).
+    to the epochs before ``position``, the temporary files of a killed run's writes removed).
 
     Args:
         step: one optimisation step on a batch; returns its loss parts.
@@ -317,6 +317,9 @@ def run_epochs(
     out = Path(cfg.out)
     if ctx.is_main:
         out.mkdir(parents=True, exist_ok=True)
+        for name in ("last.pt", "best.pt", "log.jsonl"):  # a killed run's half-written files
+            for tmp in remove_stale_temporaries(out / name):
+                logger.info("removed %s, left by an interrupted write", tmp)
         trim_log(out, position.epoch)
 
     def save_last() -> None:

@@ -165,12 +165,12 @@ def test_a_killed_run_resumes_to_the_same_weights_as_an_uninterrupted_one(data, 
     assert proc.wait(timeout=60) == -signal.SIGKILL, "the run ended before it was killed"
     at_kill = _checkpoint_position(killed / "last.pt")
     assert 3 <= at_kill["global_step"] < total_steps
-    assert not [
-        p.name for p in killed.iterdir() if p.name not in ("last.pt", "best.pt", "log.jsonl")
-    ]
+    # last.pt is whole even when the kill came during a write (its temporary file is then
+    # left beside it, and the resumed run removes it)
 
     resumed = subprocess.run(symnet + ["train", "--resume", str(killed)], **run)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert sorted(p.name for p in killed.iterdir()) == ["best.pt", "last.pt", "log.jsonl"]
     a = load_checkpoint(tmp_path / "full" / "last.pt", SYMNET_KIND)
     b = load_checkpoint(killed / "last.pt", SYMNET_KIND)
     assert a["model"].keys() == b["model"].keys()

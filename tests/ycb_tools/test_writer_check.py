@@ -102,3 +102,46 @@ def test_check_bad_arguments(tmp_path: Path, capsys):
     assert "cannot read list file" in capsys.readouterr().err
     assert main(["check", str(tmp_path)]) == 1
     assert "no frames found" in capsys.readouterr().out
+
+
+def test_stale_temporaries_of_a_killed_write_are_removed(tmp_path: Path):
+    from ycb_tools.writer import remove_stale_temporaries, write_bytes_atomic
+
+    target = tmp_path / "last.pt"
+    write_bytes_atomic(target, b"whole")
+    left = tmp_path / ".last.pt.abc123.tmp"  # what a SIGKILL during a write leaves
+    left.write_bytes(b"half")
+    other = tmp_path / ".best.pt.abc123.tmp"
+    other.write_bytes(b"half")
+    assert remove_stale_temporaries(target) == [left]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".best.pt.abc123.tmp", "last.pt"]
+    assert target.read_bytes() == b"whole"
+
+
+def test_a_kill_during_an_atomic_write_leaves_the_old_file_whole(tmp_path: Path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    target = tmp_path / "last.pt"
+    target.write_bytes(b"old")
+    # a child that stops inside write_bytes_atomic, after writing, before fsync and rename
+    code = (
+        "import os, sys, time\n"
+        "from ycb_tools import writer\n"
+        "def stall(fd):\n"
+        "    print('writing', flush=True); time.sleep(60)\n"
+        "writer.os.fsync = stall\n"
+        f"writer.write_bytes_atomic({str(target)!r}, b'new' * 1000000)\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2] / "data")}
+    child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, env=env)
+    assert child.stdout.readline().strip() == b"writing"
+    time.sleep(0.1)
+    child.send_signal(signal.SIGKILL)
+    assert child.wait(timeout=30) == -signal.SIGKILL
+    assert target.read_bytes() == b"old"
+    (tmp,) = tmp_path.glob(".last.pt.*.tmp")
+    assert tmp.stat().st_size == 3_000_000
