@@ -8,31 +8,15 @@ import sys
 from pathlib import Path
 
 
-def _progress_bar(desc: str):
-    from tqdm import tqdm
-
-    bar = None
-
-    def progress(step: int, total: int, losses: dict) -> None:
-        nonlocal bar
-        if bar is None or step == 1:
-            if bar is not None:
-                bar.close()
-            bar = tqdm(total=total, desc=desc, unit="batch", file=sys.stderr)
-        bar.update(1)
-        bar.set_postfix({k: f"{v:.4f}" for k, v in losses.items() if k != "total"}, refresh=False)
-
-    def close() -> None:
-        if bar is not None:
-            bar.close()
-
-    return progress, close
-
-
 def _train(args: argparse.Namespace) -> int:
     from densefusion_sym.config import TrainConfig, train_config_from_dict
     from densefusion_sym.train import CHECKPOINT_KIND, train
-    from ycb_tools.cli import is_main_process, resumed_config, run_options
+    from ycb_tools.cli import (
+        is_main_process,
+        resumed_config,
+        run_options,
+        train_with_progress,
+    )
 
     if args.resume:
         cfg = resumed_config(args.resume, CHECKPOINT_KIND, train_config_from_dict, args.epochs)
@@ -54,14 +38,9 @@ def _train(args: argparse.Namespace) -> int:
         cfg.schedule.sym_weight = args.sym_weight
         cfg.schedule.refine_start_epoch = args.refine_start_epoch
         cfg.schedule.__post_init__()
-    main_process = is_main_process()
-    progress, close = _progress_bar(f"dfsym train ({cfg.sym})")
-    try:
-        summary = train(cfg, resume=bool(args.resume), progress=progress if main_process else None)
-    finally:
-        close()
+    summary = train_with_progress(train, cfg, bool(args.resume), f"dfsym train ({cfg.sym})")
     brief = {k: v for k, v in summary.items() if k != "per_class"}
-    if main_process:
+    if is_main_process():
         print(f"done: {cfg.out} (last.pt, best.pt); validation {json.dumps(brief)}")
     return 0
 

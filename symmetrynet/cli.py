@@ -9,13 +9,16 @@ from pathlib import Path
 
 
 def _train(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
     from symmetrynet.config import TrainConfig, train_config_from_dict
     from symmetrynet.model import ModelConfig
     from symmetrynet.predictor import CHECKPOINT_KIND
     from symmetrynet.train import train
-    from ycb_tools.cli import is_main_process, resumed_config, run_options
+    from ycb_tools.cli import (
+        is_main_process,
+        resumed_config,
+        run_options,
+        train_with_progress,
+    )
 
     if args.resume:
         cfg = resumed_config(args.resume, CHECKPOINT_KIND, train_config_from_dict, args.epochs)
@@ -41,26 +44,9 @@ def _train(args: argparse.Namespace) -> int:
         cfg.predict.num_points = args.points
         cfg.predict.crop_size = args.crop_size
         cfg.predict.verify = not args.no_verify
-    bar = None
-
-    def progress(step: int, total: int, losses: dict) -> None:
-        nonlocal bar
-        if bar is None or step == 1:
-            if bar is not None:
-                bar.close()
-            bar = tqdm(total=total, desc="symnet train", unit="batch", file=sys.stderr)
-        bar.update(1)
-        bar.set_postfix({k: f"{v:.3f}" for k, v in losses.items() if k != "total"}, refresh=False)
-        bar.set_description(f"symnet train loss {losses['total']:.3f}")
-
-    main_process = is_main_process()
-    try:
-        summary = train(cfg, resume=bool(args.resume), progress=progress if main_process else None)
-    finally:  # an error message starts on a line of its own
-        if bar is not None:
-            bar.close()
+    summary = train_with_progress(train, cfg, bool(args.resume), "symnet train")
     brief = {k: v.get("best_f1") if isinstance(v, dict) else v for k, v in summary.items()}
-    if main_process:
+    if is_main_process():
         print(f"done: {cfg.out} (last.pt, best.pt); validation {json.dumps(brief)}")
     return 0
 

@@ -85,7 +85,7 @@ def setup(device_name: str) -> Context:
     owns = False
     if world_size > 1 and not dist.is_initialized():
         backend = "nccl" if use_cuda else "gloo"
-        dist.init_process_group(backend, rank=rank, world_size=world_size, device_id=None)
+        dist.init_process_group(backend, rank=rank, world_size=world_size)
         owns = True
         logger.info("rank %d of %d on %s (%s)", rank, world_size, device, backend)
     elif dist.is_initialized():

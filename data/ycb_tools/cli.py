@@ -70,6 +70,30 @@ def is_main_process() -> bool:
     return os.environ.get("RANK", "0") in ("", "0")
 
 
+def train_with_progress(train, cfg, resume: bool, desc: str) -> dict:
+    """``train(cfg, resume=..., progress=...)`` with a progress bar per epoch on stderr (rank 0
+    of a torchrun run only), closed before any error so that its message gets its own line."""
+    from tqdm import tqdm
+
+    bar = None
+
+    def progress(step: int, total: int, losses: dict) -> None:
+        nonlocal bar
+        if bar is None or step == 1:
+            if bar is not None:
+                bar.close()
+            bar = tqdm(total=total, desc=desc, unit="batch", file=sys.stderr)
+        bar.update(1)
+        bar.set_postfix({k: f"{v:.4g}" for k, v in losses.items() if k != "total"}, refresh=False)
+        bar.set_description(f"{desc} loss {losses['total']:.4g}")
+
+    try:
+        return train(cfg, resume=resume, progress=progress if is_main_process() else None)
+    finally:
+        if bar is not None:
+            bar.close()
+
+
 def resumed_config(run_folder: Path, kind: str, from_dict, epochs: int):
     """The config of the run in ``run_folder`` (its ``last.pt``), moved there if the folder
     was moved, with ``epochs`` when given (not None)."""
