@@ -243,6 +243,7 @@ def _synth(args: argparse.Namespace) -> int:
         width=args.width,
         height=args.height,
         camera=args.camera,
+        fixed_colours=args.fixed_colours,
     )
     if args.meshes and args.classes:
         raise ValueError("give --meshes or --classes, not both")
@@ -286,6 +287,12 @@ def build_parser() -> argparse.ArgumentParser:
     synth.add_argument("--width", type=int, default=640)
     synth.add_argument("--height", type=int, default=480)
     synth.add_argument("--camera", default="asus-uw", help="registry camera for intrinsics")
+    synth.add_argument(
+        "--fixed-colours",
+        action="store_true",
+        help="one colour per class and milder lighting, instead of random colours and texture "
+        "per object per frame",
+    )
     synth.set_defaults(run=_synth)
 
     check = sub.add_parser("check", help="check a YCB-Video root; exit 1 when there are problems")

@@ -74,6 +74,7 @@ _SHADE_FRAGMENT_SHADER = """
 #version 330
 uniform vec3 light_dir;  // camera frame, unit, towards the light
 uniform float ambient;
+uniform vec3 light_color;  // RGB scale of all light, ambient included
 uniform float label;     // label / 255
 in vec3 v_position;
 in vec3 v_normal;
@@ -88,7 +89,7 @@ void main() {
     vec3 n = len > 0.0 ? v_normal / len : -normalize(v_position);
     if (dot(n, v_position) > 0.0) n = -n;
     float shade = ambient + (1.0 - ambient) * max(dot(n, light_dir), 0.0);
-    out_color = vec4(v_color * shade, 1.0);
+    out_color = vec4(v_color * shade * light_color, 1.0);
     out_depth = v_position.z;
     out_label = label;
 }
@@ -192,9 +193,19 @@ def _gl_matrix(m: np.ndarray) -> bytes:
     return np.ascontiguousarray(m.T, dtype=np.float32).tobytes()
 
 
+def _check_colors(colors: np.ndarray, n_vertices: int) -> np.ndarray:
+    colors = np.asarray(colors, dtype=np.float64)
+    if colors.shape != (n_vertices, 3):
+        raise ValueError(f"colors must be (V, 3) = ({n_vertices}, 3), got {colors.shape}")
+    if not np.isfinite(colors).all() or colors.min() < 0 or colors.max() > 1:
+        raise ValueError("colors must be RGB in [0, 1]")
+    return colors
+
+
 @dataclass
 class _Mesh:
-    vertex_buffer: object
+    vertex_buffer: object  # positions and normals, interleaved
+    color_buffer: object  # colours alone, so that set_colors rewrites only them
     index_buffer: object
     shade_vao: object
     cover_vao: object
@@ -205,7 +216,8 @@ class _Mesh:
 class Renderer:
     """Off-screen renderer of posed meshes at a fixed image size.
 
-    Meshes are uploaded once with :meth:`add_mesh` and drawn by key with :meth:`render`.
+    Meshes are uploaded once with :meth:`add_mesh` and drawn by key with :meth:`render`;
+    :meth:`set_colors` recolours one in place.
     Each renderer owns an EGL context and makes it current for each call, so several renderers
     can live in one process; a renderer is not shared across threads or forked processes
     (make one per DataLoader worker). Use it as a context manager or call :meth:`release`.
@@ -290,13 +302,9 @@ class Renderer:
                 f"faces index vertices {faces.min()}..{faces.max()}, "
                 f"but there are {len(vertices)} vertices"
             )
-        colors = np.asarray(colors, dtype=np.float64)
-        if colors.shape != vertices.shape:
-            raise ValueError(f"colors must be (V, 3) = {vertices.shape}, got {colors.shape}")
-        if not np.isfinite(colors).all() or colors.min() < 0 or colors.max() > 1:
-            raise ValueError("colors must be RGB in [0, 1]")
+        colors = _check_colors(colors, len(vertices))
 
-        interleaved = np.hstack([vertices, vertex_normals(vertices, faces), colors])
+        interleaved = np.hstack([vertices, vertex_normals(vertices, faces)])
         corners = (
             np.array(
                 np.meshgrid(*zip(vertices.min(0), vertices.max(0), strict=True), indexing="ij")
@@ -309,14 +317,38 @@ class Renderer:
         with self._live():
             self._drop_mesh(key)
             vbo = self._ctx.buffer(interleaved.astype(np.float32).tobytes())
+            cbo = self._ctx.buffer(colors.astype(np.float32).tobytes())
             ibo = self._ctx.buffer(faces.astype(np.uint32).tobytes())
-            layout = [(vbo, "3f 3f 3f", "in_position", "in_normal", "in_color")]
+            layout = [
+                (vbo, "3f 3f", "in_position", "in_normal"),
+                (cbo, "3f", "in_color"),
+            ]
             shade_vao = self._ctx.vertex_array(self._shade, layout, index_buffer=ibo)
             # the coverage shader ignores normals and colours, so their attributes are gone
             cover_vao = self._ctx.vertex_array(
-                self._cover, [(vbo, "3f 24x", "in_position")], index_buffer=ibo
+                self._cover, [(vbo, "3f 12x", "in_position")], index_buffer=ibo
             )
-        self._meshes[key] = _Mesh(vbo, ibo, shade_vao, cover_vao, corners, cull_back_faces)
+        self._meshes[key] = _Mesh(vbo, cbo, ibo, shade_vao, cover_vao, corners, cull_back_faces)
+
+    def set_colors(self, key: int, colors: np.ndarray) -> None:
+        """Replace the vertex colours of mesh ``key`` in place, keeping its geometry.
+
+        Much cheaper than :meth:`add_mesh` with the same vertices and faces (no normals, no
+        new buffers), and the images are the same as after that call.
+
+        Args:
+            key: a key given to :meth:`add_mesh`.
+            colors: (V, 3) RGB in [0, 1], one per vertex of that mesh.
+        """
+        try:
+            mesh = self._meshes.get(operator.index(key))
+        except TypeError as e:
+            raise ValueError(f"key must be an int, got {key!r}") from e
+        if mesh is None:
+            raise ValueError(f"unknown mesh key {key!r} (add it with add_mesh)")
+        colors = _check_colors(colors, mesh.color_buffer.size // 12)
+        with self._live():
+            mesh.color_buffer.write(colors.astype(np.float32).tobytes())
 
     def _live(self):
         if self._ctx is None:
@@ -326,7 +358,8 @@ class Renderer:
     def _drop_mesh(self, key: int) -> None:
         mesh = self._meshes.pop(key, None)
         if mesh is not None:
-            for obj in (mesh.shade_vao, mesh.cover_vao, mesh.vertex_buffer, mesh.index_buffer):
+            buffers = (mesh.vertex_buffer, mesh.color_buffer, mesh.index_buffer)
+            for obj in (mesh.shade_vao, mesh.cover_vao, *buffers):
                 obj.release()
 
     # -- drawing -------------------------------------------------------------------------------
@@ -384,6 +417,7 @@ class Renderer:
         background: Sequence[float] = (0, 0, 0),
         near: float = 0.05,
         far: float = 20.0,
+        light_color: Sequence[float] = (1, 1, 1),
     ) -> RenderOutput:
         """Draw posed meshes in one pass.
 
@@ -392,10 +426,12 @@ class Renderer:
             items: (mesh key, (4, 4) object-to-camera pose, label 0..255) per object.
             light_dir: (3,) camera-frame direction towards the light (normalized here); the
                 default lights from the camera.
-            ambient: in [0, 1]; ``rgb = color * (ambient + (1 - ambient) * max(0, n . l))``
-                with the normal ``n`` turned towards the camera.
-            background: RGB in [0, 1] where no surface is drawn.
+            ambient: in [0, 1]; ``rgb = color * (ambient + (1 - ambient) * max(0, n . l))
+                * light_color`` with the normal ``n`` turned towards the camera.
+            background: RGB in [0, 1] where no surface is drawn (not scaled by the light).
             near, far: clipping distances along z, metres.
+            light_color: (3,) RGB scale in [0, 1] of the light, ambient included; the default
+                white leaves the colours as they are.
         """
         projection = self._projection(K, near, far)
         checked = self._check_items(items)
@@ -407,12 +443,16 @@ class Renderer:
         background = np.asarray(background, dtype=np.float64)
         if background.shape != (3,) or not (0 <= background).all() or not (background <= 1).all():
             raise ValueError(f"background must be RGB in [0, 1], got {background!r}")
+        light_color = np.asarray(light_color, dtype=np.float64)
+        if light_color.shape != (3,) or not ((0 <= light_color) & (light_color <= 1)).all():
+            raise ValueError(f"light_color must be RGB in [0, 1], got {light_color!r}")
 
         ctx, prog = self._live(), self._shade
         with ctx:
             prog["projection"].write(_gl_matrix(projection))
             prog["light_dir"].value = tuple(light / np.linalg.norm(light))
             prog["ambient"].value = float(ambient)
+            prog["light_color"].value = tuple(float(c) for c in light_color)
             self._fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
             if background.any():
                 self._color_fbo.clear(*background, 0.0)

@@ -6,12 +6,19 @@ the same bytes. Frames are written file by file atomically with the meta last, s
 ``-meta.mat`` exists is complete; the ``image_sets`` lists and ``synth.json`` are written after
 every frame exists, so a dataset with lists is whole.
 
+Appearance: the scene (objects, poses, camera, table, background) comes from the frame's
+generator :func:`frame_rng`. By default each object instance of each frame gets its own random
+colours and texture, and each frame its own lighting, from generators of their own
+(:func:`appearance_rng`), so that colour says nothing about the class; with ``fixed_colours``
+each class has one colour (:func:`class_color`). The scenes are the same either way.
+
 Conventions: metres; class ids 1-based; poses object-to-camera x_cam = R x_model + t; depth
 stored at factor 10000 (0.1 mm).
 """
 
 from __future__ import annotations
 
+import colorsys
 import json
 import logging
 import multiprocessing
@@ -62,6 +69,10 @@ class SynthConfig:
         holdout_objects: class names seen only in test frames (generalisation split).
         sensor_noise: add Kinect-like depth noise and holes.
         max_attempts: scenes tried for one frame before giving up with an error.
+        fixed_colours: one colour per class (:func:`vertex_colors`) and the narrower lighting
+            of the frame generator, instead of random colours and texture per object instance
+            per frame (:func:`random_vertex_colors`) and :func:`random_lighting`. Depth,
+            labels and poses are the same either way.
     """
 
     frames: int = 100
@@ -81,6 +92,7 @@ class SynthConfig:
     holdout_objects: tuple[str, ...] = ()
     sensor_noise: bool = False
     max_attempts: int = 200
+    fixed_colours: bool = False
 
     def __post_init__(self) -> None:
         self.objects_per_frame = tuple(int(v) for v in self.objects_per_frame)
@@ -128,6 +140,74 @@ def vertex_colors(class_id: int, n_vertices: int) -> np.ndarray:
     rng = np.random.default_rng(class_id)
     shade = rng.uniform(0.85, 1.15, (n_vertices, 1))
     return np.clip(class_color(class_id) * shade, 0, 1)
+
+
+def _random_rgb(rng: np.random.Generator) -> np.ndarray:
+    """(3,) RGB of a random HSV colour: any hue, saturation 0.2-1, value 0.3-1."""
+    h, s, v = rng.uniform(0.0, 1.0), rng.uniform(0.2, 1.0), rng.uniform(0.3, 1.0)
+    return np.array(colorsys.hsv_to_rgb(h, s, v))
+
+
+def random_vertex_colors(vertices: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """(V, 3) per-vertex RGB in [0, 1]: a random procedural appearance of one object.
+
+    A random base colour is blended with a second random colour by a pattern of the
+    model-frame vertex positions, stripes (one sine wave along a random direction) or blotches
+    (the mean of three waves along random directions), 1-8 periods over the object's bounding
+    box diagonal, with random sharpness, coverage and strength; then each vertex is scaled by
+    grey noise of random strength (up to +-20 %). A random direction breaks the object's own
+    symmetries, so the texture does not hint at them.
+
+    Args:
+        vertices: (V, 3) model-frame vertex positions, metres.
+        rng: the generator to draw from (a fixed number of draws plus V).
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    if vertices.ndim != 2 or vertices.shape[1] != 3:
+        raise ValueError(f"vertices must be (V, 3), got shape {vertices.shape}")
+    lo, hi = vertices.min(0), vertices.max(0)
+    p = (vertices - (lo + hi) / 2) / max(float(np.linalg.norm(hi - lo)), 1e-9)
+    base, second = _random_rgb(rng), _random_rgb(rng)
+    waves = 1 if rng.uniform() < 0.5 else 3
+    directions = rng.normal(size=(waves, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True) + 1e-12
+    periods = rng.uniform(1.0, 8.0, waves)
+    phases = rng.uniform(0.0, 2 * np.pi, waves)
+    pattern = np.sin(2 * np.pi * periods * (p @ directions.T) + phases).mean(1)  # (V,)
+    sharpness, coverage, strength = rng.uniform(1, 6), rng.uniform(-0.3, 0.3), rng.uniform(0.3, 1)
+    weight = np.clip(0.5 + 0.5 * sharpness * (pattern - coverage), 0, 1) * strength
+    colors = base + weight[:, None] * (second - base)
+    noise = 1 + rng.uniform(0.0, 0.2) * rng.uniform(-1.0, 1.0, (len(vertices), 1))
+    return np.clip(colors * noise, 0, 1)
+
+
+@dataclass(frozen=True)
+class Lighting:
+    """The light of a frame, as :meth:`ycb_tools.render.Renderer.render` takes it.
+
+    Attributes:
+        direction: (3,) unit camera-frame direction towards the light.
+        ambient: in [0, 1], the share of light reaching surfaces facing away from it.
+        color: (3,) RGB scale of all light in [0, 1] (white balance and brightness).
+    """
+
+    direction: np.ndarray
+    ambient: float
+    color: np.ndarray
+
+
+def random_lighting(rng: np.random.Generator) -> Lighting:
+    """A random light on the camera's side: a direction within 70 degrees of the optical axis
+    (uniform on that cap), ambient 0.15-0.6, a colour tint of up to 20 % per channel and a
+    brightness of 0.75-1."""
+    cos = rng.uniform(np.cos(np.deg2rad(70.0)), 1.0)
+    azimuth = rng.uniform(0.0, 2 * np.pi)
+    sin = np.sqrt(1 - cos**2)
+    direction = np.array([sin * np.cos(azimuth), sin * np.sin(azimuth), -cos])
+    ambient = float(rng.uniform(0.15, 0.6))
+    tint = rng.uniform(0.8, 1.0, 3)
+    color = tint / tint.max() * rng.uniform(0.75, 1.0)
+    return Lighting(direction, ambient, color)
 
 
 def check_mesh(mesh: object, path: Path | str) -> trimesh.Trimesh:
@@ -193,6 +273,25 @@ def frame_rng(cfg: SynthConfig, index: int) -> np.random.Generator:
     return np.random.default_rng([cfg.seed, index])
 
 
+APPEARANCE_STREAM = 1
+"""Third word of the seeds of :func:`appearance_rng`, apart from :func:`frame_rng`'s."""
+
+
+def appearance_rng(cfg: SynthConfig, index: int, key: int) -> np.random.Generator:
+    """The generator of one part of frame ``index``'s appearance: the lighting for ``key`` 0,
+    the colours of the object of class id ``key`` otherwise. Independent of the scene's
+    :func:`frame_rng` and of which objects are drawn, so the scene does not change with it."""
+    return np.random.default_rng([cfg.seed, index, APPEARANCE_STREAM, key])
+
+
+def object_colors(cfg: SynthConfig, index: int, obj: SceneObject) -> np.ndarray:
+    """(V, 3) vertex colours of ``obj`` in frame ``index``: its class colour with
+    ``cfg.fixed_colours``, else random ones of this object in this frame."""
+    if cfg.fixed_colours:
+        return vertex_colors(obj.class_id, len(obj.mesh.vertices))
+    return random_vertex_colors(obj.mesh.vertices, appearance_rng(cfg, index, obj.class_id))
+
+
 def frame_split(cfg: SynthConfig, index: int) -> str:
     """``"train"`` or ``"test"``: the first draw of the frame's generator."""
     return "test" if frame_rng(cfg, index).uniform() < cfg.test_fraction else "train"
@@ -240,6 +339,8 @@ class _Context:
     table_key: int = 0
 
     def get_renderer(self):
+        """The renderer with the table under ``table_key`` and object ``k`` under key
+        ``k + 1``, all in class colours (recoloured per frame unless ``fixed_colours``)."""
         if self.renderer is None:
             from ycb_tools.render import Renderer
 
@@ -247,11 +348,13 @@ class _Context:
             for k, obj in enumerate(self.objects):
                 colors = vertex_colors(obj.class_id, len(obj.mesh.vertices))
                 self.renderer.add_mesh(k + 1, obj.mesh.vertices, obj.mesh.faces, colors)
+            table_v, table_f = _table_grid()
+            self.renderer.add_mesh(self.table_key, table_v, table_f, np.ones_like(table_v))
         return self.renderer
 
 
-def _table_mesh(rng: np.random.Generator, size: float = 2.0, cells: int = 48):
-    """A square grid of side ``size`` at z = 0 with a random base colour and per-vertex noise."""
+def _table_grid(size: float = 2.0, cells: int = 48) -> tuple[np.ndarray, np.ndarray]:
+    """(V, 3) vertices and (F, 3) faces of a square grid of side ``size`` metres at z = 0."""
     g = np.linspace(-size / 2, size / 2, cells + 1)
     xx, yy = np.meshgrid(g, g)
     vertices = np.stack([xx.ravel(), yy.ravel(), np.zeros(xx.size)], axis=1)
@@ -260,9 +363,13 @@ def _table_mesh(rng: np.random.Generator, size: float = 2.0, cells: int = 48):
     faces = np.concatenate(
         [np.stack([a, a + 1, a + cells + 2], 1), np.stack([a, a + cells + 2, a + cells + 1], 1)]
     )
+    return vertices, faces
+
+
+def _table_colors(rng: np.random.Generator, n_vertices: int) -> np.ndarray:
+    """(V, 3) table colours: a random base colour with per-vertex noise."""
     base = rng.uniform(0.25, 0.8, 3)
-    colors = np.clip(base * rng.uniform(0.8, 1.2, (len(vertices), 1)), 0, 1)
-    return vertices, faces, colors
+    return np.clip(base * rng.uniform(0.8, 1.2, (n_vertices, 1)), 0, 1)
 
 
 def silhouette_pixels(
@@ -301,6 +408,9 @@ def render_frame(ctx: _Context, index: int) -> Frame:
         candidates = all_objects
     K = cfg.K
     lo, hi = cfg.objects_per_frame
+    lighting = None if cfg.fixed_colours else random_lighting(appearance_rng(cfg, index, 0))
+    coloured: set[int] = set()  # objects recoloured for this frame
+    n_table = len(_table_grid()[0])
     for attempt in range(cfg.max_attempts):
         count = int(rng.integers(lo, hi + 1))
         placement = place_objects(rng, ctx.objects, candidates, count, cfg.scatter_radius)
@@ -312,20 +422,30 @@ def render_frame(ctx: _Context, index: int) -> Frame:
         centre = np.mean([T[:3, 3] for T in placement.T_world_obj], axis=0)
         centre[2] = 0.0
         T_cam_world = sample_camera(rng, centre, cfg.distance, cfg.elevation_deg)
-        table_v, table_f, table_c = _table_mesh(rng)
-        renderer.add_mesh(ctx.table_key, table_v, table_f, table_c)
+        renderer.set_colors(ctx.table_key, _table_colors(rng, n_table))
         poses = [T_cam_world @ T for T in placement.T_world_obj]
         items = [
             (k + 1, T, ctx.objects[k].class_id)
             for k, T in zip(placement.objects, poses, strict=True)
         ]
+        if not cfg.fixed_colours:
+            for k in set(placement.objects) - coloured:
+                renderer.set_colors(k + 1, object_colors(cfg, index, ctx.objects[k]))
+                coloured.add(k)
+        # drawn with fixed_colours or not, so that the frame generator's stream is the same
         light = np.array([rng.uniform(-0.8, 0.8), rng.uniform(-0.8, 0.8), -1.0])
+        light, ambient = light / np.linalg.norm(light), float(rng.uniform(0.25, 0.5))
+        background = rng.uniform(0.0, 0.6, 3)
+        light_color = np.ones(3)
+        if lighting is not None:
+            light, ambient, light_color = lighting.direction, lighting.ambient, lighting.color
         out = renderer.render(
             K,
             [(ctx.table_key, T_cam_world, 0), *items],
-            light_dir=light / np.linalg.norm(light),
-            ambient=float(rng.uniform(0.25, 0.5)),
-            background=rng.uniform(0.0, 0.6, 3),
+            light_dir=light,
+            ambient=ambient,
+            background=background,
+            light_color=light_color,
         )
         counts = np.bincount(out.label.ravel(), minlength=256)
         ok = True
@@ -414,6 +534,7 @@ def _prepare_output(out: Path, record: dict) -> None:
         new = json.loads(json.dumps(record))  # tuples as lists, as stored
         old_cfg, new_cfg = dict(old.get("config", {})), dict(new["config"])
         old_cfg.pop("frames", None), new_cfg.pop("frames", None)
+        old_cfg.setdefault("fixed_colours", True)  # synth.json from before the option
         if old_cfg != new_cfg or old.get("classes") != new["classes"]:
             raise YCBFormatError(
                 existing, "the output folder holds a dataset made with other settings"

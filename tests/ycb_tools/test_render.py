@@ -307,6 +307,51 @@ def test_mesh_can_be_replaced(renderer, scene: Scene):
     assert small < 2000
 
 
+def test_set_colors_recolours_in_place(renderer):
+    """set_colors gives the image of add_mesh with the new colours, geometry untouched."""
+    mesh = load_model_mesh(SCENE[FRONT][0])
+    n = len(mesh.vertices)
+    pose = SCENE[FRONT][1]
+    renderer.add_mesh(31, mesh.vertices, mesh.faces, np.full((n, 3), 0.5))
+    before = renderer.render(K, [(31, pose, 5)], light_dir=LIGHT)
+    new = np.random.default_rng(1).uniform(0, 1, (n, 3))
+    renderer.set_colors(31, new)
+    recoloured = renderer.render(K, [(31, pose, 5)], light_dir=LIGHT)
+    renderer.add_mesh(32, mesh.vertices, mesh.faces, new)
+    reference = renderer.render(K, [(32, pose, 5)], light_dir=LIGHT)
+    np.testing.assert_array_equal(recoloured.rgb, reference.rgb)
+    np.testing.assert_array_equal(recoloured.depth, before.depth)
+    np.testing.assert_array_equal(recoloured.label, before.label)
+    assert (before.label == 5).sum() > 10_000
+    assert (recoloured.rgb != before.rgb).any(axis=-1).mean() > 0.5 * (before.label == 5).mean()
+    # full ambient: the new colour itself
+    renderer.set_colors(31, np.tile([0.2, 0.7, 0.9], (n, 1)))
+    flat = renderer.render(K, [(31, pose, 5)], ambient=1.0)
+    assert np.abs(flat.rgb[flat.label == 5].astype(int) - [51, 178, 230]).max() <= 1
+    assert renderer.visible_alone(K, [(31, pose, 5)])[0] == (before.label == 5).sum()
+    with pytest.raises(ValueError, match="unknown mesh key"):
+        renderer.set_colors(12345, new)
+    with pytest.raises(ValueError, match=r"colors must be \(V, 3\)"):
+        renderer.set_colors(31, new[:-1])
+    with pytest.raises(ValueError, match=r"RGB in \[0, 1\]"):
+        renderer.set_colors(31, new + 1.0)
+
+
+def test_light_color_scales_all_light(renderer):
+    color = np.array([0.8, 0.6, 0.4])
+    pose = _sphere(renderer, 13, color, [0, 0, 0.7], 0.1)
+    tint = np.array([1.0, 0.5, 0.25])
+    white = renderer.render(K, [(13, pose, 7)], ambient=1.0)
+    tinted = renderer.render(K, [(13, pose, 7)], ambient=1.0, light_color=tint)
+    lit = tinted.label == 7
+    assert lit.sum() > 10_000
+    assert np.abs(white.rgb[lit].astype(int) - np.round(color * 255)).max() <= 1
+    assert np.abs(tinted.rgb[lit].astype(int) - np.round(color * tint * 255)).max() <= 1
+    assert (tinted.rgb[~lit] == 0).all()  # the background is not lit
+    with pytest.raises(ValueError, match="light_color"):
+        renderer.render(K, [(13, pose, 7)], light_color=(1.0, 1.5, 1.0))
+
+
 def test_two_renderers_side_by_side(renderer, scene: Scene):
     """Each call makes its own context current, so a second renderer does not disturb the
     first."""

@@ -17,7 +17,18 @@ from ycb_tools.cli import main
 from ycb_tools.meshes import load_model_mesh
 from ycb_tools.reader import YCBVideo
 from ycb_tools.reprojection import agreement, ray_depth
-from ycb_tools.synth import SynthConfig, folder_meshes, synthesize, ycb_meshes
+from ycb_tools.scene import scene_object
+from ycb_tools.synth import (
+    SynthConfig,
+    appearance_rng,
+    class_color,
+    folder_meshes,
+    object_colors,
+    random_lighting,
+    synthesize,
+    vertex_colors,
+    ycb_meshes,
+)
 
 render = pytest.importorskip("ycb_tools.render")
 
@@ -43,6 +54,15 @@ def dataset(tmp_path_factory, meshes, renderer_available) -> Path:
     out = tmp_path_factory.mktemp("synth") / "ds"
     result = synthesize(out, SynthConfig(frames=6, seed=3, test_fraction=0.34), meshes)
     assert result.written == 6 and result.kept == 0 and result.train + result.test == 6
+    return out
+
+
+@pytest.fixture(scope="module")
+def fixed_dataset(tmp_path_factory, meshes, renderer_available) -> Path:
+    """The scenes of ``dataset`` with one colour per class."""
+    out = tmp_path_factory.mktemp("synth_fixed") / "ds"
+    cfg = SynthConfig(frames=6, seed=3, test_fraction=0.34, fixed_colours=True)
+    synthesize(out, cfg, meshes)
     return out
 
 
@@ -240,3 +260,119 @@ def test_failed_run_leaves_no_complete_looking_dataset(meshes, tmp_path: Path, c
         synthesize(tmp_path, cfg, meshes)
     assert not (tmp_path / "image_sets").exists() and not (tmp_path / "synth.json").exists()
     assert not list(tmp_path.rglob("*-meta.mat"))
+
+
+# ---------------------------------------------------------------------------- appearance
+
+
+def _chromaticities(root: Path) -> dict[int, np.ndarray]:
+    """Class id -> (frames showing it, 3) median rgb / (r + g + b) of its pixels (not changed
+    by shading under white light)."""
+    ds = YCBVideo(root)
+    out: dict[int, list[np.ndarray]] = {}
+    for name in sorted(ds.image_set("train") + ds.image_set("test")):
+        frame = ds.frame(name)
+        for c in frame.class_ids:
+            rgb = frame.rgb[frame.mask(c)].astype(np.float64) + 1
+            out.setdefault(c, []).append(np.median(rgb / rgb.sum(1, keepdims=True), axis=0))
+    return {c: np.array(v) for c, v in out.items()}
+
+
+def test_colours_differ_between_frames_by_default(dataset: Path):
+    chroma = _chromaticities(dataset)
+    shown_twice = {c: v for c, v in chroma.items() if len(v) >= 2}
+    assert len(shown_twice) == len(CLASSES)
+    for c, v in shown_twice.items():
+        assert np.ptp(v, axis=0).max() > 0.1, (c, v)
+
+
+def test_fixed_colours_keep_the_class_colour(fixed_dataset: Path):
+    for c, v in _chromaticities(fixed_dataset).items():
+        assert len(v) >= 2 and np.ptp(v, axis=0).max() < 0.01, (c, v)
+        expected = class_color(c) * 255 + 1
+        np.testing.assert_allclose(v[0], expected / expected.sum(), atol=0.01)
+
+
+def test_appearance_changes_only_the_colour_images(dataset: Path, fixed_dataset: Path):
+    """Same seed: the same scenes (depth, labels, poses, lists, models) in both modes."""
+    random, fixed = _digest(dataset), _digest(fixed_dataset)
+    assert random.keys() == fixed.keys()
+    colour = {k for k in random if k.endswith("-color.png")}
+    assert len(colour) == 6
+    assert all(random[k] != fixed[k] for k in colour)
+    same = [k for k in random if k not in colour and k != "synth.json"]
+    assert len(same) > 20 and all(random[k] == fixed[k] for k in same)
+    assert json.loads((fixed_dataset / "synth.json").read_text())["config"]["fixed_colours"]
+
+
+def test_object_colors_per_instance_per_frame(meshes):
+    obj = scene_object("024_bowl", registry.class_id("024_bowl"), meshes["024_bowl"])
+    n = len(obj.mesh.vertices)
+    cfg = SynthConfig(seed=3)
+    colours = [object_colors(cfg, i, obj) for i in range(8)]
+    for c in colours:
+        assert c.shape == (n, 3) and 0 <= c.min() and c.max() <= 1
+        assert c.std(0).max() > 0.02  # a texture, not one colour
+    means = np.array([c.mean(0) for c in colours])
+    assert np.abs(means[0] - means[1]).max() > 0.05
+    assert means.std(0).min() > 0.1
+    # determined by (seed, frame, class): the same again, other with another seed
+    np.testing.assert_array_equal(object_colors(cfg, 1, obj), colours[1])
+    other = object_colors(SynthConfig(seed=4), 1, obj)
+    assert np.abs(other.mean(0) - means[1]).max() > 0.01
+    fixed = SynthConfig(seed=3, fixed_colours=True)
+    class_colours = vertex_colors(obj.class_id, n)
+    np.testing.assert_array_equal(object_colors(fixed, 0, obj), class_colours)
+    np.testing.assert_array_equal(object_colors(fixed, 5, obj), class_colours)
+
+
+def test_random_lighting():
+    cfg = SynthConfig(seed=3)
+    lights = [random_lighting(appearance_rng(cfg, i, 0)) for i in range(200)]
+    directions = np.array([light.direction for light in lights])
+    np.testing.assert_allclose(np.linalg.norm(directions, axis=1), 1.0)
+    cos = -directions[:, 2]  # of the angle to the optical axis, towards the camera
+    assert cos.min() >= np.cos(np.deg2rad(70)) - 1e-12
+    assert cos.min() < np.cos(np.deg2rad(60)) and cos.max() > 0.99  # the old range: 0.66-1
+    ambient = np.array([light.ambient for light in lights])
+    assert 0.15 <= ambient.min() < 0.2 and 0.55 < ambient.max() <= 0.6
+    colour = np.array([light.color for light in lights])
+    assert (colour.max(1) >= 0.75 - 1e-12).all() and (colour <= 1).all()
+    assert (colour.min(1) / colour.max(1)).min() < 0.85  # tinted
+    again = random_lighting(appearance_rng(cfg, 7, 0))
+    np.testing.assert_array_equal(again.direction, lights[7].direction)
+    assert again.ambient == lights[7].ambient
+
+
+def test_fixed_colours_flag(monkeypatch, tmp_path: Path):
+    from ycb_tools import synth
+    from ycb_tools.cli import build_parser
+
+    argv = ["synth", "--out", str(tmp_path / "ds")]
+    assert build_parser().parse_args([*argv, "--fixed-colours"]).fixed_colours is True
+    assert build_parser().parse_args(argv).fixed_colours is False
+    seen = []
+
+    def fake(out, cfg, meshes, workers, progress):
+        seen.append(cfg)
+        return synth.SynthResult(Path(out), cfg.frames, 0, cfg.frames, cfg.frames, 0)
+
+    monkeypatch.setattr(synth, "synthesize", fake)
+    assert main([*argv, "--frames", "1", "--classes", "024_bowl", "--fixed-colours"]) == 0
+    assert main([*argv, "--frames", "1", "--classes", "024_bowl"]) == 0
+    assert [cfg.fixed_colours for cfg in seen] == [True, False]
+
+
+def test_resume_dataset_from_before_fixed_colours(fixed_dataset: Path, meshes, tmp_path: Path):
+    """A synth.json without the option is a dataset in class colours."""
+    out = tmp_path / "old"
+    shutil.copytree(fixed_dataset, out)
+    record = json.loads((out / "synth.json").read_text())
+    del record["config"]["fixed_colours"]
+    (out / "synth.json").write_text(json.dumps(record))
+    cfg = SynthConfig(frames=6, seed=3, test_fraction=0.34)
+    with pytest.raises(YCBFormatError, match="other settings"):
+        synthesize(out, cfg, meshes)
+    result = synthesize(out, SynthConfig(**{**vars(cfg), "fixed_colours": True}), meshes)
+    assert result.kept == 6 and result.written == 0
+    assert _digest(out) == _digest(fixed_dataset)
