@@ -3,7 +3,9 @@
 ``ycb-eval pose`` scores a DenseFusion-sym checkpoint run on the listed frames (or a folder of
 ``dfsym predict`` JSON files, ``DIR/<frame name>.json``) with the YCB-Video protocol and writes
 metrics.json, report.md and accuracy plots; ``ycb-eval symmetry`` scores a SymmetryNet
-checkpoint's symmetries of every GT object (GT masks) and writes symmetry.json and PR plots.
+checkpoint's symmetries of every GT object (GT masks) under both dense-error conventions (the
+paper's and the released scripts'), pooled and per class, and writes metrics.json (also as
+symmetry.json), report.md and PR plots.
 """
 
 from __future__ import annotations
@@ -121,17 +123,30 @@ def _symmetry(args: argparse.Namespace) -> int:
     summary, baseline = ev.summary(), ev.baseline_summary()
     write_symmetry_report(args.out, summary, baseline)
     print(f"{ev.objects} objects, {len(ev.skipped)} skipped; dense-error threshold {threshold:.3f}")
-    for kind in SYMMETRY_TYPES:
-        for who, s in (("predictor", summary), ("geometric", baseline)):
-            if s is None:
-                continue
-            e = s[kind]
-            print(
-                f"{kind:<10} {who:<9} AP {e['ap']:.3f}  best F1 {e['best_f1']:.3f} "
-                f"(P {e['precision']:.3f}, R {e['recall']:.3f}; {e['num_predictions']} "
-                f"predictions, {e['num_gt']} GT)"
-            )
-    print(f"report: {args.out} (symmetry.json, pr_reflection.png, pr_rotation.png)")
+
+    def lines(get) -> None:
+        for kind in SYMMETRY_TYPES:
+            for who, s in (("predictor", summary), ("geometric", baseline)):
+                if s is None:
+                    continue
+                e = get(s)[kind]
+                print(
+                    f"{kind:<10} {who:<9} AP {e['ap']:.3f}  best F1 {e['best_f1']:.3f} "
+                    f"(P {e['precision']:.3f}, R {e['recall']:.3f}; {e['num_predictions']} "
+                    f"predictions, {e['num_gt']} GT)"
+                )
+
+    lines(lambda s: s)
+    released = summary["conventions"]["released"]
+    print(
+        f"released convention (normaliser max ||T(P) - P||, threshold "
+        f"{released['error_threshold']:.3f}, no one-to-one matching):"
+    )
+    lines(lambda s: s["conventions"]["released"])
+    print(
+        f"report: {args.out} (metrics.json, symmetry.json, report.md, pr_reflection.png, "
+        "pr_rotation.png)"
+    )
     return 0
 
 
@@ -191,7 +206,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--threshold",
         default="paper",
         choices=THRESHOLDS,
-        help="dense-error threshold: paper 0.25, released tan(15 deg)",
+        help="dense-error threshold of the headline figures (paper normaliser and "
+        "one-to-one matching): paper 0.25, released tan(15 deg); metrics.json always holds "
+        "both full conventions as well",
     )
     s.add_argument(
         "--max-objects",

@@ -38,6 +38,7 @@ REPORT_MD = "report.md"
 ACCURACY_ADD_S_PNG = "accuracy_add_s.png"
 ACCURACY_ADD_OR_S_PNG = "accuracy_add_or_s.png"
 SYMMETRY_JSON = "symmetry.json"
+SYMMETRY_TITLE = "YCB-Video symmetry evaluation"
 PR_PNG = {"reflection": "pr_reflection.png", "rotation": "pr_rotation.png"}
 
 
@@ -168,13 +169,19 @@ def _write_all(out: Path, files: Mapping[str, bytes]) -> dict[str, Path]:
     return written
 
 
-def _pr_png(kind: str, entry: Mapping, baseline: Mapping | None) -> bytes:
-    """Precision against recall of one symmetry type, the baseline dashed."""
+def _released(summary: Mapping | None, kind: str) -> Mapping | None:
+    return ((summary or {}).get("conventions") or {}).get("released", {}).get(kind)
+
+
+def _pr_png(kind: str, entry: Mapping, baseline: Mapping | None, released: Sequence = ()) -> bytes:
+    """Precision against recall of one symmetry type, the baseline dashed; ``released``:
+    (label, entry, line style) of extra curves (the released convention's)."""
     fig = _figure(6.0, 5.0)
     ax = fig.add_subplot(1, 1, 1)
     series = [("predictor", entry, "-")]
     if baseline is not None:
         series.append(("geometric baseline", baseline, "--"))
+    series += [s for s in released if s[1] is not None]
     for name, e, style in series:
         curve = e.get("curve", {})
         recall, precision = curve.get("recall", []), curve.get("precision", [])
@@ -200,16 +207,107 @@ def _pr_png(kind: str, entry: Mapping, baseline: Mapping | None) -> bytes:
     return _png(fig)
 
 
+def _pct(x: float) -> str:
+    return f"{100.0 * x:.1f}"
+
+
+def _type_rows(who: str, summary: Mapping) -> list[str]:
+    rows = []
+    for kind in PR_PNG:
+        e = summary.get(kind)
+        if e is None:
+            continue
+        rows.append(
+            f"| {who} | {kind} | {_pct(e['ap'])} | {_pct(e['best_f1'])} | "
+            f"{_pct(e['precision'])} | {_pct(e['recall'])} | {e.get('num_gt', '-')} | "
+            f"{e.get('num_predictions', '-')} |"
+        )
+    return rows
+
+
+_TYPE_HEAD = [
+    "| method | type | AP | best F1 | P at best F1 | R at best F1 | GT | predictions |",
+    "|---|---|---|---|---|---|---|---|",
+]
+
+
+def _class_table(per_class: Mapping[str, Mapping]) -> list[str]:
+    lines = [
+        "| class | objects | reflection GT | reflection AP | reflection best F1 | rotation GT "
+        "| rotation AP | rotation best F1 |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name, c in per_class.items():
+        cells = [str(c.get("objects", 0))]
+        for kind in PR_PNG:
+            e = c[kind]
+            scored = e["num_gt"] or e["num_predictions"]
+            ap, f1 = (_pct(e["ap"]), _pct(e["best_f1"])) if scored else ("-", "-")
+            cells += [str(e["num_gt"]), ap, f1]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def format_symmetry_report(
+    summary: Mapping, baseline_summary: Mapping | None = None, title: str = SYMMETRY_TITLE
+) -> str:
+    """Markdown of a symmetry summary: the headline per-type table, then for each convention
+    of ``summary["conventions"]`` the per-type table and the per-class tables (predictor, and
+    baseline when given). Figures in %."""
+    who = [("predictor", summary)]
+    if baseline_summary is not None:
+        who.append((str(baseline_summary.get("name", "baseline")), baseline_summary))
+    threshold = summary.get("error_threshold")
+    head = f"; dense-error threshold {threshold:.3f}" if threshold is not None else ""
+    lines = [f"# {title}", ""]
+    if "objects" in summary:
+        lines += [f"{summary['objects']} objects, {summary.get('skipped', 0)} skipped.", ""]
+    lines += [f"## Headline (paper normaliser and matching{head})", "", *_TYPE_HEAD]
+    for name, s in who:
+        lines += _type_rows(name, s)
+    for convention, c in (summary.get("conventions") or {}).items():
+        lines += [
+            "",
+            f"## Convention: {convention}",
+            "",
+            f"Threshold {c['error_threshold']:.3f}; normaliser: {c.get('normaliser', '?')}; "
+            f"rotation angles: {c.get('rotation_angles', '?')}; matching: "
+            f"{c.get('matching', '?')}.",
+            "",
+            *_TYPE_HEAD,
+        ]
+        for name, s in who:
+            conv = (s.get("conventions") or {}).get(convention)
+            if conv is not None:
+                lines += _type_rows(name, conv)
+        for name, s in who:
+            conv = (s.get("conventions") or {}).get(convention)
+            if conv is not None and conv.get("per_class"):
+                lines += ["", f"Per class, {name} ({convention}):", ""]
+                lines += _class_table(conv["per_class"])
+    return "\n".join(lines) + "\n"
+
+
 def write_symmetry_report(
-    out_dir: str | Path, summary: Mapping[str, Mapping], baseline_summary: Mapping | None = None
+    out_dir: str | Path,
+    summary: Mapping[str, Mapping],
+    baseline_summary: Mapping | None = None,
+    title: str = SYMMETRY_TITLE,
 ) -> dict[str, Path]:
-    """Write ``symmetry.json`` (the summary, with the baseline's under ``"baseline"`` when
-    given) and ``pr_reflection.png`` / ``pr_rotation.png`` (with the baseline's curve).
+    """Write ``metrics.json`` and ``symmetry.json`` (the same data: the summary, with the
+    baseline's under ``"baseline"`` when given), ``report.md``
+    (:func:`format_symmetry_report`) and ``pr_reflection.png`` / ``pr_rotation.png`` (the
+    headline curves with the baseline's, and the released convention's when the summary has
+    it). The file names ``metrics.json`` / ``report.md`` are those of a pose report: give
+    each its own folder.
 
     Args:
         out_dir: the report folder (created).
-        summary: :func:`~ycb_eval.symmetry_eval.symmetry_summary` (possibly with extra keys).
+        summary: :func:`~ycb_eval.symmetry_eval.symmetry_summary` (possibly with extra keys,
+            e.g. :meth:`~ycb_eval.symmetry_eval.SymmetryEvaluation.summary`'s
+            ``"conventions"``).
         baseline_summary: the same for the baseline, or None.
+        title: the report's heading.
 
     Returns:
         File name -> path of each file written.
@@ -219,9 +317,15 @@ def write_symmetry_report(
     for kind, name in PR_PNG.items():
         if kind not in summary:
             raise ValueError(f"summary has no {kind!r} entry")
-        files[name] = _pr_png(kind, summary[kind], (baseline_summary or {}).get(kind))
+        released = [
+            ("predictor (released)", _released(summary, kind), ":"),
+            ("geometric baseline (released)", _released(baseline_summary, kind), "-."),
+        ]
+        files[name] = _pr_png(kind, summary[kind], (baseline_summary or {}).get(kind), released)
     data = dict(summary)
     if baseline_summary is not None:
         data["baseline"] = dict(baseline_summary)
+    files[REPORT_MD] = format_symmetry_report(summary, baseline_summary, title).encode()
     files[SYMMETRY_JSON] = _json_bytes(data)
+    files[METRICS_JSON] = _json_bytes(data)  # last: its presence means the report is complete
     return _write_all(out, files)

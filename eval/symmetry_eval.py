@@ -1,5 +1,7 @@
 """Symmetry evaluation of YCB-Video objects: predictions matched to the GT symmetries by the
-dense symmetry error, and the precision-recall summary (AP, best F1) per symmetry type.
+dense symmetry error, and the precision-recall summary (AP, best F1) per symmetry type, pooled
+and per class, under both conventions of :mod:`symmetrynet.metrics` (``"paper"`` and
+``"released"``).
 
 Protocol (SymmetryNet's, on YCB-Video):
 - Every GT object of every frame is one object. Its GT symmetries are the registry's
@@ -9,9 +11,13 @@ Protocol (SymmetryNet's, on YCB-Video):
 - The dense error is taken over the object's observed points: the ``num_points`` points the
   predictor sampled from the GT mask (the same seed, ``num_points``, ``crop_size`` and
   ``min_points`` as ``predictor.config``, so :func:`ycb_tools.dataset.observe_object` returns
-  the very same points). A prediction is a true positive when its error to a still unmatched GT
-  symmetry of its type is below ``threshold`` (paper 0.25, released scripts tan 15 deg);
-  unmatched predictions are false positives, unmatched GT symmetries false negatives.
+  the very same points). The headline figures (the summary's top-level keys) use the paper
+  convention at ``threshold``: a prediction is a true positive when its error to a still
+  unmatched GT symmetry of its type is below ``threshold`` (0.25; tan 15 deg as an option);
+  unmatched predictions are false positives, unmatched GT symmetries false negatives. The
+  summary's ``"conventions"`` holds each convention at its own threshold (paper: rho, 0.25,
+  one-to-one; released: max ||T_gt(P) - P||, tan 15 deg, no one-to-one matching), pooled and
+  per class (the registry's class names).
 - Objects with fewer valid depth pixels in the mask than the predictor's ``min_points`` are
   skipped (logged, counted under ``"skipped"``).
 - The geometric baseline runs :func:`symmetrynet.detect.detect_symmetries` on the same points,
@@ -33,7 +39,19 @@ import numpy as np
 
 from symmetrynet.detect import DetectorConfig, detect_symmetries
 from symmetrynet.geometry import Reflection, Rotation, Symmetry, symmetries_from_annotation
-from symmetrynet.metrics import PAPER_THRESHOLD, MatchRecords, match, pr_curve
+from symmetrynet.metrics import (
+    CONVENTION_NOTES,
+    CONVENTIONS,
+    DEFAULT_THRESHOLDS,
+    PAPER_THRESHOLD,
+    Convention,
+    MatchRecords,
+    add_matches,
+    match,
+    pr_curve,
+    resolve_threshold,
+    symmetry_errors,
+)
 from ycb_tools import registry
 from ycb_tools.dataset import observe_object
 from ycb_tools.frame import Frame
@@ -42,6 +60,11 @@ logger = logging.getLogger(__name__)
 
 SYMMETRY_TYPES: tuple[str, ...] = ("reflection", "rotation")
 """The keys of :func:`symmetry_records` and :func:`symmetry_summary`."""
+
+_TYPE_CLASSES = {"reflection": Reflection, "rotation": Rotation}
+
+ClassRecords = dict[str, dict[str, MatchRecords]]
+"""Class name -> symmetry type -> records (one convention)."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -52,7 +75,8 @@ def symmetry_records(
     predicted_per_object: Sequence[Sequence[Symmetry]],
     gt_per_object: Sequence[Sequence[Symmetry]],
     points_per_object: Sequence[Any],
-    threshold: float = PAPER_THRESHOLD,
+    threshold: float | None = PAPER_THRESHOLD,
+    convention: Convention = "paper",
 ) -> dict[str, MatchRecords]:
     """Match the predictions of many objects to their GT symmetries.
 
@@ -62,25 +86,144 @@ def symmetry_records(
         gt_per_object: per object, the GT symmetries in the same frame.
         points_per_object: per object, (N, 3) points in metres over which the dense error is
             taken.
-        threshold: dense-error threshold of a true positive (unitless).
+        threshold: dense-error threshold of a true positive (unitless); None: the
+            convention's (paper 0.25, released tan 15 deg).
+        convention: ``"paper"`` or ``"released"`` (:mod:`symmetrynet.metrics`).
 
     Returns:
         ``{"reflection": MatchRecords, "rotation": MatchRecords}`` (both keys always).
     """
-    n = len(predicted_per_object)
-    if len(gt_per_object) != n or len(points_per_object) != n:
-        raise ValueError(
-            "predicted_per_object, gt_per_object and points_per_object must have one entry "
-            f"per object, got {n}, {len(gt_per_object)}, {len(points_per_object)}"
-        )
-    if not threshold > 0:
-        raise ValueError(f"threshold must be > 0, got {threshold}")
+    _check_lengths(predicted_per_object, gt_per_object, points_per_object)
+    threshold = resolve_threshold(convention, threshold)
     records = {kind: MatchRecords.empty() for kind in SYMMETRY_TYPES}
     for pred, gt, points in zip(
         predicted_per_object, gt_per_object, points_per_object, strict=True
     ):
-        match(pred, gt, np.asarray(points, dtype=np.float64), records, threshold)
+        match(pred, gt, np.asarray(points, dtype=np.float64), records, threshold,
+              convention=convention)  # fmt: skip
     return records
+
+
+def _check_lengths(*per_object: Sequence) -> None:
+    n = [len(x) for x in per_object]
+    if len(set(n)) > 1:
+        names = "predicted_per_object, gt_per_object, points_per_object"
+        names += ", class_per_object" if len(n) > 3 else ""
+        raise ValueError(f"{names} must have one entry per object, got {', '.join(map(str, n))}")
+
+
+def _empty_types() -> dict[str, MatchRecords]:
+    return {kind: MatchRecords.empty() for kind in SYMMETRY_TYPES}
+
+
+def score_object(
+    predicted: Sequence[Symmetry],
+    ground_truth: Sequence[Symmetry],
+    points: Any,
+    per_convention: Mapping[str, dict[str, MatchRecords]],
+    headline: dict[str, MatchRecords] | None = None,
+    threshold: float = PAPER_THRESHOLD,
+) -> None:
+    """Score one object under every convention in ``per_convention`` (convention -> type ->
+    records, each at the convention's own threshold) and, when given, into ``headline``
+    (paper convention at ``threshold``); each dense error is computed once per convention."""
+    points = np.asarray(points, dtype=np.float64)
+    for kind, cls in _TYPE_CLASSES.items():
+        preds = [p for p in predicted if isinstance(p, cls)]
+        gts = [g for g in ground_truth if isinstance(g, cls)]
+        conf = [p.confidence for p in preds]
+        for convention, records in per_convention.items():
+            errors = symmetry_errors(preds, gts, points, convention)
+            rec = records.setdefault(kind, MatchRecords.empty())
+            add_matches(rec, conf, errors, DEFAULT_THRESHOLDS[convention], convention)
+            if convention == "paper" and headline is not None:
+                rec = headline.setdefault(kind, MatchRecords.empty())
+                add_matches(rec, conf, errors, threshold, "paper")
+        if headline is not None and "paper" not in per_convention:
+            errors = symmetry_errors(preds, gts, points, "paper")
+            add_matches(headline.setdefault(kind, MatchRecords.empty()), conf, errors, threshold)
+
+
+def class_records(
+    predicted_per_object: Sequence[Sequence[Symmetry]],
+    gt_per_object: Sequence[Sequence[Symmetry]],
+    points_per_object: Sequence[Any],
+    class_per_object: Sequence[str],
+) -> dict[str, ClassRecords]:
+    """Per convention (:data:`symmetrynet.metrics.CONVENTIONS`, each at its own threshold),
+    per class name and per type, the records of many objects (arguments as in
+    :func:`symmetry_records`, plus each object's class name)."""
+    _check_lengths(predicted_per_object, gt_per_object, points_per_object, class_per_object)
+    out: dict[str, ClassRecords] = {c: {} for c in CONVENTIONS}
+    for pred, gt, points, name in zip(
+        predicted_per_object, gt_per_object, points_per_object, class_per_object, strict=True
+    ):
+        score_object(pred, gt, points, {c: out[c].setdefault(name, _empty_types()) for c in out})
+    return out
+
+
+def merge_records(by_class: Mapping[str, Mapping[str, MatchRecords]]) -> dict[str, MatchRecords]:
+    """The records of every class pooled, per type (both keys always)."""
+    out = _empty_types()
+    for types in by_class.values():
+        for kind, rec in types.items():
+            out.setdefault(kind, MatchRecords.empty()).extend(rec)
+    return out
+
+
+def _entry(rec: MatchRecords, curve: bool = True) -> dict:
+    return {
+        **pr_curve(rec).to_dict(curve=curve),
+        "num_gt": int(rec.num_gt),
+        "num_predictions": rec.prediction_count(),
+    }
+
+
+def convention_summary(
+    by_class: Mapping[str, Mapping[str, MatchRecords]],
+    objects_per_class: Mapping[str, int],
+    convention: Convention,
+) -> dict:
+    """One convention's summary, the layout of ``metrics.json["conventions"][convention]``.
+
+    Args:
+        by_class: class name -> type -> records, scored under ``convention``.
+        objects_per_class: class name -> objects evaluated.
+        convention: the convention the records were scored under.
+
+    Returns:
+        ``"error_threshold"`` (the dense-error threshold), the
+        :data:`symmetrynet.metrics.CONVENTION_NOTES`, ``"reflection"`` /
+        ``"rotation"`` pooled over the classes (as :func:`symmetry_summary`, with the curve)
+        and ``"per_class"``: class name (sorted) -> ``{"objects", "reflection", "rotation"}``,
+        each type ``{"ap", "best_f1", "precision", "recall", "threshold" (the confidence of
+        the best F1), "num_gt", "num_predictions", "objects"}`` (no curve).
+    """
+    threshold = resolve_threshold(convention)
+    per_class = {}
+    for name in sorted(set(by_class) | set(objects_per_class)):
+        n = int(objects_per_class.get(name, 0))
+        types = by_class.get(name, {})
+        per_class[name] = {"objects": n}
+        for kind in SYMMETRY_TYPES:
+            rec = types.get(kind, MatchRecords.empty())
+            per_class[name][kind] = {**_entry(rec, curve=False), "objects": n}
+    pooled = merge_records(by_class)
+    return {
+        "error_threshold": threshold,
+        **CONVENTION_NOTES[convention],
+        **{kind: _entry(pooled[kind]) for kind in SYMMETRY_TYPES},
+        "per_class": per_class,
+    }
+
+
+def conventions_summary(
+    records: Mapping[str, Mapping[str, Mapping[str, MatchRecords]]],
+    objects_per_class: Mapping[str, int],
+) -> dict[str, dict]:
+    """:func:`convention_summary` of each convention of ``records`` (convention -> class name
+    -> type -> records)."""
+    return {c: convention_summary(records[c], objects_per_class, c) for c in records}
 
 
 def symmetry_summary(records: Mapping[str, MatchRecords]) -> dict[str, dict]:
@@ -93,15 +236,7 @@ def symmetry_summary(records: Mapping[str, MatchRecords]) -> dict[str, dict]:
         ``"curve"``) plus ``"num_gt"`` and ``"num_predictions"``. A type with no GT or no
         prediction has AP = best F1 = 0 and an empty curve.
     """
-    out = {}
-    for kind in SYMMETRY_TYPES:
-        rec = records.get(kind, MatchRecords.empty())
-        out[kind] = {
-            **pr_curve(rec).to_dict(),
-            "num_gt": int(rec.num_gt),
-            "num_predictions": len(rec.confidences),
-        }
-    return out
+    return {kind: _entry(records.get(kind, MatchRecords.empty())) for kind in SYMMETRY_TYPES}
 
 
 def baseline_confidence(relative_residual: float, max_relative_residual: float = 0.05) -> float:
@@ -137,11 +272,15 @@ class SymmetryEvaluation:
     """The outcome of :func:`evaluate_symmetries`.
 
     Attributes:
-        records: the predictor's matches per type.
+        records: the predictor's matches per type (paper convention at ``threshold``).
         baseline_records: the geometric baseline's matches, or None when not run.
-        threshold: the dense-error threshold used.
+        threshold: the dense-error threshold of ``records``.
         objects: objects evaluated.
         skipped: ``{"frame", "class_id", "reason"}`` of each skipped object.
+        by_class: the predictor's matches per convention, class name and type, each
+            convention at its own threshold.
+        baseline_by_class: the same for the baseline, or None when not run.
+        objects_per_class: class name -> objects evaluated.
     """
 
     records: dict[str, MatchRecords]
@@ -149,23 +288,35 @@ class SymmetryEvaluation:
     threshold: float
     objects: int = 0
     skipped: list[dict] = field(default_factory=list)
+    by_class: dict[str, ClassRecords] = field(default_factory=lambda: {c: {} for c in CONVENTIONS})
+    baseline_by_class: dict[str, ClassRecords] | None = None
+    objects_per_class: dict[str, int] = field(default_factory=dict)
 
     def summary(self) -> dict:
         """:func:`symmetry_summary` of the predictor plus ``"error_threshold"``,
-        ``"objects"``, ``"skipped"`` (count) and ``"skipped_objects"``."""
+        ``"objects"``, ``"skipped"`` (count), ``"skipped_objects"`` and ``"conventions"``
+        (:func:`conventions_summary`)."""
         return {
             **symmetry_summary(self.records),
             "error_threshold": self.threshold,
             "objects": self.objects,
             "skipped": len(self.skipped),
             "skipped_objects": list(self.skipped),
+            "conventions": conventions_summary(self.by_class, self.objects_per_class),
         }
 
     def baseline_summary(self) -> dict | None:
-        """:func:`symmetry_summary` of the baseline (with ``"name"``), None when not run."""
+        """:func:`symmetry_summary` of the baseline (with ``"name"`` and ``"conventions"``),
+        None when not run."""
         if self.baseline_records is None:
             return None
-        return {"name": "geometric", **symmetry_summary(self.baseline_records)}
+        return {
+            "name": "geometric",
+            **symmetry_summary(self.baseline_records),
+            "conventions": conventions_summary(
+                self.baseline_by_class or {}, self.objects_per_class
+            ),
+        }
 
 
 def gt_symmetries(class_name: str, R: np.ndarray, t: np.ndarray) -> list[Symmetry]:
@@ -192,7 +343,8 @@ def evaluate_symmetries(
             ``predict(rgb, depth, mask, K, seed)`` and ``config.num_points / crop_size /
             min_points``).
         frames: the frames, read lazily (iteration stops once ``max_objects`` are done).
-        threshold: dense-error threshold of a true positive.
+        threshold: dense-error threshold of a true positive of the headline (paper
+            convention) records; each convention of ``by_class`` uses its own.
         baseline: also run the geometric baseline on the same points.
         max_objects: > 0: stop after this many evaluated objects.
         class_names: names of class ids 1..len (the dataset's); a name the registry has no
@@ -204,9 +356,14 @@ def evaluate_symmetries(
     if max_objects < 0:
         raise ValueError(f"max_objects must be >= 0, got {max_objects}")
     cfg = predictor.config
-    records = {kind: MatchRecords.empty() for kind in SYMMETRY_TYPES}
-    base = {kind: MatchRecords.empty() for kind in SYMMETRY_TYPES} if baseline else None
-    result = SymmetryEvaluation(records, base, float(threshold))
+    threshold = resolve_threshold("paper", threshold)
+    base = _empty_types() if baseline else None
+    result = SymmetryEvaluation(_empty_types(), base, threshold)
+    if baseline:
+        result.baseline_by_class = {c: {} for c in CONVENTIONS}
+
+    def per_class(by_class: dict[str, ClassRecords], name: str) -> dict:
+        return {c: by_class[c].setdefault(name, _empty_types()) for c in by_class}
 
     def skip(frame: Frame, class_id: int, reason: str) -> None:
         logger.warning("skipping class %d of %s: %s", class_id, frame.name, reason)
@@ -238,10 +395,14 @@ def evaluate_symmetries(
                 min_points=cfg.min_points,
             )
             gt = gt_symmetries(name, frame.R(class_id), frame.t(class_id))
-            match(predicted, gt, obs.points, records, threshold)
-            if base is not None:
-                match(geometric_baseline(obs.points, detector), gt, obs.points, base, threshold)
+            score_object(predicted, gt, obs.points, per_class(result.by_class, name),
+                         result.records, threshold)  # fmt: skip
+            if base is not None and result.baseline_by_class is not None:
+                found = geometric_baseline(obs.points, detector)
+                score_object(found, gt, obs.points, per_class(result.baseline_by_class, name),
+                             base, threshold)  # fmt: skip
             result.objects += 1
+            result.objects_per_class[name] = result.objects_per_class.get(name, 0) + 1
             logger.info(
                 "%s %s: %d predicted, %d GT symmetries", frame.name, name, len(predicted), len(gt)
             )

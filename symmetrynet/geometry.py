@@ -20,7 +20,11 @@ The torch functions take batched tensors (leading dimensions broadcast), keep th
 device of their inputs and are differentiable; directions passed to them need not be unit (they
 are normalised). The numpy dataclass methods call the same torch functions in float64.
 Dense error and benefit follow the paper (Eq. metric_ref / metric_rot, benefit_ref / benefit_rot)
-with the comparison angles Gamma = {k pi / 8, k = 1..16}.
+with the comparison angles Gamma = {k pi / 8, k = 1..16}: the error is normalised by rho, the
+largest distance of the points to the GT plane / axis. The ``released_*`` errors follow
+SymmetryNet's released evaluation scripts instead: normalised by the largest displacement of a
+point under the GT symmetry, max_i ||T_gt(P_i) - P_i|| (2 rho for a reflection), and rotations
+compared at the single angle pi (``RELEASED_ROTATION_ANGLES``).
 """
 
 from __future__ import annotations
@@ -41,6 +45,9 @@ BENEFIT_EPSILON: float = 0.01
 
 COMPARISON_ANGLES: tuple[float, ...] = tuple(k * math.pi / 8 for k in range(1, 17))
 """Gamma of Eq. metric_rot / benefit_rot: k pi / 8 for k = 1..16 (radians)."""
+
+RELEASED_ROTATION_ANGLES: tuple[float, ...] = (math.pi,)
+"""Angles of :func:`released_rotation_error`: the released scripts rotate by 180 deg only."""
 
 
 # ---------------------------------------------------------------------------- argument checks
@@ -177,6 +184,57 @@ def rotation_error(
     gt = rotate_points(pts, p_gt[..., None, :], a_gt[..., None, :], gamma)  # (..., G, N, 3)
     mean = torch.linalg.vector_norm(pred - gt, dim=-1).mean((-1, -2))
     return mean / _axis_distance(points, p_gt, a_gt)
+
+
+def released_reflection_error(
+    points: torch.Tensor,
+    p_pred: torch.Tensor,
+    n_pred: torch.Tensor,
+    p_gt: torch.Tensor,
+    n_gt: torch.Tensor,
+) -> torch.Tensor:
+    """Dense reflection error as SymmetryNet's released scripts take it, unitless (...,).
+
+    E = mean_i ||T_pred(P_i) - T_gt(P_i)|| / max_i ||T_gt(P_i) - P_i|| with points P
+    (..., N, 3) and planes (..., 3). The denominator is 2 rho, so this is exactly half of
+    :func:`reflection_error` (points all on the GT plane give inf / nan).
+    """
+    _check(2, points=points)
+    _check(1, p_pred=p_pred, n_pred=n_pred, p_gt=p_gt, n_gt=n_gt)
+    gt = reflect_points(points, p_gt, n_gt)
+    diff = reflect_points(points, p_pred, n_pred) - gt
+    scale = torch.linalg.vector_norm(gt - points, dim=-1).amax(-1)
+    return torch.linalg.vector_norm(diff, dim=-1).mean(-1) / scale
+
+
+def released_rotation_error(
+    points: torch.Tensor,
+    p_pred: torch.Tensor,
+    a_pred: torch.Tensor,
+    p_gt: torch.Tensor,
+    a_gt: torch.Tensor,
+    angles: tuple[float, ...] = RELEASED_ROTATION_ANGLES,
+) -> torch.Tensor:
+    """Dense rotation-symmetry error as SymmetryNet's released scripts take it, unitless (...,).
+
+    E = mean over gamma in ``angles`` and over i of ||T_pred^gamma(P_i) - T_gt^gamma(P_i)||,
+    divided by the max over the same gamma and i of ||T_gt^gamma(P_i) - P_i||; points P
+    (..., N, 3), axes (..., 3). With the default angle pi the denominator is 2 rho (rho the
+    max distance of the points to the GT axis) and the sign of either axis does not matter;
+    for other angles the predicted axis is first flipped to a_pred . a_gt >= 0, as in
+    :func:`rotation_error`. The order is not used.
+    """
+    _check(2, points=points)
+    _check(1, p_pred=p_pred, a_pred=a_pred, p_gt=p_gt, a_gt=a_gt)
+    if not angles:
+        raise ValueError("angles must not be empty")
+    a_pred = canonicalize_direction(a_pred, reference=a_gt)
+    gamma = torch.tensor(angles, dtype=points.dtype, device=points.device)
+    pts = points[..., None, :, :]  # (..., 1, N, 3)
+    pred = rotate_points(pts, p_pred[..., None, :], a_pred[..., None, :], gamma)
+    gt = rotate_points(pts, p_gt[..., None, :], a_gt[..., None, :], gamma)  # (..., G, N, 3)
+    mean = torch.linalg.vector_norm(pred - gt, dim=-1).mean((-1, -2))
+    return mean / torch.linalg.vector_norm(gt - pts, dim=-1).amax((-1, -2))
 
 
 def _check_eps(eps: float) -> None:
@@ -435,6 +493,26 @@ def dense_symmetry_error(predicted: Symmetry, ground_truth: Symmetry, points: An
         error_fn, p_dir, g_dir = reflection_error, predicted.normal, ground_truth.normal
     elif isinstance(predicted, Rotation) and isinstance(ground_truth, Rotation):
         error_fn, p_dir, g_dir = rotation_error, predicted.axis, ground_truth.axis
+    else:
+        raise TypeError(
+            "predicted and ground_truth must be two Reflections or two Rotations, got "
+            f"{type(predicted).__name__} and {type(ground_truth).__name__}"
+        )
+    args = (predicted.point, p_dir, ground_truth.point, g_dir)
+    return float(error_fn(pts, *(_t(a) for a in args)))
+
+
+def released_symmetry_error(predicted: Symmetry, ground_truth: Symmetry, points: Any) -> float:
+    """Dense symmetry error of two Reflections or two Rotations as SymmetryNet's released
+    scripts take it (:func:`released_reflection_error`, :func:`released_rotation_error`) over
+    the object's points (N, 3), in the symmetries' frame; unitless (released threshold
+    tan 15 deg).
+    """
+    pts = _points(points)
+    if isinstance(predicted, Reflection) and isinstance(ground_truth, Reflection):
+        error_fn, p_dir, g_dir = released_reflection_error, predicted.normal, ground_truth.normal
+    elif isinstance(predicted, Rotation) and isinstance(ground_truth, Rotation):
+        error_fn, p_dir, g_dir = released_rotation_error, predicted.axis, ground_truth.axis
     else:
         raise TypeError(
             "predicted and ground_truth must be two Reflections or two Rotations, got "

@@ -262,6 +262,30 @@ def test_symmetry_end_to_end_with_the_geometric_baseline(setup, tmp_path, capsys
         assert (out / name).read_bytes()[:8] == PNG
     printed = capsys.readouterr().out
     assert "reflection geometric AP" in printed and "2 objects, 1 skipped" in printed
+    assert "released convention" in printed
+
+    # metrics.json: the same data, with both conventions pooled and per class
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics == data
+    for who in (metrics, metrics["baseline"]):
+        conventions = who["conventions"]
+        assert set(conventions) == {"paper", "released"}
+        assert conventions["paper"]["error_threshold"] == pytest.approx(0.25)
+        assert conventions["released"]["error_threshold"] == pytest.approx(np.tan(np.deg2rad(15)))
+        for c in conventions.values():
+            assert c["reflection"]["num_gt"] == 5 and c["rotation"]["num_gt"] == 0
+            for kind in ("reflection", "rotation"):
+                assert {"ap", "best_f1", "precision", "recall", "curve"} <= set(c[kind])
+            assert sorted(c["per_class"]) == ["009_gelatin_box", "061_foam_brick"]
+            for name, n_gt in (("009_gelatin_box", 3), ("061_foam_brick", 2)):
+                e = c["per_class"][name]
+                assert e["objects"] == 1 and e["reflection"]["objects"] == 1
+                assert e["reflection"]["num_gt"] == n_gt and e["rotation"]["num_gt"] == 0
+                assert {"ap", "best_f1", "precision", "recall"} <= set(e["reflection"])
+    md = (out / "report.md").read_text()
+    assert md.startswith("# YCB-Video symmetry evaluation\n")
+    assert "## Convention: paper" in md and "## Convention: released" in md
+    assert "Per class, geometric (released)" in md and "| 061_foam_brick | 1 | 2 |" in md
 
     assert main([*argv[:-4], "--max-objects", "1"]) == 0
     data = json.loads((out / "symmetry.json").read_text())

@@ -80,8 +80,14 @@ def test_symmetry_report_with_and_without_baseline(tmp_path: Path):
         "skipped": 2,
     }
     base = symmetry_summary({"reflection": MatchRecords([0.5], [True], 3)})
-    write_symmetry_report(tmp_path / "s", summary, base)
+    written = write_symmetry_report(tmp_path / "s", summary, base)
+    assert sorted(written) == sorted(p.name for p in (tmp_path / "s").iterdir())
+    assert {"metrics.json", "symmetry.json", "report.md"} <= set(written)
     data = json.loads((tmp_path / "s" / "symmetry.json").read_text())
+    assert json.loads((tmp_path / "s" / "metrics.json").read_text()) == data
+    md = (tmp_path / "s" / "report.md").read_text()
+    assert "| predictor | reflection | 55.6 | 66.7 |" in md and "Convention" not in md
+    assert "## Headline (paper normaliser and matching)\n" in md
     assert data["skipped"] == 2 and data["baseline"]["reflection"]["num_predictions"] == 1
     assert data["reflection"]["ap"] == pytest.approx(summary["reflection"]["ap"])
     assert data["reflection"]["recall"] == pytest.approx(2 / 3)

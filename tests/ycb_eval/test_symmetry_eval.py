@@ -12,6 +12,8 @@ from symmetrynet.predictor import PredictConfig
 from ycb_eval import dense_symmetry_error, symmetry_records, symmetry_summary
 from ycb_eval.symmetry_eval import (
     baseline_confidence,
+    class_records,
+    conventions_summary,
     evaluate_symmetries,
     geometric_baseline,
     gt_symmetries,
@@ -151,3 +153,71 @@ def test_evaluate_symmetries_on_real_frames_with_an_oracle(ycb_sample_root):
     oracle = _Oracle(frames)
     ev = evaluate_symmetries(oracle, iter(frames), max_objects=2)
     assert ev.objects == 2 and len(oracle.calls) == 2
+
+
+def test_per_class_records_and_both_conventions():
+    preds, gts, pts, names = [], [], [], []
+    for k, name in enumerate(("003_cracker_box", "003_cracker_box", "024_bowl")):
+        R, t = _pose(10 + k)
+        gt = gt_symmetries(name, R, t)
+        pts.append(_box_points(k) @ R.T + t)
+        gts.append(gt)
+        names.append(name)
+        preds.append([_with_conf(g, 0.9) for g in gt])
+    # a second, less confident copy of one cracker-box plane: a paper FP, no released FP
+    preds[0].append(_with_conf(gts[0][0], 0.5))
+    by_conv = class_records(preds, gts, pts, names)
+    assert set(by_conv) == {"paper", "released"}
+    objects = {"003_cracker_box": 2, "024_bowl": 1}
+    summary = conventions_summary(by_conv, objects)
+    paper, released = summary["paper"], summary["released"]
+    assert paper["error_threshold"] == PAPER_THRESHOLD
+    assert released["error_threshold"] == pytest.approx(np.tan(np.deg2rad(15)))
+    assert "rho" in paper["normaliser"] and "T_gt(P) - P" in released["normaliser"]
+    assert list(paper["per_class"]) == ["003_cracker_box", "024_bowl"]
+    box = paper["per_class"]["003_cracker_box"]
+    assert box["objects"] == 2 and box["reflection"]["objects"] == 2
+    assert box["reflection"]["num_gt"] == 6 and box["reflection"]["num_predictions"] == 7
+    assert box["rotation"]["num_gt"] == 0 and box["rotation"]["ap"] == 0.0
+    # paper: 6 TP at 0.9 then the FP at 0.5 -> AP 1, best F1 1; released: no FP at all
+    assert box["reflection"]["ap"] == pytest.approx(1.0)
+    np.testing.assert_allclose(paper["reflection"]["curve"]["precision"], [1.0, 6 / 7])
+    assert released["reflection"]["curve"]["precision"] == pytest.approx([1.0])
+    assert "curve" not in box["reflection"] and "curve" in paper["reflection"]
+    bowl = released["per_class"]["024_bowl"]
+    assert bowl["rotation"]["num_gt"] == 1 and bowl["rotation"]["best_f1"] == pytest.approx(1.0)
+    assert bowl["reflection"]["num_gt"] == 0
+    # pooled over classes = scoring all objects at once
+    for convention in ("paper", "released"):
+        pooled = symmetry_summary(symmetry_records(preds, gts, pts, None, convention))
+        for kind in ("reflection", "rotation"):
+            assert summary[convention][kind] == pooled[kind]
+    with pytest.raises(ValueError, match="one entry per object"):
+        class_records(preds, gts, pts, names[:2])
+
+
+def test_evaluate_symmetries_breaks_down_by_class_for_predictor_and_baseline(ycb_sample_root):
+    ds = YCBVideo(ycb_sample_root)
+    frames = [ds.frame("0000/000001")]
+    ev = evaluate_symmetries(_Oracle(frames), frames, baseline=True, max_objects=2)
+    assert ev.objects == 2 and sum(ev.objects_per_class.values()) == 2
+    names = [registry.class_name(c) for c in frames[0].class_ids[:2]]
+    for s in (ev.summary(), ev.baseline_summary()):
+        assert set(s["conventions"]) == {"paper", "released"}
+        for c in s["conventions"].values():
+            assert sorted(c["per_class"]) == sorted(names)
+            for name in names:
+                assert c["per_class"][name]["objects"] == 1
+                n_ref = len(registry.symmetries(name).reflection_normals)
+                assert c["per_class"][name]["reflection"]["num_gt"] == n_ref
+    summary = ev.summary()
+    for c in summary["conventions"].values():  # the oracle is perfect under both
+        if c["reflection"]["num_gt"]:
+            assert c["reflection"]["ap"] == pytest.approx(1.0)
+    # the headline records (paper, 0.25) are the paper convention pooled
+    paper = summary["conventions"]["paper"]
+    for kind in ("reflection", "rotation"):
+        assert summary[kind] == paper[kind]
+    base = ev.baseline_summary()
+    assert base["name"] == "geometric"
+    assert base["reflection"] == base["conventions"]["paper"]["reflection"]
