@@ -63,7 +63,9 @@ def run(
             pred = predictor.model(img, pts, choose, matches=False)
         synchronize(device)
         t1 = time.perf_counter()
-        found = aggregate(obs.points, candidates(pts, pred)[0], cfg.aggregation)
+        found = aggregate(
+            obs.points, candidates(pts, pred, cfg.aggregation.anchor)[0], cfg.aggregation
+        )
         t2 = time.perf_counter()
         verify(found, obs.points, frame.depth, frame.K, cfg.verification)
         t3 = time.perf_counter()

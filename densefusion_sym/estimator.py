@@ -25,8 +25,7 @@ from densefusion_sym.model import DenseFusionSym
 from densefusion_sym.train import CHECKPOINT_KIND, build_model
 from symmetrynet.checkpoint import checkpoint_contents, load_checkpoint
 from symmetrynet.geometry import Symmetry
-from symmetrynet.predictor import aggregate, candidates, check_inputs
-from symmetrynet.verify import verify
+from symmetrynet.predictor import candidates, check_inputs, postprocess
 from ycb_tools import registry
 from ycb_tools.dataset import observe_object
 
@@ -168,14 +167,10 @@ class PoseEstimator:
             quat = pose.quaternion()
             conf = fwd.dense.confidence.max(dim=1).values
         found: list[list[Symmetry]] = [[] for _ in observed]
+        pcfg = self.config.symnet_predict
         if fwd.symmetry is not None:
-            pcfg = self.config.symnet_predict
-            for b, cand in enumerate(candidates(points, fwd.symmetry)):
-                obs = observed[b][1]
-                syms = aggregate(obs.points, cand, pcfg.aggregation)
-                if pcfg.verify:
-                    syms = verify(syms, obs.points, depth, K, pcfg.verification)
-                found[b] = syms
+            for b, cand in enumerate(candidates(points, fwd.symmetry, pcfg.aggregation.anchor)):
+                found[b] = postprocess(observed[b][1].points, cand, depth, K, pcfg)
         for b, (result, _) in enumerate(observed):
             result.R = pose.R[b].double().cpu().numpy()
             result.t = pose.t[b].double().cpu().numpy()

@@ -160,8 +160,9 @@ class PoseTrainingLoss(nn.Module):
             if model.sym == "joint" and cfg.schedule.sym_weight > 0:
                 m, loss_cfg = cfg.symnet_model, cfg.symnet_loss
                 targets = build_targets(
-                    points, batch, m.max_order, loss_cfg.match_tolerance, matches=m.counterparts
-                )
+                    points, batch, m.max_order, loss_cfg.match_tolerance, m.counterparts,
+                    m.match_points,
+                )  # fmt: skip
                 sym = symmetry_loss(points, fwd.symmetry, targets, loss_cfg, m.explicit_normals)
                 parts["sym"] = sym["total"]
                 total = total + cfg.schedule.sym_weight * sym["total"]

@@ -100,7 +100,7 @@ def _symmetry(args: argparse.Namespace) -> int:
 
     threshold = {"paper": PAPER_THRESHOLD, "released": RELEASED_THRESHOLD}[args.threshold]
     check_output_folder(args.out, "--out")  # made when the report is written
-    predictor = SymmetryPredictor.from_checkpoint(args.checkpoint, device=args.device)
+    predictor = SymmetryPredictor.load(args.checkpoint, args.device, verify=not args.no_verify)
     dataset = YCBVideo(args.root)
     names = listed_frames(dataset, args.list)
     frames = (dataset.frame(n) for n in names)
@@ -195,7 +195,10 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("symmetry", help="symmetry precision-recall of a SymmetryNet checkpoint")
     s.add_argument("--root", type=Path, required=True, help="YCB-Video root")
     s.add_argument("--list", type=Path, required=True, help="list file of frames")
-    s.add_argument("--checkpoint", type=Path, required=True, help="symnet train checkpoint")
+    s.add_argument(
+        "--checkpoint", type=Path, help="symnet train checkpoint (default: the shipped weights)"
+    )
+    s.add_argument("--no-verify", action="store_true", help="skip the visibility verification")
     s.add_argument("--out", type=Path, required=True, help="report folder")
     s.add_argument(
         "--baseline",

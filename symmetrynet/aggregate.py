@@ -1,9 +1,25 @@
 """Aggregation of SymmetryNet's point-wise symmetry predictions into one list per object
 (paper Sec. "Symmetry inference", "Prediction aggregation").
 
-Candidates with confidence under ``min_confidence`` are dropped; the rest are clustered with
-DBSCAN (scikit-learn), each candidate's confidence being its sample weight; each cluster gives
-one symmetry whose confidence is the cluster's total weight over the number of points.
+Two methods (``AggregationConfig.method``):
+
+- ``"slot"`` (default): each output slot gives one candidate, its direction the principal
+  direction of the confidence-weighted n_i n_i^T of the points' predictions, through the
+  object's predicted symmetry centre; its confidence is the mean point confidence of the slot
+  times the share of points whose direction lies within ``inlier_deg`` of it (the released
+  code's "mean presence x inlier fraction"). Slot candidates closer than ``eps`` in dense
+  error to a more confident one are merged into it. With Hungarian slot assignment in training
+  each slot learns one symmetry, so averaging per slot keeps every good point-wise prediction.
+- ``"dbscan"`` (the paper's): candidates with confidence under ``min_confidence`` are dropped;
+  the rest are clustered with DBSCAN (scikit-learn); a core sample needs
+  ``ceil(min_fraction x N)`` candidates within ``eps`` (a count, not a confidence sum); each
+  cluster gives one symmetry whose confidence is the cluster's total weight over the number
+  of points.
+
+Either way the candidate planes and axes pass through one anchor per point: the predicted
+symmetry centre (``anchor="centre"``, default: every YCB symmetry passes through the object's
+centre, so a tilt of the predicted direction does not become an offset) or the point's own
+predicted foot (``anchor="foot"``, the paper's parametrisation).
 
 Conventions:
 - Inputs are numpy arrays (torch tensors are accepted and copied) in the camera frame, metres;
@@ -70,17 +86,29 @@ _SCALE_CANDIDATES = 64
 """At most this many candidates (a seeded subsample) give the median rho of ``scale``."""
 
 
+METHODS = ("slot", "dbscan")
+ANCHORS = ("centre", "foot")
+
+
 @dataclass
 class AggregationConfig:
-    """Aggregation settings (paper Sec. "Implementation details": eps 0.2, 500 of 1000 points,
-    confidence filter 0.2)."""
+    """Aggregation settings (paper Sec. "Implementation details" for DBSCAN: eps 0.2, 500 of
+    1000 points, confidence filter 0.2)."""
 
+    method: str = "slot"
+    """"slot" (one candidate per output slot) or "dbscan" (the paper's clustering)."""
+    anchor: str = "centre"
+    """"centre" (through the predicted symmetry centre) or "foot" (each point's foot)."""
     eps: float = 0.2
-    """DBSCAN eps in (RMS) dense-symmetry-error units (see the module docstring)."""
-    min_fraction: float = 0.5
-    """min_samples = ceil(min_fraction * num_points), in confidence-weighted count."""
-    min_confidence: float = 0.2
-    """Candidates with a smaller confidence are dropped before clustering."""
+    """DBSCAN eps, and the merge distance of slot candidates, in (RMS) dense-symmetry-error
+    units (see the module docstring)."""
+    min_fraction: float = 0.25
+    """DBSCAN: min_samples = ceil(min_fraction * num_points) candidates."""
+    min_confidence: float = 0.1
+    """DBSCAN: candidates with a smaller confidence are dropped before clustering; slot:
+    slot candidates with a smaller confidence are dropped."""
+    inlier_deg: float = 20.0
+    """Slot: points whose direction is within this angle of the slot's are its inliers."""
     max_candidates: int = 250
     """DBSCAN runs on at most this many candidates (seeded uniform subsample, weights scaled)."""
     seed: int = 0
@@ -89,6 +117,12 @@ class AggregationConfig:
     """Limit BLAS / OpenMP to one thread during the call (faster at these sizes)."""
 
     def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        if self.anchor not in ANCHORS:
+            raise ValueError(f"anchor must be one of {ANCHORS}, got {self.anchor!r}")
+        if not 0 < self.inlier_deg <= 90:
+            raise ValueError(f"inlier_deg must be in (0, 90], got {self.inlier_deg}")
         if not (self.eps > 0 and math.isfinite(self.eps)):
             raise ValueError(f"eps must be a positive finite number, got {self.eps}")
         if not 0 < self.min_fraction <= 1:
@@ -234,7 +268,7 @@ def _cluster(x: np.ndarray, w: np.ndarray, num_points: int, config: AggregationC
     db = DBSCAN(eps=config.eps, min_samples=min_samples, metric="euclidean", algorithm="brute")
     # inputs are checked here already; scikit-learn's own checks cost ~0.5 ms a call
     with sklearn.config_context(assume_finite=True, skip_parameter_validation=True):
-        db.fit(x[sub], sample_weight=w[sub] * (count / len(sub)))
+        db.fit(x[sub], sample_weight=np.full(len(sub), count / len(sub)))
     core = db.core_sample_indices_
     labels = np.full(count, -1, dtype=np.intp)
     if len(core):
@@ -388,3 +422,128 @@ def _aggregate_rotations(points, axis_points, axes, confidence, order_probs, num
     out.sort(key=lambda s: -s.confidence)
     logger.debug("aggregated %d rotation candidates into %d axes", len(p), len(out))
     return out
+
+
+# ---------------------------------------------------------------------------- per slot
+
+
+def _slot_inputs(points, centre, directions, confidence, name: str):
+    """Checked object points (N, 3), anchors (M, 3) (from one centre (3,) or one per slot),
+    unit directions (N, M, 3), weights (N, M) and the finite mask (N, M)."""
+    pts = _object_points(points)
+    v = _array(name, directions, (None, None, 3))
+    c = _array("centre", centre, (3,) if np.ndim(centre) == 1 else (v.shape[1], 3))
+    if not np.all(np.isfinite(c)):
+        raise ValueError(f"centre must be finite, got {c}")
+    c = np.broadcast_to(c, (v.shape[1], 3))
+    w = _array("confidence", confidence, v.shape[:2])
+    norm = np.linalg.norm(v, axis=-1)
+    ok = np.isfinite(v).all(-1) & np.isfinite(w) & (norm > 1e-12)
+    v = np.where(ok[..., None], v / np.where(ok, norm, 1.0)[..., None], 0.0)
+    return pts, c, v, np.where(ok, np.clip(w, 0.0, 1.0), 0.0), ok
+
+
+def _slot_direction(v: np.ndarray, w: np.ndarray, ok: np.ndarray, inlier_deg: float):
+    """Unit direction (3,) of one slot's points' directions v (N, 3) with weights w (N,), and
+    the confidence: mean weight x weighted share of points within ``inlier_deg`` of it."""
+    weights = w if w.sum() > 1e-12 else ok.astype(np.float64)
+    direction = _principal(v, weights)
+    inlier = np.abs(v @ direction) >= math.cos(math.radians(inlier_deg))
+    share = float((weights * inlier).sum() / max(weights.sum(), 1e-12))
+    return direction, float(w.mean()) * share
+
+
+def _merge(found: list, embed, rho, eps: float) -> list:
+    """Candidates sorted by confidence, each dropped when it is within ``eps`` (RMS dense error,
+    normalised by the larger rho) of a kept, more confident one."""
+    found = sorted(found, key=lambda s: -s.confidence)
+    kept, kept_e, kept_rho = [], [], []
+    for s in found:
+        e, r = embed(s), rho(s)
+        pairs = zip(kept_e, kept_rho, strict=True)
+        if all(np.linalg.norm(e - f) / max(r, q, 1e-9) >= eps for f, q in pairs):
+            kept.append(s)
+            kept_e.append(e)
+            kept_rho.append(r)
+    return kept
+
+
+def aggregate_slot_reflections(
+    points: Any,
+    centre: Any,
+    normals: Any,
+    confidence: Any,
+    config: AggregationConfig | None = None,
+) -> list[Reflection]:
+    """One reflection per output slot through the predicted symmetry centre.
+
+    points: (N, 3) the object's observed points (camera frame, metres); centre: (3,) the
+    predicted symmetry centre, or (M, 3) a point per slot; normals: (N, M, 3) each point's
+    normal per slot (any length and sign); confidence: (N, M) in [0, 1]. Returns the slots'
+    planes with confidence at least ``min_confidence``, duplicates merged, highest confidence first.
+    """
+    config = config or AggregationConfig()
+    pts, c, n, w, ok = _slot_inputs(points, centre, normals, confidence, "normals")
+    _, y, L = _centred(pts)
+    mean = pts.mean(0)
+    found = []
+    for m in range(n.shape[1]):
+        if not ok[:, m].any():
+            continue
+        normal, conf = _slot_direction(n[:, m], w[:, m], ok[:, m], config.inlier_deg)
+        if conf >= config.min_confidence:
+            found.append(Reflection(c[m], normal, conf))
+
+    def embed(s: Reflection) -> np.ndarray:
+        return _reflection_embedding(mean, L, s.point[None], s.normal[None])[0]
+
+    def rho(s: Reflection) -> float:
+        return float(np.abs(y @ s.normal - (s.point - mean) @ s.normal).max())
+
+    return _merge(found, embed, rho, config.eps)
+
+
+def aggregate_slot_rotations(
+    points: Any,
+    centre: Any,
+    axes: Any,
+    confidence: Any,
+    order_probs: Any | None = None,
+    config: AggregationConfig | None = None,
+) -> list[Rotation]:
+    """One rotation per output slot through the predicted symmetry centre.
+
+    points: (N, 3); centre: (3,) or (M, 3) as in :func:`aggregate_slot_reflections`; axes:
+    (N, M, 3) each point's axis per slot (any length and sign); confidence: (N, M);
+    order_probs: (N, M, R) over [continuous, 2, ..., R] (None: every axis continuous). The
+    order is the argmax of the slot's confidence-weighted mean order probabilities. Returns as
+    :func:`aggregate_slot_reflections`.
+    """
+    config = config or AggregationConfig()
+    pts, c, a, w, ok = _slot_inputs(points, centre, axes, confidence, "axes")
+    probs = None
+    if order_probs is not None:
+        probs = _array("order_probs", order_probs, (*a.shape[:2], None))
+    mean, (_, y, L) = pts.mean(0), _centred(pts)
+    found = []
+    for m in range(a.shape[1]):
+        if not ok[:, m].any():
+            continue
+        axis, conf = _slot_direction(a[:, m], w[:, m], ok[:, m], config.inlier_deg)
+        order = 0
+        if probs is not None:
+            weights = w[:, m] if w[:, m].sum() > 1e-12 else ok[:, m].astype(np.float64)
+            cls = int(np.argmax(weights @ np.nan_to_num(probs[:, m])))
+            order = 0 if cls == 0 else cls + 1
+        if conf >= config.min_confidence:
+            found.append(Rotation(c[m], axis, order, conf))
+
+    def embed(s: Rotation) -> np.ndarray:
+        q = _axis_feet(mean, s.point[None], s.axis[None])
+        return _rotation_embedding(L, q, s.axis[None])[0]
+
+    def rho(s: Rotation) -> float:
+        rel = y - (s.point - mean)
+        return float(np.linalg.norm(rel - (rel @ s.axis)[:, None] * s.axis, axis=1).max())
+
+    return _merge(found, embed, rho, config.eps)

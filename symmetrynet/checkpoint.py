@@ -62,3 +62,30 @@ def checkpoint_contents(path: str | Path) -> Iterator[None]:
         ) from None
     except (TypeError, ValueError) as e:
         raise CheckpointError(f"{path}: unusable checkpoint configuration ({e})") from None
+
+
+def export_weights(
+    src: str | Path, dst: str | Path, kind: str, half: bool = True, config: dict | None = None
+) -> Path:
+    """Write the inference part of a training checkpoint ``src`` of ``kind`` to ``dst``: the
+    model weights (float16 when ``half``; they load back into float32 models) and the config
+    (``config`` replaces it when given), without optimiser, RNG or position state.
+
+    Keeps ``val`` (the validation summary at the time of saving) and ``epoch`` for the record.
+    """
+    data = load_checkpoint(src, kind)
+    with checkpoint_contents(src):
+        weights = data["model"]
+        saved_config = data["config"]
+    if half:
+        weights = {
+            k: v.half() if isinstance(v, torch.Tensor) and v.is_floating_point() else v
+            for k, v in weights.items()
+        }
+    payload = {
+        "config": saved_config if config is None else config,
+        "model": weights,
+        "val": data.get("val", {}),
+        "epoch": data.get("epoch", -1),
+    }
+    return save_checkpoint(dst, kind, payload)

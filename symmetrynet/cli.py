@@ -40,7 +40,14 @@ def _train(args: argparse.Namespace) -> int:
             lr_step_epochs=args.lr_step, lr_gamma=args.lr_gamma, **run_options(args),
         )  # fmt: skip
         cfg.loss.distance_unit = args.distance_unit
+        cfg.loss.shape = args.loss_shape
         cfg.loss.__post_init__()
+        cfg.model.match_points = args.match_points
+        cfg.model.__post_init__()
+        cfg.train_points, cfg.roll_deg = args.train_points, args.roll_deg
+        cfg.__post_init__()
+        cfg.predict.aggregation.method = args.aggregation
+        cfg.predict.aggregation.__post_init__()
         cfg.predict.num_points = args.points
         cfg.predict.crop_size = args.crop_size
         cfg.predict.verify = not args.no_verify
@@ -87,9 +94,7 @@ def _predict(args: argparse.Namespace) -> int:
     check_output_file(args.out, "--out")
     check_output_file(args.viz, "--viz")
     rgb, depth, mask, K = _inputs(args)
-    predictor = SymmetryPredictor.from_checkpoint(args.checkpoint, device=args.device)
-    if args.no_verify:
-        predictor.config.verify = False
+    predictor = SymmetryPredictor.load(args.checkpoint, args.device, verify=not args.no_verify)
     found = predictor.predict(rgb, depth, mask, K)
     text = json.dumps({"symmetries": [s.to_dict() for s in found]}, indent=1) + "\n"
     png = None
@@ -102,6 +107,30 @@ def _predict(args: argparse.Namespace) -> int:
         print(text, end="")
     if png is not None:
         write_bytes_atomic(args.viz, png)
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    from dataclasses import asdict
+
+    from symmetrynet.aggregate import AggregationConfig
+    from symmetrynet.checkpoint import checkpoint_contents, export_weights, load_checkpoint
+    from symmetrynet.predictor import CHECKPOINT_KIND
+    from symmetrynet.verify import VerificationConfig
+    from ycb_tools.cli import check_output_file
+
+    check_output_file(args.out, "--out")
+    config = None
+    if args.inference_defaults:
+        with checkpoint_contents(args.checkpoint):
+            config = dict(load_checkpoint(args.checkpoint, CHECKPOINT_KIND)["config"])
+            config["predict"] = {
+                **config["predict"],
+                "aggregation": asdict(AggregationConfig()),
+                "verification": asdict(VerificationConfig()),
+            }
+    export_weights(args.checkpoint, args.out, CHECKPOINT_KIND, not args.fp32, config)
+    print(f"wrote {args.out} ({args.out.stat().st_size / 1e6:.1f} MB)")
     return 0
 
 
@@ -169,10 +198,29 @@ def build_parser() -> argparse.ArgumentParser:
         "--lr-step", type=int, default=0, help="multiply the lr by --lr-gamma every N epochs"
     )
     t.add_argument("--lr-gamma", type=float, default=0.1)
+    t.add_argument(
+        "--loss-shape", default="robust", choices=("robust", "squared"),
+        help="robust: smooth L1 distances and angles; squared: the paper's squared distances",
+    )  # fmt: skip
+    t.add_argument(
+        "--match-points", type=int, default=64, help="heat-map columns per point (0 = all N)"
+    )
+    t.add_argument(
+        "--train-points", type=int, default=0, help="points per training sample (0 = --points)"
+    )
+    t.add_argument(
+        "--roll-deg", type=float, default=45.0, help="+-degrees of roll augmentation (0 = off)"
+    )
+    t.add_argument(
+        "--aggregation", default="slot", choices=("slot", "dbscan"),
+        help="slot: one candidate per output slot; dbscan: the paper's clustering",
+    )  # fmt: skip
     t.set_defaults(run=_train)
 
     p = sub.add_parser("predict", help="predict the symmetries of one object")
-    p.add_argument("--checkpoint", type=Path, required=True, help="best.pt or last.pt")
+    p.add_argument(
+        "--checkpoint", type=Path, help="best.pt or last.pt (default: the shipped weights)"
+    )
     p.add_argument("--root", type=Path, help="YCB-Video root")
     p.add_argument("--frame", help="frame, e.g. 0048/000001")
     p.add_argument("--class-id", type=int, help="object of the frame (1-based)")
@@ -183,6 +231,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-verify", action="store_true", help="skip the visibility check")
     p.add_argument("--device", default="cpu", type=device_type, help="cpu, cuda or cuda:N")
     p.set_defaults(run=_predict)
+
+    e = sub.add_parser("export", help="write the weights and config of a run for inference")
+    e.add_argument("--checkpoint", type=Path, required=True, help="best.pt or last.pt")
+    e.add_argument("--out", type=Path, required=True, help="weights file to write")
+    e.add_argument("--fp32", action="store_true", help="keep float32 weights (default float16)")
+    e.add_argument(
+        "--inference-defaults",
+        action="store_true",
+        help="replace the run's aggregation and verification settings by this version's defaults",
+    )
+    e.set_defaults(run=_export)
 
     a = sub.add_parser("annotate", help="detect symmetries of complete meshes or points.xyz")
     a.add_argument("inputs", type=Path, nargs="+", help="mesh files or points.xyz files")

@@ -32,6 +32,9 @@ class TrainConfig:
         checkpoint_every: also write ``last.pt`` every this many steps (0 = once an epoch).
         amp: mixed precision of the forward passes: "none", "bf16" or "fp16" (CUDA).
         sync_bn: synchronise batch norm across the processes of a torchrun run (CUDA).
+        train_points: points per training sample (0 = ``predict.num_points``); the network
+            takes any number, so training may use fewer points than inference.
+        roll_deg: +-degrees of random rotation of the training clouds about the optical axis.
     """
 
     data: str = ""
@@ -50,6 +53,8 @@ class TrainConfig:
     checkpoint_every: int = 0
     amp: str = "none"
     sync_bn: bool = False
+    train_points: int = 0
+    roll_deg: float = 45.0
     model: ModelConfig = field(default_factory=ModelConfig)
     loss: LossConfig = field(default_factory=LossConfig)
     predict: PredictConfig = field(default_factory=PredictConfig)
@@ -63,6 +68,10 @@ class TrainConfig:
             raise ValueError(f"lr must be > 0 and finite, got {self.lr}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"device must be auto, cpu or cuda, got {self.device!r}")
+        if self.train_points < 0:
+            raise ValueError(f"train_points must be >= 0, got {self.train_points}")
+        if not 0 <= self.roll_deg <= 180:
+            raise ValueError(f"roll_deg must be in [0, 180] degrees, got {self.roll_deg}")
         check_run_options(self)
 
     def to_dict(self) -> dict:

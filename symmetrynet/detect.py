@@ -883,3 +883,49 @@ def to_registry_entry(detections: list[DetectedSymmetry]) -> dict:
 
 def _rounded(v: np.ndarray) -> list[float]:
     return [round(float(x), 9) + 0.0 for x in v]
+
+
+# ---------------------------------------------------------------------------- proposals
+
+
+def refine_symmetries(
+    points: Any,
+    symmetries: list[Reflection | Rotation],
+    cap: float = 0.01,
+    step_deg: float = 2.0,
+    evaluations: int = 80,
+    seed: int = 0,
+) -> list[Reflection | Rotation]:
+    """Proposed symmetries (e.g. SymmetryNet's), each moved to the nearest local minimum of
+    the truncated nearest-neighbour residual of the observed points (N, 3) (camera frame,
+    metres): Nelder-Mead over tilt and offset from the proposal, simplex steps ``step_deg``
+    degrees, each distance truncated at ``cap`` metres so that points carried onto unseen
+    parts of the object (a partial view) weigh the same whatever the candidate. A rotation is
+    scored at 2 pi j / k (j = 1..k // 2) for order k, at the continuous angles of
+    :class:`DetectorConfig` when continuous. Confidences, orders and the order of the list are
+    kept.
+    """
+    if not cap > 0:
+        raise ValueError(f"cap must be > 0 metres, got {cap}")
+    if not symmetries:
+        return []
+    cfg = DetectorConfig(seed=seed)
+    cloud = _cloud(_as_points(points), cfg)
+    cloud.cap = cap
+    out: list[Reflection | Rotation] = []
+    for sym in symmetries:
+        if isinstance(sym, Reflection):
+            p, n = _refine_plane(cloud, sym.point, sym.normal, cloud.refine, step_deg,
+                                 evaluations)  # fmt: skip
+            out.append(Reflection(p, n, sym.confidence))
+        elif isinstance(sym, Rotation):
+            if sym.order:
+                angles = 2 * np.pi * np.arange(1, sym.order // 2 + 1) / sym.order
+            else:
+                angles = np.radians(cfg.continuous_angles_deg)
+            p, a = _refine_axis(cloud, sym.point, sym.axis, angles, cloud.refine, step_deg,
+                                evaluations)  # fmt: skip
+            out.append(Rotation(p, a, sym.order, sym.confidence))
+        else:
+            raise TypeError(f"symmetry must be a Reflection or a Rotation, got {type(sym)}")
+    return out

@@ -1,9 +1,16 @@
 """SymmetryNet losses (the paper's Eqs. point_loss, symmetry_loss, ref_reg, ref_cp, rot_reg,
 rot_cp) with the optimal assignment of output slots to GT symmetries (Eq. assignment).
 
-Conventions: camera frame; distances are measured in ``LossConfig.distance_unit`` (0.1 m by
-default) so that squared distances and cross-entropies have comparable sizes; every loss is a
-mean over points and samples.
+Conventions: camera frame, metres; every loss is a mean over points and samples.
+
+Two shapes of the regression terms (``LossConfig.shape``):
+- ``"robust"`` (default): distances through a smooth L1 (quadratic below ``huber_delta``,
+  linear above), in units of ``huber_delta``; directions by their sign-free angle in units of
+  ``angle_unit`` radians. Both keep their gradient at the errors of a few millimetres and
+  degrees that decide whether a symmetry is found.
+- ``"squared"``: the paper's squared distances in ``distance_unit`` and ``|1 - |cos||`` (whose
+  gradients vanish as the errors shrink).
+Both add the per-point symmetry-centre regression, weighted by ``w_centre``.
 """
 
 from __future__ import annotations
@@ -40,10 +47,49 @@ class LossConfig:
     w_rot: float = 0.5
     match_tolerance: float = 0.01
     distance_unit: float = 0.1
+    shape: str = "robust"
+    """"robust" (smooth L1 distances, angles) or "squared" (the paper's)."""
+    huber_delta: float = 0.01
+    """Metres; the robust distances are quadratic below it and measured in it."""
+    angle_unit: float = 0.1
+    """Radians; the robust direction term is the angle in this unit."""
+    w_centre: float = 1.0
+    """Weight of the symmetry-centre regression (0 = off)."""
 
     def __post_init__(self) -> None:
         if not self.distance_unit > 0:
             raise ValueError(f"distance_unit must be > 0 metres, got {self.distance_unit}")
+        if self.shape not in LOSS_SHAPES:
+            raise ValueError(f"shape must be one of {LOSS_SHAPES}, got {self.shape!r}")
+        if not (self.huber_delta > 0 and self.angle_unit > 0):
+            raise ValueError("huber_delta and angle_unit must be > 0")
+        if not self.w_centre >= 0:
+            raise ValueError(f"w_centre must be >= 0, got {self.w_centre}")
+
+
+LOSS_SHAPES = ("robust", "squared")
+
+
+def _safe_norm(v: torch.Tensor, eps: float = 1e-9) -> torch.Tensor:
+    """||v|| over the last dim with a finite gradient at 0."""
+    return torch.sqrt((v * v).sum(-1) + eps * eps) - eps
+
+
+def distance_loss(error: torch.Tensor, config: LossConfig) -> torch.Tensor:
+    """Loss (...) of error vectors (..., 3) in metres, of the configured shape."""
+    if config.shape == "squared":
+        return (error**2).sum(-1) / config.distance_unit**2
+    d = _safe_norm(error) / config.huber_delta
+    return torch.where(d < 1.0, 0.5 * d * d, d - 0.5)
+
+
+def direction_loss(pred: torch.Tensor, target: torch.Tensor, config: LossConfig) -> torch.Tensor:
+    """Sign-free loss (...) between unit directions (..., 3): n and -n are the same."""
+    cos = (pred * target).sum(-1).abs()
+    if config.shape == "squared":
+        return (1 - cos).abs()
+    sin = _safe_norm(torch.linalg.cross(pred, target.expand_as(pred)))
+    return torch.atan2(sin, cos) / config.angle_unit
 
 
 def _principal(directions: torch.Tensor) -> torch.Tensor:
@@ -53,19 +99,25 @@ def _principal(directions: torch.Tensor) -> torch.Tensor:
     return torch.linalg.eigh(scatter).eigenvectors[..., -1]
 
 
+def predicted_centre(points: torch.Tensor, pred: PointPredictions) -> torch.Tensor:
+    """The object's symmetry centre (B, 3): the mean over points of P_i + (C - P_i)^."""
+    return (points + pred.centre).mean(dim=1)
+
+
 def slot_reflections(points: torch.Tensor, pred: PointPredictions):
-    """One plane per reflection slot (detached): (B, Mr, 3) points and normals."""
+    """One plane per reflection slot (detached): (B, Mr, 3) points (the predicted centre)
+    and normals."""
     with torch.no_grad():
-        normals = pred.ref_normal.transpose(1, 2)
-        feet = (points[:, :, None] + pred.ref_foot).mean(dim=1)
-        return feet, _principal(normals)
+        normals = _principal(pred.ref_normal.transpose(1, 2))
+        return predicted_centre(points, pred)[:, None].expand_as(normals), normals
 
 
 def slot_rotations(points: torch.Tensor, pred: PointPredictions):
-    """One axis per rotation slot (detached): (B, Ma, 3) points and directions."""
+    """One axis per rotation slot (detached): (B, Ma, 3) points (the predicted centre) and
+    directions."""
     with torch.no_grad():
-        feet = (points[:, :, None] + pred.rot_foot).mean(dim=1)
-        return feet, _principal(pred.rot_axis.transpose(1, 2))
+        axes = _principal(pred.rot_axis.transpose(1, 2))
+        return predicted_centre(points, pred)[:, None].expand_as(axes), axes
 
 
 def assign(benefit: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
@@ -108,9 +160,11 @@ def symmetry_loss(
     L_i = L_type + L_presence + sum over assigned reflection slots of
     (d^2(O_i, O^_i) + w_ref [mean_j BCE(p_ij, p^_ij) + d^2(Q_i, Q^_i)]) + sum over assigned
     rotation slots of (d^2(O_i, O^_i) + |1 - |n_i . n^_i|| + w_rot [mean_j BCE + CE(order)]).
-    Without counterpart heat maps (ablation) the BCE and counterpart terms are left out and the
-    order term stays. With ``normal_term`` (the model's explicit normals) each assigned
-    reflection slot also gets the sign-free |1 - |n_i . n^|| that the paper uses for axes.
+    Without counterpart heat maps (ablation) the BCE terms are left out; the counterpart
+    regression and the order term stay. Distances and angles take ``config.shape`` (see the
+    module docstring); ``"centre"`` is the symmetry-centre regression. With ``normal_term``
+    (the model's explicit normals) each assigned reflection slot also gets the direction term
+    that the paper uses for axes.
     """
     b, n, _ = points.shape
     sub = points[:, :: max(1, n // BENEFIT_POINTS)]
@@ -118,7 +172,6 @@ def symmetry_loss(
     parts["type"] = F.cross_entropy(
         pred.type_logits.reshape(b * n, -1), targets.type.repeat_interleave(n)
     )
-    zero = points.new_zeros(())
 
     mr = pred.ref_presence.shape[-1]
     ref_assigned = torch.full((b, mr), -1, dtype=torch.long, device=points.device)
@@ -139,30 +192,31 @@ def symmetry_loss(
         logits, present[:, None].expand_as(logits)
     )
 
-    unit2 = config.distance_unit**2
+    if config.w_centre > 0:
+        parts["centre"] = (
+            config.w_centre * distance_loss(pred.centre - targets.centre_offset, config).mean()
+        )
     ref_w = (ref_assigned >= 0).to(points.dtype)  # (B, Mr)
     if mr:
         foot = _gather(targets.ref_foot, ref_assigned).transpose(1, 2)  # (B, N, Mr, 3)
         cp = _gather(targets.ref_counterpart, ref_assigned).transpose(1, 2)
-        reg = ((pred.ref_foot - foot) ** 2).sum(-1) / unit2  # (B, N, Mr)
+        reg = distance_loss(pred.ref_foot - foot, config)  # (B, N, Mr)
         if normal_term:
             normal = _gather(targets.ref_normal, ref_assigned)[:, None]  # (B, 1, Mr, 3)
-            reg = reg + (1 - (pred.ref_normal * normal).sum(-1).abs()).abs()
+            reg = reg + direction_loss(pred.ref_normal, normal, config)
         parts["ref_reg"] = (reg.mean(1) * ref_w).sum(1).mean()
-        ref_cp = ((pred.ref_counterpart - cp) ** 2).sum(-1).mean(1) / unit2  # (B, Mr)
+        ref_cp = distance_loss(pred.ref_counterpart - cp, config).mean(1)  # (B, Mr)
         if pred.ref_match is not None:
             labels = _gather(targets.ref_match, ref_assigned).to(points.dtype)
             bce = F.binary_cross_entropy_with_logits(pred.ref_match, labels, reduction="none")
             ref_cp = ref_cp + bce.mean(dim=(2, 3))
-            parts["ref_cp"] = config.w_ref * (ref_cp * ref_w).sum(1).mean()
-        else:
-            parts["ref_cp"] = zero
+        parts["ref_cp"] = config.w_ref * (ref_cp * ref_w).sum(1).mean()
     rot_w = (rot_assigned >= 0).to(points.dtype)
     if ma:
         foot = _gather(targets.rot_foot, rot_assigned).transpose(1, 2)  # (B, N, Ma, 3)
         axis = _gather(targets.rot_axis, rot_assigned)[:, None]  # (B, 1, Ma, 3)
-        reg = ((pred.rot_foot - foot) ** 2).sum(-1) / unit2
-        reg = reg + (1 - (pred.rot_axis * axis).sum(-1).abs()).abs()
+        reg = distance_loss(pred.rot_foot - foot, config)
+        reg = reg + direction_loss(pred.rot_axis, axis, config)
         parts["rot_reg"] = (reg.mean(1) * rot_w).sum(1).mean()
         order = _gather(targets.rot_order_class, rot_assigned)  # (B, Ma)
         order_ce = F.cross_entropy(

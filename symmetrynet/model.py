@@ -42,6 +42,11 @@ class ModelConfig:
             normal is the direction of the predicted counterpart offset Q_i - P_i (the paper's
             parametrisation), which is ill-defined for points near the plane (the offset is
             2 d n for a point at distance d) and gave candidate planes too scattered to cluster.
+        match_points: J, the heat maps score each point against this many points of the cloud
+            (a fixed stride); 0 = all N (the paper's N x N maps).
+        detach_match: the geometric term of the heat-map logits uses detached predictions, so
+            the heat-map loss trains the embeddings without pulling the regressed counterparts
+            and axes off their targets.
     """
 
     num_reflections: int = 3
@@ -55,6 +60,8 @@ class ModelConfig:
     length_unit: float = 0.1
     match_sigma: float = 0.02
     explicit_normals: bool = True
+    match_points: int = 64
+    detach_match: bool = True
 
     def __post_init__(self) -> None:
         if self.num_reflections < 0 or self.num_rotations < 0:
@@ -63,6 +70,15 @@ class ModelConfig:
             raise ValueError("at least one reflection or rotation slot is needed")
         if self.max_order < 2:
             raise ValueError(f"max_order must be >= 2, got {self.max_order}")
+        if self.match_points < 0:
+            raise ValueError(f"match_points must be >= 0, got {self.match_points}")
+
+
+def match_columns(num_points: int, match_points: int) -> slice:
+    """The points (a fixed stride of the N points) the heat maps score every point against."""
+    if match_points <= 0 or match_points >= num_points:
+        return slice(None)
+    return slice(None, None, num_points // match_points)
 
 
 @dataclass
@@ -71,19 +87,23 @@ class PointPredictions:
 
     Attributes:
         type_logits: (B, N, 4) over none / reflection / rotation / both.
+        centre: (B, N, 3) C - P_i, the object's symmetry centre (the point every plane and
+            axis passes through) seen from each point.
         ref_presence: (B, N, Mr) logits that slot m holds a symmetry.
         ref_foot: (B, N, Mr, 3) O_i - P_i, the foot of P_i on the predicted plane.
         ref_counterpart: (B, N, Mr, 3) Q_i - P_i, the reflection of P_i.
         ref_normal: (B, N, Mr, 3) unit plane normals (sign arbitrary).
-        ref_match: (B, Mr, N, N) logits that P_j is the counterpart of P_i, or None.
+        ref_match: (B, Mr, N, J) logits that P_j (of the J heat-map columns, see
+            :func:`match_columns`) is the counterpart of P_i, or None.
         rot_presence: (B, N, Ma) logits.
         rot_foot: (B, N, Ma, 3) O_i - P_i, the foot of P_i on the predicted axis.
         rot_axis: (B, N, Ma, 3) unit axis directions.
         rot_order: (B, N, Ma, R) order logits.
-        rot_match: (B, Ma, N, N) logits that P_j lies on the orbit of P_i, or None.
+        rot_match: (B, Ma, N, J) logits that P_j lies on the orbit of P_i, or None.
     """
 
     type_logits: torch.Tensor
+    centre: torch.Tensor
     ref_presence: torch.Tensor
     ref_foot: torch.Tensor
     ref_counterpart: torch.Tensor
@@ -151,6 +171,7 @@ class SymmetryNet(nn.Module):
         mr, ma, r = cfg.num_reflections, cfg.num_rotations, cfg.max_order
         self.sizes = {
             "type": 4,
+            "centre": 3,
             "ref_presence": mr,
             "ref_foot": 3 * mr,
             "ref_counterpart": 3 * mr,
@@ -203,10 +224,14 @@ class SymmetryNet(nn.Module):
         rot_axis = F.normalize(parts["rot_axis"].reshape(b, n, ma, 3), dim=-1, eps=1e-8)
         ref_match = rot_match = None
         if cfg.counterparts and matches:
-            ref_match = self._reflection_match(points, ref_cp, parts["ref_embed"])
-            rot_match = self._orbit_match(points, rot_foot, rot_axis, parts["rot_embed"])
+            geo = (ref_cp, rot_foot, rot_axis)
+            if cfg.detach_match:
+                geo = tuple(g.detach() for g in geo)
+            ref_match = self._reflection_match(points, geo[0], parts["ref_embed"])
+            rot_match = self._orbit_match(points, geo[1], geo[2], parts["rot_embed"])
         return PointPredictions(
             type_logits=parts["type"],
+            centre=parts["centre"] * unit,
             ref_presence=parts["ref_presence"],
             ref_foot=ref_foot,
             ref_counterpart=ref_cp,
@@ -225,21 +250,25 @@ class SymmetryNet(nn.Module):
         return e[:, :, 0], e[:, :, 1]  # (B, M, N, E) each
 
     def _reflection_match(self, points, counterpart, embed) -> torch.Tensor:
-        """Logits (B, Mr, N, N): learned similarity minus the squared distance of P_j to the
+        """Logits (B, Mr, N, J): learned similarity minus the squared distance of P_j to the
         predicted counterpart Q_i (in units of match_sigma)."""
         a, c = self._embeddings(embed, self.config.num_reflections)
+        cols = match_columns(points.shape[1], self.config.match_points)
         q = (points[:, :, None, :] + counterpart).transpose(1, 2)  # (B, Mr, N, 3)
-        d2 = torch.cdist(q, points[:, None].expand(-1, q.shape[1], -1, -1)) ** 2
-        sim = a @ c.transpose(-1, -2) / self.config.embed_dim**0.5
+        pj = points[:, None, cols].expand(-1, q.shape[1], -1, -1)  # (B, Mr, J, 3)
+        d2 = torch.cdist(q, pj) ** 2
+        sim = a @ c[:, :, cols].transpose(-1, -2) / self.config.embed_dim**0.5
         return sim - d2 / self.config.match_sigma**2
 
     def _orbit_match(self, points, foot, axis, embed) -> torch.Tensor:
-        """Logits (B, Ma, N, N): learned similarity minus the squared distance of P_j to the
+        """Logits (B, Ma, N, J): learned similarity minus the squared distance of P_j to the
         orbit circle of P_i about the predicted axis (through O_i, direction a_i)."""
         a, c = self._embeddings(embed, self.config.num_rotations)
+        cols = match_columns(points.shape[1], self.config.match_points)
+        c = c[:, :, cols]
         o = (points[:, :, None, :] + foot).transpose(1, 2)  # (B, Ma, N, 3)
         ax = axis.transpose(1, 2)  # (B, Ma, N, 3)
-        rel = points[:, None, None, :, :] - o[:, :, :, None, :]  # (B, Ma, Ni, Nj, 3)
+        rel = points[:, None, None, cols, :] - o[:, :, :, None, :]  # (B, Ma, Ni, J, 3)
         h_j = (rel * ax[:, :, :, None, :]).sum(-1)
         r_j = torch.linalg.vector_norm(rel - h_j[..., None] * ax[:, :, :, None, :], dim=-1)
         own = points[:, None] - o  # (B, Ma, N, 3): P_i - O_i

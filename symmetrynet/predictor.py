@@ -16,8 +16,16 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from symmetrynet.aggregate import AggregationConfig, aggregate_reflections, aggregate_rotations
-from symmetrynet.checkpoint import checkpoint_contents, load_checkpoint
+from symmetrynet.aggregate import (
+    ANCHORS,
+    AggregationConfig,
+    aggregate_reflections,
+    aggregate_rotations,
+    aggregate_slot_reflections,
+    aggregate_slot_rotations,
+)
+from symmetrynet.checkpoint import CheckpointError, checkpoint_contents, load_checkpoint
+from symmetrynet.detect import refine_symmetries
 from symmetrynet.geometry import Symmetry
 from symmetrynet.model import (
     TYPE_BOTH,
@@ -34,6 +42,9 @@ from ycb_tools.dataset import observe_object
 logger = logging.getLogger(__name__)
 
 CHECKPOINT_KIND = "symmetrynet"
+PRETRAINED = Path(__file__).parent / "weights" / "symmetrynet_ycb.pt"
+"""The shipped weights: trained on rendered frames of the 21 YCB-Video objects (README,
+"SymmetryNet model card"; ``scripts/train_symnet_release.sh`` reproduces them)."""
 MIN_PLAUSIBLE_DEPTH, MAX_PLAUSIBLE_DEPTH = PLAUSIBLE_DEPTH
 """Metres; a median depth in the mask outside this range is taken for wrong units."""
 
@@ -47,76 +58,138 @@ class PredictConfig:
         crop_size: side of the resized RGB crop.
         min_points: fewest valid depth pixels in the mask.
         verify: run the visibility-based verification.
+        refine: move each aggregated symmetry to the nearest local minimum of the observed
+            points' truncated nearest-neighbour residual before verification
+            (:func:`symmetrynet.detect.refine_symmetries`).
+        refine_cap: metres; the truncation of that residual.
     """
 
     num_points: int = 1000
     crop_size: int = 160
     min_points: int = 50
     verify: bool = True
+    refine: bool = False
+    refine_cap: float = 0.01
     aggregation: AggregationConfig = field(default_factory=AggregationConfig)
     verification: VerificationConfig = field(default_factory=VerificationConfig)
 
 
 @dataclass
 class Candidates:
-    """Per-point candidate symmetries of one object, every slot flattened (numpy).
+    """Per-point candidate symmetries of one object (numpy), per output slot.
 
     Attributes:
-        ref_points, ref_normals: (N * Mr, 3); ref_conf: (N * Mr,).
-        rot_points, rot_axes: (N * Ma, 3); rot_conf: (N * Ma,); rot_order: (N * Ma, R).
+        centre: (3,) the predicted symmetry centre (median over points of P_i + (C - P_i)^).
+        ref_points: (N, Mr, 3) a point of each candidate plane (the centre, or each point's
+            foot with ``anchor="foot"``); ref_normals: (N, Mr, 3); ref_conf: (N, Mr).
+        rot_points, rot_axes: (N, Ma, 3); rot_conf: (N, Ma); rot_order_probs: (N, Ma, R).
     """
 
+    centre: np.ndarray
     ref_points: np.ndarray
     ref_normals: np.ndarray
     ref_conf: np.ndarray
     rot_points: np.ndarray
     rot_axes: np.ndarray
     rot_conf: np.ndarray
-    rot_order: np.ndarray
+    rot_order_probs: np.ndarray
 
 
-def candidates(points: torch.Tensor, pred: PointPredictions) -> list[Candidates]:
-    """Candidates of each sample: a plane through P_i + foot with the predicted normal, an
-    axis through P_i + foot; confidence = slot presence x probability of the symmetry type."""
+def _np(x: torch.Tensor) -> np.ndarray:
+    return x.double().cpu().numpy()
+
+
+def candidates(
+    points: torch.Tensor, pred: PointPredictions, anchor: str = "centre"
+) -> list[Candidates]:
+    """Candidates of each sample: per point and slot a plane with the predicted normal and an
+    axis with the predicted direction, through the predicted centre (``anchor="centre"``) or
+    through P_i + foot (``"foot"``); confidence = slot presence x probability of the type."""
+    if anchor not in ANCHORS:
+        raise ValueError(f"anchor must be one of {ANCHORS}, got {anchor!r}")
     with torch.no_grad():
         type_p = torch.softmax(pred.type_logits, dim=-1)
         p_ref = (type_p[..., TYPE_REFLECTION] + type_p[..., TYPE_BOTH])[..., None]
         p_rot = (type_p[..., TYPE_ROTATION] + type_p[..., TYPE_BOTH])[..., None]
         ref_conf = torch.sigmoid(pred.ref_presence) * p_ref  # (B, N, Mr)
         rot_conf = torch.sigmoid(pred.rot_presence) * p_rot
-        ref_pts = points[:, :, None] + pred.ref_foot
-        rot_pts = points[:, :, None] + pred.rot_foot
+        centre = (points + pred.centre).median(dim=1).values  # (B, 3)
+        if anchor == "centre":
+            ref_pts = centre[:, None, None].expand_as(pred.ref_normal)
+            rot_pts = centre[:, None, None].expand_as(pred.rot_axis)
+        else:
+            ref_pts = points[:, :, None] + pred.ref_foot
+            rot_pts = points[:, :, None] + pred.rot_foot
         order = torch.softmax(pred.rot_order, dim=-1)
-    out = []
-    for b in range(points.shape[0]):
-        out.append(
-            Candidates(
-                ref_points=ref_pts[b].reshape(-1, 3).double().cpu().numpy(),
-                ref_normals=pred.ref_normal[b].reshape(-1, 3).double().cpu().numpy(),
-                ref_conf=ref_conf[b].reshape(-1).double().cpu().numpy(),
-                rot_points=rot_pts[b].reshape(-1, 3).double().cpu().numpy(),
-                rot_axes=pred.rot_axis[b].reshape(-1, 3).double().cpu().numpy(),
-                rot_conf=rot_conf[b].reshape(-1).double().cpu().numpy(),
-                rot_order=order[b].reshape(-1, order.shape[-1]).double().cpu().numpy(),
-            )
+    return [
+        Candidates(
+            centre=_np(centre[b]),
+            ref_points=_np(ref_pts[b]),
+            ref_normals=_np(pred.ref_normal[b]),
+            ref_conf=_np(ref_conf[b]),
+            rot_points=_np(rot_pts[b]),
+            rot_axes=_np(pred.rot_axis[b]),
+            rot_conf=_np(rot_conf[b]),
+            rot_order_probs=_np(order[b]),
         )
-    return out
+        for b in range(points.shape[0])
+    ]
+
+
+def _slot_anchor(anchors: np.ndarray, conf: np.ndarray) -> np.ndarray:
+    """(M, 3): per slot, the confidence-weighted mean of the points' anchors (N, M, 3)."""
+    w = conf + 1e-12
+    return (anchors * w[..., None]).sum(0) / w.sum(0)[:, None]
 
 
 def aggregate(points: np.ndarray, cand: Candidates, config: AggregationConfig) -> list[Symmetry]:
-    """Clustered symmetries of one object (reflections then rotations), with confidences."""
+    """Symmetries of one object (reflections then rotations), with confidences, by the
+    configured method (see :mod:`symmetrynet.aggregate`)."""
     n = len(points)
     out: list[Symmetry] = []
-    if len(cand.ref_conf):
+    if config.method == "slot":
+        if cand.ref_conf.size:
+            anchor = _slot_anchor(cand.ref_points, cand.ref_conf)
+            out += aggregate_slot_reflections(
+                points, anchor, cand.ref_normals, cand.ref_conf, config
+            )
+        if cand.rot_conf.size:
+            anchor = _slot_anchor(cand.rot_points, cand.rot_conf)
+            out += aggregate_slot_rotations(
+                points, anchor, cand.rot_axes, cand.rot_conf, cand.rot_order_probs, config
+            )
+        return out
+    if cand.ref_conf.size:
         out += aggregate_reflections(
-            points, cand.ref_points, cand.ref_normals, cand.ref_conf, num_points=n, config=config
-        )
-    if len(cand.rot_conf):
+            points, cand.ref_points.reshape(-1, 3), cand.ref_normals.reshape(-1, 3),
+            cand.ref_conf.reshape(-1), num_points=n, config=config,
+        )  # fmt: skip
+    if cand.rot_conf.size:
+        r = cand.rot_order_probs.shape[-1]
         out += aggregate_rotations(
-            points, cand.rot_points, cand.rot_axes, cand.rot_conf, cand.rot_order,
+            points, cand.rot_points.reshape(-1, 3), cand.rot_axes.reshape(-1, 3),
+            cand.rot_conf.reshape(-1), cand.rot_order_probs.reshape(-1, r),
             num_points=n, config=config,
         )  # fmt: skip
     return out
+
+
+def postprocess(
+    points: np.ndarray,
+    cand: Candidates,
+    depth: np.ndarray | None,
+    K: np.ndarray | None,
+    config: PredictConfig,
+) -> list[Symmetry]:
+    """One object's symmetries from its candidates: aggregated, refined on the observed
+    points (N, 3) when ``config.refine``, then verified against the depth image (H, W, metres)
+    with intrinsics K (3, 3) when ``config.verify`` (and a depth image is given)."""
+    found = aggregate(points, cand, config.aggregation)
+    if config.refine and found:
+        found = refine_symmetries(points, found, cap=config.refine_cap)
+    if config.verify and depth is not None and K is not None:
+        found = verify(found, points, depth, K, config.verification)
+    return found
 
 
 def check_inputs(
@@ -191,6 +264,29 @@ class SymmetryPredictor:
             config = predict_config_from_dict(data["config"].get("predict", {}))
         return cls(model, config, device)
 
+    @classmethod
+    def pretrained(cls, device: str = "cpu") -> SymmetryPredictor:
+        """The shipped SymmetryNet (:data:`PRETRAINED`), with its inference settings."""
+        if not PRETRAINED.is_file():
+            raise CheckpointError(
+                f"{PRETRAINED}: the shipped weights are missing from this installation; "
+                "pass a checkpoint"
+            )
+        return cls.from_checkpoint(PRETRAINED, device)
+
+    @classmethod
+    def load(
+        cls, checkpoint: str | Path | None, device: str = "cpu", verify: bool = True
+    ) -> SymmetryPredictor:
+        """The checkpoint's predictor, or the shipped one when ``checkpoint`` is None; with
+        ``verify`` False the visibility verification is switched off."""
+        if checkpoint is None:
+            predictor = cls.pretrained(device)
+        else:
+            predictor = cls.from_checkpoint(checkpoint, device)
+        predictor.config.verify = predictor.config.verify and verify
+        return predictor
+
     def predict(
         self,
         rgb: np.ndarray,
@@ -222,7 +318,5 @@ class SymmetryPredictor:
                 torch.from_numpy(obs.choose)[None].to(self.device),
                 matches=False,
             )
-        found = aggregate(obs.points, candidates(points, pred)[0], cfg.aggregation)
-        if cfg.verify:
-            found = verify(found, obs.points, depth, K, cfg.verification)
-        return found
+        cand = candidates(points, pred, cfg.aggregation.anchor)[0]
+        return postprocess(obs.points, cand, depth, K, cfg)

@@ -14,7 +14,18 @@ from dataclasses import dataclass
 import torch
 
 from symmetrynet.geometry import reflect_points, rotate_points
-from symmetrynet.model import TYPE_BOTH, TYPE_NONE, TYPE_REFLECTION, TYPE_ROTATION
+from symmetrynet.model import (
+    TYPE_BOTH,
+    TYPE_NONE,
+    TYPE_REFLECTION,
+    TYPE_ROTATION,
+    match_columns,
+)
+
+CENTRE_PRIOR = 1e-4
+"""Weight of the pull of the symmetry centre towards the model origin (see
+:func:`symmetry_centre`): small, so the centre lies on every plane and axis where they meet in
+a point and only the free directions take the origin."""
 
 
 @dataclass
@@ -23,20 +34,25 @@ class Targets:
 
     Attributes:
         type: (B,) symmetry-type class of each sample (none / reflection / rotation / both).
+        centre: (B, 3) the symmetry centre (:func:`symmetry_centre`).
+        centre_offset: (B, N, 3) the centre minus each point.
         ref_point, ref_normal: (B, K, 3) the GT planes (unit normals).
         rot_point: (B, A, 3) a point on each GT axis.
         ref_foot: (B, K, N, 3) foot of each point on GT plane k, minus the point.
         ref_counterpart: (B, K, N, 3) reflection of each point, minus the point.
-        ref_match: (B, K, N, N) bool, P_j is within ``tolerance`` of P_i's counterpart.
+        ref_match: (B, K, N, J) bool, P_j (the heat-map columns) is within ``tolerance`` of
+            P_i's counterpart.
         ref_valid: (B, K).
         rot_foot: (B, A, N, 3) foot of each point on GT axis a, minus the point.
         rot_axis: (B, A, 3) unit axis.
         rot_order_class: (B, A) long.
-        rot_match: (B, A, N, N) bool, P_j lies within ``tolerance`` of P_i's orbit.
+        rot_match: (B, A, N, J) bool, P_j lies within ``tolerance`` of P_i's orbit.
         rot_valid: (B, A).
     """
 
     type: torch.Tensor
+    centre: torch.Tensor
+    centre_offset: torch.Tensor
     ref_point: torch.Tensor
     ref_normal: torch.Tensor
     rot_point: torch.Tensor
@@ -57,14 +73,46 @@ def order_class(order: torch.Tensor, max_order: int) -> torch.Tensor:
     return torch.where(order <= 0, 0, order.clamp(max=max_order) - 1)
 
 
+def symmetry_centre(
+    ref_point: torch.Tensor,
+    ref_normal: torch.Tensor,
+    ref_valid: torch.Tensor,
+    rot_point: torch.Tensor,
+    rot_axis: torch.Tensor,
+    rot_valid: torch.Tensor,
+    origin: torch.Tensor,
+) -> torch.Tensor:
+    """The point (B, 3) nearest to every valid plane (B, K, 3 point and unit normal) and axis
+    (B, A, 3 point and unit direction) in the least-squares sense, pulled by
+    ``CENTRE_PRIOR`` towards ``origin`` (B, 3), the model origin in the camera frame: where
+    the symmetries meet in one point (every YCB object with two or more) that point; along the
+    directions they leave free (one plane, one axis) the origin's; no symmetry: the origin."""
+    eye = torch.eye(3, dtype=origin.dtype, device=origin.device)
+    wr = ref_valid.to(origin.dtype)[..., None, None]
+    wa = rot_valid.to(origin.dtype)[..., None, None]
+    nn_t = ref_normal[..., :, None] * ref_normal[..., None, :] * wr  # (B, K, 3, 3)
+    perp = (eye - rot_axis[..., :, None] * rot_axis[..., None, :]) * wa  # (B, A, 3, 3)
+    lhs = nn_t.sum(1) + perp.sum(1) + CENTRE_PRIOR * eye
+    rhs = (nn_t @ ref_point[..., None]).sum(1) + (perp @ rot_point[..., None]).sum(1)
+    rhs = rhs + CENTRE_PRIOR * origin[..., None]
+    return torch.linalg.solve(lhs, rhs)[..., 0]
+
+
 def build_targets(
-    points: torch.Tensor, batch: dict, max_order: int, tolerance: float = 0.01, matches: bool = True
+    points: torch.Tensor,
+    batch: dict,
+    max_order: int,
+    tolerance: float = 0.01,
+    matches: bool = True,
+    match_points: int = 0,
 ) -> Targets:
-    """Targets for points (B, N, 3) from a batch's padded GT symmetries.
+    """Targets for points (B, N, 3) from a batch's padded GT symmetries and GT translation
+    ``batch["t"]`` (B, 3) (the model origin; the centroid of the points when absent).
 
     Args:
         tolerance: metres; a point counts as a counterpart (or on the orbit) within it.
-        matches: also build the (B, K, N, N) counterpart labels.
+        matches: also build the (B, K, N, J) counterpart labels.
+        match_points: J as in :func:`symmetrynet.model.match_columns` (0 = all N).
     """
     with torch.no_grad():
         pts = points[:, None]  # (B, 1, N, 3)
@@ -85,10 +133,15 @@ def build_targets(
         rot_foot = along - rel
         order = batch["rot_order"].to(points.device)
 
+        origin = batch["t"].to(points) if "t" in batch else points.mean(1)
+        centre = symmetry_centre(p, n, ref_valid, q, a, rot_valid, origin)
+
         ref_match = rot_match = None
         if matches:
-            ref_match = torch.cdist(reflected, pts.expand_as(reflected)) < tolerance
-            rot_match = _orbit_labels(points, q, a, order, tolerance)
+            cols = match_columns(points.shape[1], match_points)
+            cand = pts[:, :, cols].expand(-1, reflected.shape[1], -1, -1)
+            ref_match = torch.cdist(reflected, cand) < tolerance
+            rot_match = _orbit_labels(points, q, a, order, tolerance, cols)
 
         has_ref, has_rot = ref_valid.any(1), rot_valid.any(1)
         kind = torch.full_like(has_ref, TYPE_NONE, dtype=torch.long)
@@ -97,6 +150,8 @@ def build_targets(
         kind = torch.where(has_ref & has_rot, TYPE_BOTH, kind)
     return Targets(
         type=kind,
+        centre=centre,
+        centre_offset=centre[:, None] - points,
         ref_point=p,
         ref_normal=n,
         rot_point=q,
@@ -120,15 +175,15 @@ def _unit_or_z(v: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
     return torch.nn.functional.normalize(v, dim=-1, eps=1e-12)
 
 
-def _orbit_labels(points, axis_point, axis, order, tolerance) -> torch.Tensor:
-    """(B, A, N, N) bool: continuous axes: P_j at the same height along the axis and the same
-    radius as P_i (both within tolerance); discrete order k: P_j within tolerance of P_i
-    rotated by 2 pi m / k, m = 1..k-1."""
+def _orbit_labels(points, axis_point, axis, order, tolerance, cols=slice(None)) -> torch.Tensor:
+    """(B, A, N, J) bool: continuous axes: P_j (j in ``cols``) at the same height along the
+    axis and the same radius as P_i (both within tolerance); discrete order k: P_j within
+    tolerance of P_i rotated by 2 pi m / k, m = 1..k-1."""
     rel = points[:, None] - axis_point[:, :, None]  # (B, A, N, 3)
     h = (rel * axis[:, :, None]).sum(-1)  # (B, A, N)
     r = torch.linalg.vector_norm(rel - h[..., None] * axis[:, :, None], dim=-1)
-    continuous = ((h[..., :, None] - h[..., None, :]).abs() < tolerance) & (
-        (r[..., :, None] - r[..., None, :]).abs() < tolerance
+    continuous = ((h[..., :, None] - h[..., None, cols]).abs() < tolerance) & (
+        (r[..., :, None] - r[..., None, cols]).abs() < tolerance
     )
     labels = continuous & (order <= 0)[..., None, None]
     for k in torch.unique(order[order >= 2]).tolist():
@@ -136,6 +191,6 @@ def _orbit_labels(points, axis_point, axis, order, tolerance) -> torch.Tensor:
         pts = points[:, None].expand(-1, axis.shape[1], -1, -1)
         for m in range(1, k):
             turned = rotate_points(pts, axis_point, axis, 2 * math.pi * m / k)
-            hit |= torch.cdist(turned, pts) < tolerance
+            hit |= torch.cdist(turned, pts[:, :, cols]) < tolerance
         labels |= hit & (order == k)[..., None, None]
     return labels

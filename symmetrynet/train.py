@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import nn
 from torch.utils.data import DataLoader
 
@@ -48,7 +49,7 @@ from symmetrynet.losses import symmetry_loss
 from symmetrynet.metrics import MatchRecords, match, pr_curve
 from symmetrynet.model import SymmetryNet
 from symmetrynet.predictor import CHECKPOINT_KIND, aggregate, candidates
-from symmetrynet.targets import build_targets
+from symmetrynet.targets import build_targets, symmetry_centre
 from ycb_tools.dataset import SampleConfig
 
 logger = logging.getLogger(__name__)
@@ -83,7 +84,7 @@ class SymmetryNetLoss(nn.Module):
         pred = float32(pred)
         m = cfg.model
         targets = build_targets(
-            points, batch, m.max_order, cfg.loss.match_tolerance, matches=m.counterparts
+            points, batch, m.max_order, cfg.loss.match_tolerance, m.counterparts, m.match_points
         )
         parts = symmetry_loss(points, pred, targets, cfg.loss, m.explicit_normals)
         return {k: v for k, v in parts.items() if v.ndim == 0}
@@ -143,21 +144,29 @@ def validate(
     model.eval()
     device = next(model.parameters()).device
     records: dict[str, MatchRecords] = {}
+    errors: dict[str, list[float]] = {"ref_angle_deg": [], "rot_angle_deg": [], "centre_mm": []}
     seen = 0
+    anchor = cfg.predict.aggregation.anchor
     with torch.no_grad():
         for batch in loader:
             batch = batch_to(batch, device)
             with autocast(cfg.amp, device):
                 pred = model(batch["img"], batch["points"], batch["choose"], matches=False)
-            for b, cand in enumerate(candidates(batch["points"], float32(pred))):
+            pred = float32(pred)
+            for name, values in point_errors(batch, pred).items():
+                errors[name] += values
+            for b, cand in enumerate(candidates(batch["points"], pred, anchor)):
                 points = batch["points"][b].double().cpu().numpy()
                 found = aggregate(points, cand, cfg.predict.aggregation)
                 match(found, gt_symmetries(batch, b), points, records)
                 seen += 1
     merged: dict[str, MatchRecords] = {}
+    all_errors: dict[str, list[float]] = {name: [] for name in errors}
     total_seen = 0
-    for part, count in gather((records, seen), ctx or Context()):
+    for part, part_errors, count in gather((records, errors, seen), ctx or Context()):
         total_seen += count
+        for name, values in part_errors.items():
+            all_errors[name] += values
         for kind, rec in part.items():
             m = merged.setdefault(kind, MatchRecords.empty())
             m.confidences += rec.confidences
@@ -167,7 +176,38 @@ def validate(
     scored = [summary[k]["best_f1"] for k, rec in merged.items() if rec.num_gt]
     summary["score"] = float(np.mean(scored)) if scored else 0.0
     summary["objects"] = total_seen
+    for name, values in all_errors.items():
+        summary[name] = float(np.median(values)) if values else None
     return summary
+
+
+def point_errors(batch: dict, pred) -> dict[str, list[float]]:
+    """Per-point accuracy of a batch's predictions, one value per GT symmetry / object:
+    ``ref_angle_deg`` / ``rot_angle_deg``, for each GT plane (axis), the smallest over the
+    slots of the median over points of the angle between the point's normal (axis) and the
+    GT's (degrees, sign-free); ``centre_mm``, per object with a symmetry, the distance of the
+    predicted centre (median over points) to the GT symmetry centre (millimetres)."""
+    points = batch["points"]
+    centre = symmetry_centre(
+        batch["ref_point"].to(points), batch["ref_normal"].to(points), batch["ref_valid"],
+        batch["rot_point"].to(points), batch["rot_axis"].to(points), batch["rot_valid"],
+        batch["t"].to(points),
+    )  # fmt: skip
+    found = (points + pred.centre).median(dim=1).values
+    has = batch["ref_valid"].any(1) | batch["rot_valid"].any(1)
+    out = {"centre_mm": (1000 * (found - centre).norm(dim=-1))[has].tolist()}
+    for name, dirs, gt, valid in (
+        ("ref_angle_deg", pred.ref_normal, batch["ref_normal"], batch["ref_valid"]),
+        ("rot_angle_deg", pred.rot_axis, batch["rot_axis"], batch["rot_valid"]),
+    ):
+        if dirs.shape[2] == 0:
+            out[name] = []
+            continue
+        gt = F.normalize(gt.to(points), dim=-1)  # (B, K, 3)
+        cos = torch.einsum("bnmc,bkc->bnmk", dirs, gt).abs().clamp(max=1.0)
+        angle = torch.rad2deg(torch.acos(cos)).median(dim=1).values  # (B, M, K)
+        out[name] = angle.min(dim=1).values[valid].tolist()
+    return out
 
 
 def train(
@@ -198,8 +238,14 @@ def _train(cfg: TrainConfig, ctx: Context, resume: bool, progress) -> dict:
     device = ctx.device
     check_amp(cfg.amp, device)
     torch.manual_seed(cfg.seed)
-    sample = SampleConfig(num_points=cfg.predict.num_points, crop_size=cfg.predict.crop_size)
+    sample = SampleConfig(
+        num_points=cfg.train_points or cfg.predict.num_points,
+        crop_size=cfg.predict.crop_size,
+        roll_deg=cfg.roll_deg,
+    )
     train_set, val_set = make_datasets(cfg.data, cfg.train_list, cfg.val_list, sample)
+    if val_set is not None:  # validation sees what inference sees
+        val_set.config.num_points = cfg.predict.num_points
     model = SymmetryNet(cfg.model).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     step, gamma = (cfg.lr_step_epochs, cfg.lr_gamma) if cfg.lr_step_epochs else (1, 1.0)

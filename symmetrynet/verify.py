@@ -12,7 +12,7 @@ Conventions:
   depth image (H, W) holds z in metres, 0 (or non-finite) = missing. As ``ycb_tools.camera``.
 - A point counts as free when z > 0, its nearest pixel (rounded u, v) lies inside the image,
   that pixel has depth > 0 and z < D - margin, D the smallest valid depth within ``window``
-  pixels of it (default 1: 3 x 3; 0: D is the nearest pixel's depth). Points behind the camera,
+  pixels of it (default 5: 11 x 11; 0: D is the nearest pixel's depth). Points behind the camera,
   off the image, on missing depth, or at / behind the surface (occluded) are unknown and not
   counted; the fraction is over all transformed points.
 - Transforms: a Reflection once; a discrete Rotation of order k by 2 pi j / k, j = 1..k-1; a
@@ -52,11 +52,15 @@ class VerificationConfig:
     """Metres in front of the observed surface that count as seen-empty."""
     max_fraction: float = 0.05
     """Largest accepted fraction of transformed points in free space (paper: 50 of 1000)."""
-    window: int = 1
+    window: int = 5
     """Pixels around the nearest one whose smallest valid depth is the surface (see
-    :func:`free_mask`); 0 = the nearest pixel alone. 1 stops transformed points that round
+    :func:`free_mask`); 0 = the nearest pixel alone. It stops transformed points that land
     across a silhouette onto the background from counting as free (on a sphere, 0 rejects
-    true symmetries: ~6% of points of a plane tilted 30 degrees from the view direction)."""
+    true symmetries: ~6% of points of a plane tilted 30 degrees from the view direction; a
+    few millimetres of error in a predicted plane move points several pixels). Measured on
+    464 GT symmetries of 60 rendered frames (margin 0.01 m): window 1 keeps 97.4% of them,
+    52% of those tilted 5 degrees and 66% of those shifted 3 mm; window 5 keeps 100%, 87.5%
+    and 95%, and still rejects 87% of 30-degree tilts and 75% of 20 mm shifts."""
     single_thread: bool = True
     """Limit BLAS / OpenMP to one thread during :func:`verify`."""
 

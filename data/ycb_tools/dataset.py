@@ -48,6 +48,9 @@ class SampleConfig:
         crop_size: side of the resized square RGB crop, pixels.
         color_jitter: brightness/contrast/saturation 0.2, hue 0.05 (DenseFusion's values).
         translation_noise: uniform +-metres added to the cloud and the GT translation; 0 = off.
+        roll_deg: uniform +-degrees of rotation of the cloud, the GT pose and the symmetries
+            about the camera's optical axis (what a camera rolled by that angle would see;
+            the crop and each point's pixel stay, so every point keeps its colour); 0 = off.
         max_reflections: reflection slots in the padded GT symmetry arrays.
         max_rotations: rotation slots in the padded GT symmetry arrays.
     """
@@ -58,6 +61,7 @@ class SampleConfig:
     crop_size: int = 160
     color_jitter: bool = True
     translation_noise: float = 0.03
+    roll_deg: float = 0.0
     max_reflections: int = registry.MAX_REFLECTIONS
     max_rotations: int = registry.MAX_ROTATIONS
 
@@ -70,13 +74,16 @@ class SampleConfig:
             raise ValueError(f"num_model_points must be >= 1, got {self.num_model_points}")
         if self.crop_size < 8:
             raise ValueError(f"crop_size must be >= 8 pixels, got {self.crop_size}")
+        if not 0 <= self.roll_deg <= 180:
+            raise ValueError(f"roll_deg must be in [0, 180] degrees, got {self.roll_deg}")
         if not 0 <= self.translation_noise <= 0.5:
             raise ValueError(
                 f"translation_noise must be in [0, 0.5] m, got {self.translation_noise}"
             )
 
     def without_augmentation(self) -> SampleConfig:
-        return SampleConfig(**{**asdict(self), "color_jitter": False, "translation_noise": 0.0})
+        plain = {"color_jitter": False, "translation_noise": 0.0, "roll_deg": 0.0}
+        return SampleConfig(**{**asdict(self), **plain})
 
 
 def crop_box(mask_box: tuple[int, int, int, int], height: int, width: int) -> tuple[int, ...]:
@@ -92,6 +99,12 @@ def crop_box(mask_box: tuple[int, int, int, int], height: int, width: int) -> tu
         start = min(max(start, 0), size - side)
         out += [start, start + side]
     return tuple(out)
+
+
+def optical_axis_rotation(angle: float) -> np.ndarray:
+    """(3, 3) rotation by ``angle`` radians about the camera's z axis (the optical axis)."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def jitter_colors(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -357,6 +370,9 @@ class PoseDataset(Dataset):
         model = dataset.model_points(class_id)
         replace = len(model) < cfg.num_model_points
         model = model[rng.choice(len(model), cfg.num_model_points, replace=replace)]
+        if self.augment and cfg.roll_deg > 0:
+            roll = optical_axis_rotation(np.deg2rad(rng.uniform(-cfg.roll_deg, cfg.roll_deg)))
+            points, R, t = points @ roll.T, roll @ R, roll @ t
         target = model @ R.T + t
         sym = self.symmetries(dataset, class_id).to_camera(R, t)
 

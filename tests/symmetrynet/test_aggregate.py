@@ -15,11 +15,16 @@ from symmetrynet.aggregate import (
     AggregationConfig,
     aggregate_reflections,
     aggregate_rotations,
+    aggregate_slot_reflections,
+    aggregate_slot_rotations,
     reflection_embedding,
     rotation_embedding,
 )
 from symmetrynet.geometry import (
     COMPARISON_ANGLES,
+    Reflection,
+    Rotation,
+    dense_symmetry_error,
     reflect_points,
     reflection_error,
     rotate_points,
@@ -126,17 +131,22 @@ def test_confidence_is_clipped_to_one(rng, box):
 def test_low_confidence_only_gives_nothing(rng, box):
     points, R = box
     p, n, _, _ = _plane_candidates(rng, points, R[:, 0], outliers=0.0)
-    assert aggregate_reflections(points, p, n, np.full(N, 0.19)) == []
+    paper = AggregationConfig(method="dbscan", min_confidence=0.2)
+    assert aggregate_reflections(points, p, n, np.full(N, 0.19), config=paper) == []
+    assert len(aggregate_reflections(points, p, n, np.full(N, 0.21), config=paper)) == 1
     assert aggregate_reflections(points, p[:0], n[:0], np.zeros(0)) == []
 
 
 def test_too_few_supporters_give_nothing(rng, box):
-    """Under min_fraction * num_points of confidence-weighted support: no cluster."""
+    """Under min_fraction * num_points supporting candidates (a count): no cluster."""
     points, R = box
     p, n, w, _ = _plane_candidates(rng, points, R[:, 0], outliers=0.0)
-    keep = slice(0, 400)  # at most 400 of weight, min_samples 500
+    keep = slice(0, 200)  # 200 candidates, min_samples 0.25 * 1000 = 250
     assert aggregate_reflections(points, p[keep], n[keep], w[keep], num_points=N) == []
     assert len(aggregate_reflections(points, p[keep], n[keep], w[keep], num_points=400)) == 1
+    # low confidences do not stop a cluster: they only lower its confidence
+    low = aggregate_reflections(points, p, n, np.full(N, 0.3), num_points=N)
+    assert len(low) == 1 and low[0].confidence == pytest.approx(0.3, rel=0.05)
 
 
 def test_sign_flips_of_normals_do_not_matter(rng, box):
@@ -229,7 +239,8 @@ def test_axis_is_recovered_with_its_order(rng, box, favoured, order):
 def test_rotation_low_confidence_and_shapes(rng, box):
     points, R = box
     p, a, w, _ = _axis_candidates(rng, points, R[:, 0])
-    assert aggregate_rotations(points, p, a, np.full(N, 0.1)) == []
+    paper = AggregationConfig(method="dbscan", min_confidence=0.2)
+    assert aggregate_rotations(points, p, a, np.full(N, 0.1), config=paper) == []
     with pytest.raises(ValueError, match="order_probs"):
         aggregate_rotations(points, p, a, w, order_probs=np.ones((N - 1, 3)))
 
@@ -305,3 +316,114 @@ def test_rotation_embedding_tracks_dense_error(rng, box):
     assert np.all(ours >= dense * (1 - 1e-9))
     assert np.all(ours <= 1.5 * dense)
     assert spearmanr(ours, dense).statistic > 0.95
+
+
+# ---------------------------------------------------------------------------- per slot
+
+
+def _slot_case(rng, deg: float, mm: float, outliers: float = 0.2):
+    """A box cloud, its GT plane (through CENTRE, normal the long side), a predicted centre
+    ``mm`` millimetres off and per-point normals tilted by ``deg`` degrees (sigma), with a
+    share of outliers (random normals, confidence < 0.3)."""
+    R = _rotation(rng)
+    points = CENTRE + rng.uniform(-1, 1, size=(N, 3)) * HALF @ R.T
+    offset = rng.normal(size=3)
+    centre = CENTRE + mm / 1000 * offset / np.linalg.norm(offset)
+    normals = _tilt(rng, R[:, 0], deg, N)
+    conf = rng.uniform(0.3, 0.9, N)
+    bad = rng.random(N) < outliers
+    normals[bad] = rng.normal(size=(bad.sum(), 3))
+    conf[bad] = rng.uniform(0.0, 0.3, bad.sum())
+    return points, R, centre, _flip_and_scale(rng, normals), conf
+
+
+@pytest.mark.parametrize(
+    ("deg", "mm", "least"),
+    [(5, 3, 40), (10, 3, 40), (20, 3, 40), (10, 10, 24)],  # measured: 40, 40, 40, 28 of 40
+)
+def test_slot_aggregation_recovers_noisy_planes(deg, mm, least):
+    rng = np.random.default_rng(1)
+    hits = 0
+    for _ in range(40):
+        points, R, centre, normals, conf = _slot_case(rng, deg, mm)
+        found = aggregate_slot_reflections(points, centre, normals[:, None], conf[:, None])
+        gt = Reflection(CENTRE, R[:, 0])
+        hits += len(found) == 1 and dense_symmetry_error(found[0], gt, points) < 0.25
+    assert hits >= least
+
+
+def test_slot_beats_the_papers_dbscan_on_tilted_predictions():
+    """At 20 degrees of per-point tilt the paper's DBSCAN (eps 0.2, each plane through its
+    point's foot) finds nothing; one candidate per slot through the centre finds the plane."""
+    rng = np.random.default_rng(2)
+    slot = dbscan = 0
+    for _ in range(20):
+        points, R, centre, normals, conf = _slot_case(rng, 20, 3)
+        gt = Reflection(CENTRE, R[:, 0])
+        feet = points - ((points - CENTRE) @ R[:, 0])[:, None] * R[:, 0]
+        feet = feet + 0.003 * rng.normal(size=feet.shape)
+        paper = AggregationConfig(method="dbscan", anchor="foot", min_fraction=0.5)
+        found = aggregate_reflections(points, feet, normals, conf, config=paper)
+        dbscan += bool(found) and dense_symmetry_error(found[0], gt, points) < 0.25
+        found = aggregate_slot_reflections(points, centre, normals[:, None], conf[:, None])
+        slot += bool(found) and dense_symmetry_error(found[0], gt, points) < 0.25
+    assert slot == 20 and dbscan == 0
+
+
+def test_slot_confidence_is_mean_confidence_times_inlier_share():
+    rng = np.random.default_rng(3)
+    points, R, centre, normals, conf = _slot_case(rng, 1.0, 0.0, outliers=0.0)
+    normals[:250] = R[:, 1]  # a quarter of the points at 90 degrees: not inliers
+    found = aggregate_slot_reflections(points, centre, normals[:, None], conf[:, None])
+    share = conf[250:].sum() / conf.sum()
+    assert len(found) == 1 and _angle_deg(found[0].normal, R[:, 0]) < 0.5
+    assert found[0].confidence == pytest.approx(conf.mean() * share, rel=1e-9)
+    np.testing.assert_allclose(found[0].point, centre)
+
+
+def test_slot_duplicates_merge_and_distinct_planes_stay():
+    rng = np.random.default_rng(4)
+    points, R, centre, normals, conf = _slot_case(rng, 3.0, 1.0, outliers=0.0)
+    other = _tilt(rng, R[:, 1], 3.0, N)
+    slots = np.stack([normals, _tilt(rng, R[:, 0], 3.0, N), other], axis=1)  # (N, 3, 3)
+    w = np.stack([conf, 0.5 * conf, conf], axis=1)
+    found = aggregate_slot_reflections(points, centre, slots, w)
+    assert len(found) == 2  # slots 0 and 1 are one plane; the more confident one is kept
+    assert _angle_deg(found[0].normal, R[:, 0]) < 1 and _angle_deg(found[1].normal, R[:, 1]) < 1
+    assert found[0].confidence > 0.5 * conf.mean()
+
+
+def test_slot_noise_gives_no_symmetry():
+    rng = np.random.default_rng(5)
+    hits = 0
+    for _ in range(20):
+        points = CENTRE + rng.uniform(-1, 1, size=(N, 3)) * HALF
+        noise = rng.normal(size=(N, 3, 3))
+        found = aggregate_slot_reflections(points, CENTRE, noise, rng.uniform(0, 1, (N, 3)))
+        found += aggregate_slot_rotations(points, CENTRE, noise[:, :1], rng.uniform(0, 1, (N, 1)))
+        hits += len(found)
+    assert hits == 0
+
+
+@pytest.mark.parametrize(("deg", "mm"), [(5, 3), (10, 3), (20, 3)])
+def test_slot_aggregation_recovers_noisy_axes(deg, mm):
+    rng = np.random.default_rng(6)
+    hits = 0
+    for _ in range(20):
+        points, R, centre, axes, conf = _slot_case(rng, deg, mm)
+        probs = np.tile([0.7, 0.2, 0.1], (N, 1, 1))
+        found = aggregate_slot_rotations(points, centre, axes[:, None], conf[:, None], probs)
+        gt = Rotation(CENTRE, R[:, 0])
+        ok = len(found) == 1 and found[0].order == 0
+        hits += ok and dense_symmetry_error(found[0], gt, points) < 0.25
+    assert hits == 20
+
+
+def test_slot_inputs_are_checked():
+    points = CENTRE + np.zeros((10, 3))
+    with pytest.raises(ValueError, match="confidence"):
+        aggregate_slot_reflections(points, CENTRE, np.ones((10, 2, 3)), np.ones((10, 3)))
+    with pytest.raises(ValueError, match="centre"):
+        aggregate_slot_reflections(points, [np.nan, 0, 0], np.ones((10, 1, 3)), np.ones((10, 1)))
+    with pytest.raises(ValueError, match="method"):
+        AggregationConfig(method="mean")

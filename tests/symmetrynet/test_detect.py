@@ -374,3 +374,26 @@ def test_ycb_model_recovers_the_registry(name, ycb_detections):
             assert all(abs(_angle_deg(p.normal, s) - 45.0) < 5.0 for s in sides)
         return
     assert better == [], f"{name}: extra detections better than the annotated ones: {better}"
+
+
+def test_refine_symmetries_pulls_proposals_onto_the_symmetry():
+    """A plane proposal 4 degrees and 3 mm off, and an axis proposal 4 degrees off, on a
+    box's surface samples, come back within 1 degree and 1 mm; the rest is kept."""
+    import trimesh
+
+    from symmetrynet.detect import refine_symmetries
+
+    box = trimesh.creation.box(extents=(0.10, 0.06, 0.04))
+    points, _ = trimesh.sample.sample_surface(box, 1000, seed=0)
+    a = math.radians(4)
+    plane = Reflection([0.003, 0.0, 0.0], [math.cos(a), math.sin(a), 0.0], 0.7)
+    axis = Rotation([0.0, 0.0, 0.0], [math.sin(a), 0.0, math.cos(a)], 2, 0.4)
+    out = refine_symmetries(points, [plane, axis])
+    assert isinstance(out[0], Reflection) and out[0].confidence == 0.7
+    assert math.degrees(math.acos(abs(out[0].normal[0]))) < 1.0
+    assert abs(out[0].point @ out[0].normal) < 0.001
+    assert isinstance(out[1], Rotation) and out[1].order == 2 and out[1].confidence == 0.4
+    assert math.degrees(math.acos(abs(out[1].axis[2]))) < 1.0
+    assert refine_symmetries(points, []) == []
+    with pytest.raises(ValueError, match="cap"):
+        refine_symmetries(points, [plane], cap=0.0)

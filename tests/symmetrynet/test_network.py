@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +14,7 @@ from torch.utils.data import DataLoader
 from symmetrynet.checkpoint import CheckpointError, save_checkpoint
 from symmetrynet.config import TrainConfig
 from symmetrynet.losses import LossConfig, assign, symmetry_loss
-from symmetrynet.model import ModelConfig, SymmetryNet
+from symmetrynet.model import ModelConfig, SymmetryNet, match_columns
 from symmetrynet.predictor import SymmetryPredictor
 from symmetrynet.targets import build_targets
 from symmetrynet.train import train, train_step
@@ -37,7 +38,10 @@ def test_output_shapes(b: int, n: int, device: str):
     pred = model(*_inputs(b, n, device=device))
     assert pred.type_logits.shape == (b, n, 4)
     assert pred.ref_foot.shape == (b, n, 3, 3) and pred.ref_counterpart.shape == (b, n, 3, 3)
-    assert pred.ref_match.shape == (b, 3, n, n) and pred.rot_match.shape == (b, 1, n, n)
+    j = len(range(n)[match_columns(n, SMALL.match_points)])  # heat-map columns
+    assert j == (n if n <= SMALL.match_points else -(-n // (n // SMALL.match_points)))
+    assert pred.ref_match.shape == (b, 3, n, j) and pred.rot_match.shape == (b, 1, n, j)
+    assert pred.centre.shape == (b, n, 3)
     assert pred.rot_order.shape == (b, n, 1, 10)
     torch.testing.assert_close(pred.rot_axis.norm(dim=-1), torch.ones(b, n, 1, device=device))
     torch.testing.assert_close(pred.ref_normal.norm(dim=-1), torch.ones(b, n, 3, device=device))
@@ -225,3 +229,140 @@ def test_bad_inputs(tmp_path: Path, ycb_sample_root, capsys):
     assert "holds a 'densefusion' model" in err and "Traceback" not in err
     with pytest.raises(CheckpointError):
         SymmetryPredictor.from_checkpoint(tmp_path / "bad.pt")
+
+
+# ---------------------------------------------------------------------------- recipe parts
+
+
+def _batch_of(ref: list, rot: list, t=(0.0, 0.0, 0.8)) -> dict:
+    """A one-sample batch's GT symmetries: ref = [(point, normal)], rot = [(point, axis)]."""
+
+    def padded(items, k):
+        p, d = torch.zeros(1, k, 3), torch.zeros(1, k, 3)
+        for i, (a, b) in enumerate(items):
+            p[0, i], d[0, i] = torch.tensor(a), torch.tensor(b)
+        return p, d, torch.arange(k)[None] < len(items)
+
+    rp, rn, rv = padded(ref, 3)
+    ap, aa, av = padded(rot, 1)
+    return {"ref_point": rp, "ref_normal": rn, "ref_valid": rv, "rot_point": ap,
+            "rot_axis": aa, "rot_valid": av, "t": torch.tensor([t])}  # fmt: skip
+
+
+def _centre(b: dict) -> torch.Tensor:
+    from symmetrynet.targets import symmetry_centre
+
+    keys = ("ref_point", "ref_normal", "ref_valid", "rot_point", "rot_axis", "rot_valid", "t")
+    return symmetry_centre(*(b[k] for k in keys))[0]
+
+
+def test_symmetry_centre_is_where_the_symmetries_meet():
+    c = [0.01, -0.02, 0.7]
+    box = _batch_of([(c, [1, 0, 0]), (c, [0, 1, 0]), (c, [0, 0, 1])], [])
+    torch.testing.assert_close(_centre(box), torch.tensor(c), atol=5e-5, rtol=0)
+    can = _batch_of([(c, [0, 0, 1])], [(c, [0, 0, 1])])  # plane across the axis
+    torch.testing.assert_close(_centre(can), torch.tensor(c), atol=5e-5, rtol=0)
+    # one plane: the origin's foot on it; none: the origin
+    one = _centre(_batch_of([(c, [1, 0, 0])], [], t=(0.05, 0.0, 0.8)))
+    torch.testing.assert_close(one, torch.tensor([0.01, 0.0, 0.8]), atol=1e-4, rtol=0)
+    none = _centre(_batch_of([], [], t=(0.05, 0.0, 0.8)))
+    torch.testing.assert_close(none, torch.tensor([0.05, 0.0, 0.8]), atol=1e-6, rtol=0)
+
+
+def test_robust_loss_shapes():
+    from symmetrynet.losses import direction_loss, distance_loss
+
+    cfg = LossConfig()  # robust, delta 1 cm, angles in 0.1 rad
+    err = torch.tensor([[0.005, 0.0, 0.0], [0.0, 0.03, 0.0], [0.0, 0.0, 0.0]], requires_grad=True)
+    loss = distance_loss(err, cfg)
+    torch.testing.assert_close(loss, torch.tensor([0.125, 2.5, 0.0]), atol=1e-6, rtol=0)
+    loss.sum().backward()
+    assert torch.isfinite(err.grad).all() and err.grad[2].abs().max() == 0
+    # the gradient does not vanish as the error shrinks (squared: it does)
+    small = torch.tensor([[0.02, 0.0, 0.0]])
+    sq = distance_loss(small, LossConfig(shape="squared"))
+    torch.testing.assert_close(sq, torch.tensor([0.04]), atol=1e-7, rtol=0)
+    a = math.radians(3)
+    tilted = torch.tensor([[math.cos(a), math.sin(a), 0.0]])
+    for n in ([1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]):  # sign-free
+        got = direction_loss(tilted, torch.tensor([n]), cfg)
+        torch.testing.assert_close(got, torch.tensor([a / 0.1]), atol=1e-5, rtol=0)
+    with pytest.raises(ValueError, match="shape"):
+        LossConfig(shape="l2")
+
+
+def test_without_heat_maps_the_counterpart_regression_stays(synthetic_batch):
+    _, batch = synthetic_batch
+    cfg = ModelConfig(**{**SMALL.__dict__, "counterparts": False})
+    pred = SymmetryNet(cfg)(batch["img"], batch["points"], batch["choose"])
+    assert pred.ref_match is None and pred.rot_match is None
+    targets = build_targets(batch["points"], batch, cfg.max_order, matches=False)
+    parts = symmetry_loss(batch["points"], pred, targets, LossConfig())
+    assert parts["ref_cp"] > 0 and parts["centre"] > 0
+
+
+def test_heat_maps_use_detached_geometry_and_fewer_columns(synthetic_batch):
+    _, batch = synthetic_batch
+    model = SymmetryNet(ModelConfig(**{**SMALL.__dict__, "match_points": 32}))
+    pred = model(batch["img"], batch["points"], batch["choose"])
+    n = batch["points"].shape[1]
+    j = len(range(n)[match_columns(n, 32)])
+    assert pred.ref_match.shape[-1] == j == 32 < n
+    targets = build_targets(batch["points"], batch, SMALL.max_order, match_points=32)
+    assert targets.ref_match.shape[-1] == j and targets.rot_match.shape[-1] == j
+    pred.ref_match.sum().backward(retain_graph=True)
+    start = sum(list(model.sizes.values())[: list(model.sizes).index("ref_counterpart")])
+    rows = slice(start, start + model.sizes["ref_counterpart"])
+    assert model.out.weight.grad[rows].abs().max() == 0  # no pull on the counterparts
+    embed = list(model.sizes).index("ref_embed")
+    start = sum(list(model.sizes.values())[:embed])
+    assert model.out.weight.grad[start : start + model.sizes["ref_embed"]].abs().max() > 0
+
+
+def test_roll_augmentation_turns_cloud_pose_and_symmetries_together(synthetic_batch):
+    root, _ = synthetic_batch
+    plain = SampleConfig(num_points=96, color_jitter=False, translation_noise=0.0)
+    rolled = SampleConfig(num_points=96, color_jitter=False, translation_noise=0.0, roll_deg=180)
+    lists = [(root, root / "image_sets" / "train.txt")]
+    a = PoseDataset(lists, plain, augment=True)
+    b = PoseDataset(lists, rolled, augment=True)
+    a.set_epoch(0, seed=3)
+    b.set_epoch(0, seed=3)
+    sa, sb = a[1], b[1]
+    turn = sb["R"].double() @ sa["R"].double().T  # the roll
+    torch.testing.assert_close(turn[2], torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64),
+                               atol=1e-5, rtol=0)  # fmt: skip
+    torch.testing.assert_close(sb["points"].double(), sa["points"].double() @ turn.T,
+                               atol=1e-5, rtol=0)  # fmt: skip
+    torch.testing.assert_close(sb["target"].double(), sa["target"].double() @ turn.T,
+                               atol=1e-5, rtol=0)  # fmt: skip
+    valid = sa["ref_valid"]
+    normals = sa["ref_normal"][valid].double() @ turn.T
+    torch.testing.assert_close(sb["ref_normal"][valid].double(), normals, atol=1e-5, rtol=0)
+    assert turn[0, 0] < 1 - 1e-6  # it did turn
+    assert torch.equal(sa["choose"], sb["choose"])  # every point keeps its pixel
+
+
+def test_export_writes_half_weights_that_predict_the_same(synthetic_batch, tmp_path: Path):
+    from symmetrynet.checkpoint import load_checkpoint
+    from symmetrynet.cli import main
+
+    root, batch = synthetic_batch
+    train(_cfg(root, tmp_path / "run"))
+    out = tmp_path / "weights.pt"
+    args = ["export", "--checkpoint", str(tmp_path / "run" / "last.pt"), "--out", str(out)]
+    assert main([*args, "--inference-defaults"]) == 0
+    data = load_checkpoint(out, "symmetrynet")
+    assert set(data) == {"kind", "config", "model", "val", "epoch"}  # no optimiser, no RNG
+    assert all(v.dtype == torch.float16 for v in data["model"].values() if v.is_floating_point())
+    assert data["config"]["predict"]["verification"] == {
+        "margin": 0.01, "max_fraction": 0.05, "window": 5, "single_thread": True,
+    }  # fmt: skip
+    full = SymmetryPredictor.from_checkpoint(tmp_path / "run" / "last.pt").model
+    half = SymmetryPredictor.from_checkpoint(out).model
+    with torch.no_grad():
+        a = full(batch["img"], batch["points"], batch["choose"], matches=False)
+        b = half(batch["img"], batch["points"], batch["choose"], matches=False)
+    torch.testing.assert_close(b.ref_normal, a.ref_normal, atol=0.02, rtol=0)
+    torch.testing.assert_close(b.centre, a.centre, atol=2e-3, rtol=0)
+    assert out.stat().st_size < 0.6 * (tmp_path / "run" / "last.pt").stat().st_size

@@ -184,3 +184,64 @@ def test_checks():
         VerificationConfig(max_fraction=2.0)
     with pytest.raises(TypeError, match="Reflection or a Rotation"):
         free_space_fraction("plane", np.zeros((3, 3)), np.zeros((4, 4)), K)
+
+
+# ---------------------------------------------------------------------------- rendered frames
+
+
+@pytest.fixture(scope="module")
+def rendered_cases(render_dataset, tmp_path_factory):
+    """(points, depth, K, GT symmetry) of every object of 12 rendered frames of all 21 YCB
+    objects (no sensor noise), 1000 points each."""
+    from symmetrynet.geometry import symmetries_from_annotation
+    from ycb_tools import registry
+    from ycb_tools.dataset import observe_object
+    from ycb_tools.reader import YCBVideo
+
+    root = render_dataset(tmp_path_factory.mktemp("verify") / "data", registry.CLASS_NAMES, 12, 7)
+    dataset, rng = YCBVideo(root), np.random.default_rng(0)
+    cases = []
+    for name in dataset.frame_names():
+        frame = dataset.frame(name)
+        for cid in frame.class_ids:
+            try:
+                obs = observe_object(frame.rgb, frame.depth, frame.K, frame.label == cid, 1000,
+                                     160, rng)  # fmt: skip
+            except ValueError:
+                continue
+            annotation = registry.symmetries(cid).to_camera(frame.R(cid), frame.t(cid))
+            for s in symmetries_from_annotation(annotation):
+                cases.append((obs.points, frame.depth, frame.K, s))
+    return cases
+
+
+def _wrong(s, rng: np.random.Generator, kind: str):
+    """The symmetry tilted 30 degrees about a random perpendicular axis through its point, or
+    moved 20 mm (along the normal for a plane, across the axis for a rotation)."""
+    d = s.normal if isinstance(s, Reflection) else s.axis
+    side = rng.normal(size=3)
+    side -= (side @ d) * d
+    side /= np.linalg.norm(side)
+    if kind == "tilt":
+        a = math.radians(30)
+        d, p = d * math.cos(a) + side * math.sin(a), s.point
+    else:
+        p = s.point + 0.02 * (d if isinstance(s, Reflection) else side)
+    return Reflection(p, d) if isinstance(s, Reflection) else Rotation(p, d, s.order)
+
+
+def test_rendered_gt_symmetries_pass(rendered_cases):
+    assert len(rendered_cases) >= 100
+    kept = sum(len(verify([s], p, d, K)) for p, d, K, s in rendered_cases)
+    assert kept >= 0.99 * len(rendered_cases), f"{kept} of {len(rendered_cases)} kept"
+
+
+@pytest.mark.parametrize(("kind", "least"), [("tilt", 0.8), ("shift", 0.65)])
+def test_rendered_wrong_symmetries_fail(rendered_cases, kind, least):
+    """Measured on 464 GT symmetries of 60 rendered frames: 87% of 30-degree tilts and 75% of
+    20 mm shifts rejected. A shift is invisible when it carries the points behind the
+    observed surface (a plane facing the camera moved away from it): occluded, not free."""
+    rng = np.random.default_rng(1)
+    wrong = [(p, d, K, _wrong(s, rng, kind)) for p, d, K, s in rendered_cases]
+    rejected = sum(1 - len(verify([s], p, d, K)) for p, d, K, s in wrong)
+    assert rejected >= least * len(wrong), f"{rejected} of {len(wrong)} rejected"
