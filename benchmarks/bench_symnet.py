@@ -1,7 +1,8 @@
 """SymmetryNet per-object inference time at N = 1000 points, batch 1: network forward,
-aggregation (candidates and DBSCAN over every point's slot outputs) and visibility
-verification, in milliseconds; and the time of one training step
-(``symmetrynet.train.train_step``) at batch 1 and 8.
+aggregation (the configured method, and DBSCAN over every point's slot outputs for
+comparison), refinement of the aggregated symmetries and visibility verification (of all of
+them, and of one reflection and one continuous rotation alone), in milliseconds; and the time
+of one training step (``symmetrynet.train.train_step``) at batch 1 and 8.
 
 Usage: python benchmarks/bench_symnet.py [--checkpoint RUN/best.pt] [--repeats N]
        [--train-steps N] [--device cpu|cuda] [--json OUT]
@@ -21,7 +22,10 @@ import numpy as np
 import torch
 from common import default_root, emit, fixed_batches, median_ms, synchronize
 
+from symmetrynet.aggregate import AggregationConfig
 from symmetrynet.config import TrainConfig
+from symmetrynet.detect import refine_symmetries
+from symmetrynet.geometry import Reflection, Rotation
 from symmetrynet.model import SymmetryNet
 from symmetrynet.predictor import PredictConfig, SymmetryPredictor, aggregate, candidates
 from symmetrynet.train import batch_to, train_step
@@ -50,7 +54,10 @@ def run(
         predictor = SymmetryPredictor(SymmetryNet(), device=device)
     cfg = predictor.config
     frame = YCBVideo(root).frame("0000/000001")
-    times = {"forward": [], "aggregation": [], "verification": []}
+    names = ("forward", "aggregation", "aggregation_dbscan", "refinement", "verification",
+             "verification_reflection", "verification_rotation")  # fmt: skip
+    times: dict[str, list[float]] = {k: [] for k in names}
+    dbscan = AggregationConfig(method="dbscan", anchor=cfg.aggregation.anchor)
     for i in range(warmup + repeats):
         obs = observe_object(frame.rgb, frame.depth, frame.K, frame.mask(8), points,
                              cfg.crop_size, np.random.default_rng(i))  # fmt: skip
@@ -58,24 +65,34 @@ def run(
         img = torch.from_numpy(obs.img)[None].to(device)
         choose = torch.from_numpy(obs.choose)[None].to(device)
         synchronize(device)
-        t0 = time.perf_counter()
+        t = [time.perf_counter()]
         with torch.no_grad():
             pred = predictor.model(img, pts, choose, matches=False)
         synchronize(device)
-        t1 = time.perf_counter()
-        found = aggregate(
-            obs.points, candidates(pts, pred, cfg.aggregation.anchor)[0], cfg.aggregation
-        )
-        t2 = time.perf_counter()
+        t.append(time.perf_counter())
+        cand = candidates(pts, pred, cfg.aggregation.anchor)[0]
+        found = aggregate(obs.points, cand, cfg.aggregation)
+        t.append(time.perf_counter())
+        aggregate(obs.points, cand, dbscan)
+        t.append(time.perf_counter())
+        if cfg.refine and found:
+            found = refine_symmetries(obs.points, found, cap=cfg.refine_cap)
+        t.append(time.perf_counter())
         verify(found, obs.points, frame.depth, frame.K, cfg.verification)
-        t3 = time.perf_counter()
+        t.append(time.perf_counter())
+        centre, up = obs.points.mean(0), np.array([0.0, -1.0, 0.0])
+        verify([Reflection(centre, [1.0, 0.0, 0.0])], obs.points, frame.depth, frame.K,
+               cfg.verification)  # fmt: skip
+        t.append(time.perf_counter())
+        verify([Rotation(centre, up, 0)], obs.points, frame.depth, frame.K, cfg.verification)
+        t.append(time.perf_counter())
         if i >= warmup:
-            times["forward"].append(t1 - t0)
-            times["aggregation"].append(t2 - t1)
-            times["verification"].append(t3 - t2)
+            for name, a, b in zip(names, t[:-1], t[1:], strict=True):
+                times[name].append(b - a)
     return {
         "benchmark": "symmetrynet_ms_per_object",
         **{f"{k}_ms": 1000 * float(np.median(v)) for k, v in times.items()},
+        "symmetries": len(found),
         "points": points,
         "repeats": repeats,
         "device": device,

@@ -99,7 +99,9 @@ class TrainConfig:
     schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
     symnet_model: ModelConfig = field(default_factory=ModelConfig)
     symnet_loss: LossConfig = field(default_factory=LossConfig)
-    symnet_predict: PredictConfig = field(default_factory=PredictConfig)
+    symnet_predict: PredictConfig = field(default_factory=lambda: PredictConfig(refine=False))
+    """How the pose estimator reports the symmetries it used (a by-product of the pose):
+    without the proposal refinement, which costs more than the pose itself."""
 
     def __post_init__(self) -> None:
         if self.sym not in SYM_MODES:

@@ -9,7 +9,7 @@ cd "$(dirname "$0")/.."
 VENV=${VENV:-.venv}
 RUNS=${RUNS:-$HOME/.cache/densefusion-sym}
 CHECKPOINT=${CHECKPOINT:-symmetrynet/weights/symmetrynet_ycb.pt}
-SHARED=${DENSEFUSION_SYM_SHARED:-../shared/data}
+SHARED=${YCB_SHARED_DATA:-../shared/data}
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} MKL_NUM_THREADS=${MKL_NUM_THREADS:-1}
 EVAL=("$VENV/bin/ycb-eval" symmetry)
 mkdir -p "$RUNS/eval"

@@ -43,6 +43,7 @@ else
 fi
 
 if [ "$WHICH" = all ]; then
-    "$VENV/bin/symnet" export --checkpoint "$RUN/last.pt" --out symmetrynet/weights/symmetrynet_ycb.pt \
+    "$VENV/bin/symnet" export --checkpoint "$RUN/last.pt" \
+        --out symmetrynet/weights/symmetrynet_ycb.pt \
         --inference-defaults
 fi

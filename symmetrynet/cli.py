@@ -113,10 +113,8 @@ def _predict(args: argparse.Namespace) -> int:
 def _export(args: argparse.Namespace) -> int:
     from dataclasses import asdict
 
-    from symmetrynet.aggregate import AggregationConfig
     from symmetrynet.checkpoint import checkpoint_contents, export_weights, load_checkpoint
-    from symmetrynet.predictor import CHECKPOINT_KIND
-    from symmetrynet.verify import VerificationConfig
+    from symmetrynet.predictor import CHECKPOINT_KIND, PredictConfig
     from ycb_tools.cli import check_output_file
 
     check_output_file(args.out, "--out")
@@ -124,10 +122,10 @@ def _export(args: argparse.Namespace) -> int:
     if args.inference_defaults:
         with checkpoint_contents(args.checkpoint):
             config = dict(load_checkpoint(args.checkpoint, CHECKPOINT_KIND)["config"])
+            kept = ("num_points", "crop_size", "min_points")
             config["predict"] = {
-                **config["predict"],
-                "aggregation": asdict(AggregationConfig()),
-                "verification": asdict(VerificationConfig()),
+                **asdict(PredictConfig()),
+                **{k: v for k, v in config["predict"].items() if k in kept},
             }
     export_weights(args.checkpoint, args.out, CHECKPOINT_KIND, not args.fp32, config)
     print(f"wrote {args.out} ({args.out.stat().st_size / 1e6:.1f} MB)")
@@ -239,7 +237,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--inference-defaults",
         action="store_true",
-        help="replace the run's aggregation and verification settings by this version's defaults",
+        help="replace the run's aggregation, refinement and verification settings by this "
+        "version's defaults (the sample sizes stay)",
     )
     e.set_defaults(run=_export)
 

@@ -888,6 +888,14 @@ def _rounded(v: np.ndarray) -> list[float]:
 # ---------------------------------------------------------------------------- proposals
 
 
+def _weighed(cloud: _Cloud, moved: np.ndarray, confidence: float | None, weigh: bool):
+    """confidence x (1 - truncated residual of the moved points / cap) when ``weigh``."""
+    if not weigh or confidence is None:
+        return confidence
+    residual = float(cloud.nn(moved, cap=cloud.cap).mean())
+    return confidence * max(0.0, 1.0 - residual / cloud.cap)
+
+
 def refine_symmetries(
     points: Any,
     symmetries: list[Reflection | Rotation],
@@ -895,21 +903,27 @@ def refine_symmetries(
     step_deg: float = 2.0,
     evaluations: int = 80,
     seed: int = 0,
+    continuous_angles_deg: tuple[float, ...] = (10.0, 20.0, 30.0),
+    weigh_confidence: bool = False,
+    sample: int = 600,
 ) -> list[Reflection | Rotation]:
     """Proposed symmetries (e.g. SymmetryNet's), each moved to the nearest local minimum of
     the truncated nearest-neighbour residual of the observed points (N, 3) (camera frame,
     metres): Nelder-Mead over tilt and offset from the proposal, simplex steps ``step_deg``
     degrees, each distance truncated at ``cap`` metres so that points carried onto unseen
     parts of the object (a partial view) weigh the same whatever the candidate. A rotation is
-    scored at 2 pi j / k (j = 1..k // 2) for order k, at the continuous angles of
-    :class:`DetectorConfig` when continuous. Confidences, orders and the order of the list are
-    kept.
+    scored at 2 pi j / k (j = 1..k // 2) for order k, at ``continuous_angles_deg`` when
+    continuous (small turns: on a partial view larger ones carry the visible surface onto the
+    unseen side, where they say nothing). Orders and the order of the list are kept; so are the
+    confidences, unless ``weigh_confidence``: then each is multiplied by 1 - r / cap, r the
+    refined truncated residual on all points (how well the observed points support it).
+    The residual is minimised on a seeded subsample of ``sample`` points.
     """
     if not cap > 0:
         raise ValueError(f"cap must be > 0 metres, got {cap}")
     if not symmetries:
         return []
-    cfg = DetectorConfig(seed=seed)
+    cfg = DetectorConfig(seed=seed, refine_sample_size=sample)
     cloud = _cloud(_as_points(points), cfg)
     cloud.cap = cap
     out: list[Reflection | Rotation] = []
@@ -917,15 +931,18 @@ def refine_symmetries(
         if isinstance(sym, Reflection):
             p, n = _refine_plane(cloud, sym.point, sym.normal, cloud.refine, step_deg,
                                  evaluations)  # fmt: skip
-            out.append(Reflection(p, n, sym.confidence))
+            moved = _reflect(cloud.points, p, n)
+            out.append(Reflection(p, n, _weighed(cloud, moved, sym.confidence, weigh_confidence)))
         elif isinstance(sym, Rotation):
             if sym.order:
                 angles = 2 * np.pi * np.arange(1, sym.order // 2 + 1) / sym.order
             else:
-                angles = np.radians(cfg.continuous_angles_deg)
+                angles = np.radians(continuous_angles_deg)
             p, a = _refine_axis(cloud, sym.point, sym.axis, angles, cloud.refine, step_deg,
                                 evaluations)  # fmt: skip
-            out.append(Rotation(p, a, sym.order, sym.confidence))
+            moved = _rotate(cloud.points, p, a, angles)
+            conf = _weighed(cloud, moved, sym.confidence, weigh_confidence)
+            out.append(Rotation(p, a, sym.order, conf))
         else:
             raise TypeError(f"symmetry must be a Reflection or a Rotation, got {type(sym)}")
     return out

@@ -60,16 +60,21 @@ class PredictConfig:
         verify: run the visibility-based verification.
         refine: move each aggregated symmetry to the nearest local minimum of the observed
             points' truncated nearest-neighbour residual before verification
-            (:func:`symmetrynet.detect.refine_symmetries`).
+            (:func:`symmetrynet.detect.refine_symmetries`). Measured on 150 held-out rendered
+            objects: best F1 0.21 -> 0.50 (reflections), 0.23 -> 0.41 (rotations); about
+            50 ms per symmetry.
         refine_cap: metres; the truncation of that residual.
+        refine_confidence: multiply each refined symmetry's confidence by how well the
+            observed points support it (1 - residual / refine_cap).
     """
 
     num_points: int = 1000
     crop_size: int = 160
     min_points: int = 50
     verify: bool = True
-    refine: bool = False
+    refine: bool = True
     refine_cap: float = 0.01
+    refine_confidence: bool = False
     aggregation: AggregationConfig = field(default_factory=AggregationConfig)
     verification: VerificationConfig = field(default_factory=VerificationConfig)
 
@@ -186,7 +191,9 @@ def postprocess(
     with intrinsics K (3, 3) when ``config.verify`` (and a depth image is given)."""
     found = aggregate(points, cand, config.aggregation)
     if config.refine and found:
-        found = refine_symmetries(points, found, cap=config.refine_cap)
+        found = refine_symmetries(
+            points, found, cap=config.refine_cap, weigh_confidence=config.refine_confidence
+        )
     if config.verify and depth is not None and K is not None:
         found = verify(found, points, depth, K, config.verification)
     return found
