@@ -109,6 +109,9 @@ class AggregationConfig:
     slot candidates with a smaller confidence are dropped."""
     inlier_deg: float = 20.0
     """Slot: points whose direction is within this angle of the slot's are its inliers."""
+    drop_implied: bool = True
+    """Drop the planes that a more confident continuous rotation implies
+    (:func:`drop_implied_planes`)."""
     max_candidates: int = 250
     """DBSCAN runs on at most this many candidates (seeded uniform subsample, weights scaled)."""
     seed: int = 0
@@ -547,3 +550,33 @@ def aggregate_slot_rotations(
         return float(np.linalg.norm(rel - (rel @ s.axis)[:, None] * s.axis, axis=1).max())
 
     return _merge(found, embed, rho, config.eps)
+
+
+# ---------------------------------------------------------------------------- implied
+
+
+DROP_RATIO = 3.0
+"""A plane containing a continuous axis is dropped unless it is more than this many times as
+confident as the axis (measured on 200 held-out rendered objects: reflection best F1 0.594
+with 1, 0.604 with 3 or more; rotations unchanged)."""
+
+
+def drop_implied_planes(symmetries: list, max_deg: float = 10.0, max_offset: float = 0.01) -> list:
+    """The symmetries without the reflections that a continuous rotation implies: planes that
+    contain its axis (normal within ``max_deg`` degrees of perpendicular to the axis, the axis
+    point within ``max_offset`` metres of the plane) and at most ``DROP_RATIO`` times as
+    confident as it. An object
+    with a continuous rotation has every such plane; YCB-Video's annotations, like the paper's,
+    list the axis alone. Order is kept."""
+    axes = [s for s in symmetries if isinstance(s, Rotation) and s.order == 0]
+    sin_max = math.sin(math.radians(max_deg))
+
+    def implied(s) -> bool:
+        return isinstance(s, Reflection) and any(
+            abs(float(s.normal @ r.axis)) <= sin_max
+            and abs(float((r.point - s.point) @ s.normal)) <= max_offset
+            and (s.confidence or 0.0) <= DROP_RATIO * (r.confidence or 0.0)
+            for r in axes
+        )
+
+    return [s for s in symmetries if not implied(s)]

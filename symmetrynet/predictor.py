@@ -23,6 +23,7 @@ from symmetrynet.aggregate import (
     aggregate_rotations,
     aggregate_slot_reflections,
     aggregate_slot_rotations,
+    drop_implied_planes,
 )
 from symmetrynet.checkpoint import CheckpointError, checkpoint_contents, load_checkpoint
 from symmetrynet.detect import refine_symmetries
@@ -187,13 +188,16 @@ def postprocess(
     config: PredictConfig,
 ) -> list[Symmetry]:
     """One object's symmetries from its candidates: aggregated, refined on the observed
-    points (N, 3) when ``config.refine``, then verified against the depth image (H, W, metres)
+    points (N, 3) when ``config.refine``, the planes implied by a continuous rotation dropped
+    (``config.aggregation.drop_implied``), then verified against the depth image (H, W, metres)
     with intrinsics K (3, 3) when ``config.verify`` (and a depth image is given)."""
     found = aggregate(points, cand, config.aggregation)
     if config.refine and found:
         found = refine_symmetries(
             points, found, cap=config.refine_cap, weigh_confidence=config.refine_confidence
         )
+    if config.aggregation.drop_implied:
+        found = drop_implied_planes(found)
     if config.verify and depth is not None and K is not None:
         found = verify(found, points, depth, K, config.verification)
     return found

@@ -427,3 +427,17 @@ def test_slot_inputs_are_checked():
         aggregate_slot_reflections(points, [np.nan, 0, 0], np.ones((10, 1, 3)), np.ones((10, 1)))
     with pytest.raises(ValueError, match="method"):
         AggregationConfig(method="mean")
+
+
+def test_planes_implied_by_a_continuous_axis_are_dropped():
+    from symmetrynet.aggregate import drop_implied_planes
+
+    axis = Rotation(CENTRE, [0.0, 0.0, 1.0], 0, 0.3)
+    containing = Reflection(CENTRE, [1.0, 0.0, 0.0], 0.6)  # contains the axis: implied
+    across = Reflection(CENTRE, [0.0, 0.0, 1.0], 0.6)  # perpendicular to the axis: kept
+    sure = Reflection(CENTRE, [0.0, 1.0, 0.0], 0.95)  # over 3x as confident as the axis: kept
+    off = Reflection(CENTRE + [0.05, 0.0, 0.0], [1.0, 0.0, 0.0], 0.6)  # misses the axis: kept
+    found = drop_implied_planes([containing, across, axis, sure, off])
+    assert found == [across, axis, sure, off]
+    discrete = Rotation(CENTRE, [0.0, 0.0, 1.0], 4, 0.9)
+    assert drop_implied_planes([containing, discrete]) == [containing, discrete]
