@@ -34,12 +34,14 @@ def _errors(found, gt, points) -> list[float]:
     return out
 
 
-def test_shipped_weights_are_small_half_and_load_weights_only(predictor):
+def test_shipped_weights_are_small_and_load_weights_only(predictor):
+    """float32: float16 weights lowered the reflection best F1 on 200 held-out rendered
+    objects from 0.611 to 0.604, so the shipped file keeps float32 (4.7 MB)."""
     assert PRETRAINED.stat().st_size <= 20e6
     data = load_checkpoint(PRETRAINED, CHECKPOINT_KIND)  # torch.load(weights_only=True)
     assert "optimizer" not in data and "rng" not in data
     floats = [v for v in data["model"].values() if v.is_floating_point()]
-    assert floats and all(v.dtype == torch.float16 for v in floats)
+    assert floats and all(v.dtype == torch.float32 for v in floats)
     assert next(predictor.model.parameters()).dtype == torch.float32
     cfg = predictor.config
     assert cfg.verify and cfg.refine and cfg.aggregation.method == "slot"
