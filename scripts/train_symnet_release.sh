@@ -45,5 +45,5 @@ fi
 if [ "$WHICH" = all ]; then
     "$VENV/bin/symnet" export --checkpoint "$RUN/last.pt" \
         --out symmetrynet/weights/symmetrynet_ycb.pt \
-        --inference-defaults
+        --inference-defaults --fp32
 fi
