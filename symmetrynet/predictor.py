@@ -62,8 +62,8 @@ class PredictConfig:
         refine: move each aggregated symmetry to the nearest local minimum of the observed
             points' truncated nearest-neighbour residual before verification
             (:func:`symmetrynet.detect.refine_symmetries`). Measured on 150 held-out rendered
-            objects: best F1 0.21 -> 0.50 (reflections), 0.23 -> 0.41 (rotations); about
-            50 ms per symmetry.
+            objects (an early model): best F1 0.21 -> 0.50 (reflections), 0.23 -> 0.41
+            (rotations); about 25 ms per symmetry on a 2-core CPU.
         refine_cap: metres; the truncation of that residual.
         refine_confidence: multiply each refined symmetry's confidence by how well the
             observed points support it (1 - residual / refine_cap).
