@@ -7,7 +7,7 @@
 #   bash scripts/train_symnet_release.sh            # the shipped model (all 21 objects)
 #   bash scripts/train_symnet_release.sh holdout    # the held-out-objects model of the card
 #
-# RUNS (default ~/.cache/densefusion-sym) holds the data and the run folders. About 80
+# RUNS (default ~/.cache/densefusion-sym) holds the data and the run folders. About 85
 # minutes per model on 2 CPU cores with OMP_NUM_THREADS=1 (two models can train side by side).
 set -euo pipefail
 cd "$(dirname "$0")/.."
