@@ -446,10 +446,16 @@ def _slot_inputs(points, centre, directions, confidence, name: str):
     return pts, c, v, np.where(ok, np.clip(w, 0.0, 1.0), 0.0), ok
 
 
+def _slot_weights(w: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """One slot's point weights (N,): its confidences, or its valid points alike when every
+    confidence is 0."""
+    return w if w.sum() > 1e-12 else ok.astype(np.float64)
+
+
 def _slot_direction(v: np.ndarray, w: np.ndarray, ok: np.ndarray, inlier_deg: float):
     """Unit direction (3,) of one slot's points' directions v (N, 3) with weights w (N,), and
     the confidence: mean weight x weighted share of points within ``inlier_deg`` of it."""
-    weights = w if w.sum() > 1e-12 else ok.astype(np.float64)
+    weights = _slot_weights(w, ok)
     direction = _principal(v, weights)
     inlier = np.abs(v @ direction) >= math.cos(math.radians(inlier_deg))
     share = float((weights * inlier).sum() / max(weights.sum(), 1e-12))
@@ -487,8 +493,7 @@ def aggregate_slot_reflections(
     """
     config = config or AggregationConfig()
     pts, c, n, w, ok = _slot_inputs(points, centre, normals, confidence, "normals")
-    _, y, L = _centred(pts)
-    mean = pts.mean(0)
+    mean, y, L = _centred(pts)
     found = []
     for m in range(n.shape[1]):
         if not ok[:, m].any():
@@ -527,7 +532,7 @@ def aggregate_slot_rotations(
     probs = None
     if order_probs is not None:
         probs = _array("order_probs", order_probs, (*a.shape[:2], None))
-    mean, (_, y, L) = pts.mean(0), _centred(pts)
+    mean, y, L = _centred(pts)
     found = []
     for m in range(a.shape[1]):
         if not ok[:, m].any():
@@ -535,7 +540,7 @@ def aggregate_slot_rotations(
         axis, conf = _slot_direction(a[:, m], w[:, m], ok[:, m], config.inlier_deg)
         order = 0
         if probs is not None:
-            weights = w[:, m] if w[:, m].sum() > 1e-12 else ok[:, m].astype(np.float64)
+            weights = _slot_weights(w[:, m], ok[:, m])
             cls = int(np.argmax(weights @ np.nan_to_num(probs[:, m])))
             order = 0 if cls == 0 else cls + 1
         if conf >= config.min_confidence:

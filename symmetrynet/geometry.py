@@ -484,15 +484,13 @@ def symmetries_from_annotation(annotation: Any) -> list[Symmetry]:
     return out
 
 
-def dense_symmetry_error(predicted: Symmetry, ground_truth: Symmetry, points: Any) -> float:
-    """Dense symmetry error (Eq. metric_ref / metric_rot) of two Reflections or two Rotations
-    over the object's points (N, 3), in the symmetries' frame; unitless (paper threshold 0.25).
-    """
+def _pair_error(predicted: Symmetry, ground_truth: Symmetry, points: Any, ref_fn, rot_fn) -> float:
+    """``ref_fn`` (two Reflections) or ``rot_fn`` (two Rotations) of the pair over points."""
     pts = _points(points)
     if isinstance(predicted, Reflection) and isinstance(ground_truth, Reflection):
-        error_fn, p_dir, g_dir = reflection_error, predicted.normal, ground_truth.normal
+        error_fn, p_dir, g_dir = ref_fn, predicted.normal, ground_truth.normal
     elif isinstance(predicted, Rotation) and isinstance(ground_truth, Rotation):
-        error_fn, p_dir, g_dir = rotation_error, predicted.axis, ground_truth.axis
+        error_fn, p_dir, g_dir = rot_fn, predicted.axis, ground_truth.axis
     else:
         raise TypeError(
             "predicted and ground_truth must be two Reflections or two Rotations, got "
@@ -500,6 +498,13 @@ def dense_symmetry_error(predicted: Symmetry, ground_truth: Symmetry, points: An
         )
     args = (predicted.point, p_dir, ground_truth.point, g_dir)
     return float(error_fn(pts, *(_t(a) for a in args)))
+
+
+def dense_symmetry_error(predicted: Symmetry, ground_truth: Symmetry, points: Any) -> float:
+    """Dense symmetry error (Eq. metric_ref / metric_rot) of two Reflections or two Rotations
+    over the object's points (N, 3), in the symmetries' frame; unitless (paper threshold 0.25).
+    """
+    return _pair_error(predicted, ground_truth, points, reflection_error, rotation_error)
 
 
 def released_symmetry_error(predicted: Symmetry, ground_truth: Symmetry, points: Any) -> float:
@@ -508,15 +513,6 @@ def released_symmetry_error(predicted: Symmetry, ground_truth: Symmetry, points:
     the object's points (N, 3), in the symmetries' frame; unitless (released threshold
     tan 15 deg).
     """
-    pts = _points(points)
-    if isinstance(predicted, Reflection) and isinstance(ground_truth, Reflection):
-        error_fn, p_dir, g_dir = released_reflection_error, predicted.normal, ground_truth.normal
-    elif isinstance(predicted, Rotation) and isinstance(ground_truth, Rotation):
-        error_fn, p_dir, g_dir = released_rotation_error, predicted.axis, ground_truth.axis
-    else:
-        raise TypeError(
-            "predicted and ground_truth must be two Reflections or two Rotations, got "
-            f"{type(predicted).__name__} and {type(ground_truth).__name__}"
-        )
-    args = (predicted.point, p_dir, ground_truth.point, g_dir)
-    return float(error_fn(pts, *(_t(a) for a in args)))
+    return _pair_error(
+        predicted, ground_truth, points, released_reflection_error, released_rotation_error
+    )
