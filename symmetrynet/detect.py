@@ -369,10 +369,23 @@ def _nelder_mead(f, dim: int, steps: list[float], maxfev: int) -> np.ndarray:
     return res.x
 
 
+def _truncated_cost(cloud: _Cloud) -> Callable[[np.ndarray], float]:
+    """The mean nearest-neighbour distance of moved points, truncated at ``cloud.cap``."""
+    return lambda moved: float(cloud.nn(moved, cap=cloud.cap).mean())
+
+
 def _refine_plane(
-    cloud: _Cloud, p0: np.ndarray, n0: np.ndarray, pts: np.ndarray, step_deg: float, fev: int
+    cloud: _Cloud,
+    p0: np.ndarray,
+    n0: np.ndarray,
+    pts: np.ndarray,
+    step_deg: float,
+    fev: int,
+    cost: Callable[[np.ndarray], float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Nelder-Mead over (tilt, tilt, offset) of a plane, scoring pts; returns (point, normal)."""
+    """Nelder-Mead over (tilt, tilt, offset) of a plane, scoring the cost of pts moved
+    (default :func:`_truncated_cost`); returns (point, normal)."""
+    cost = cost or _truncated_cost(cloud)
     e1, e2 = _basis(n0)
     D = cloud.diameter
 
@@ -382,7 +395,7 @@ def _refine_plane(
         return p0 + x[2] * D * n0, n
 
     def f(x: np.ndarray) -> float:
-        return float(cloud.nn(_reflect(pts, *plane(x)), cap=cloud.cap).mean())
+        return cost(_reflect(pts, *plane(x)))
 
     step = math.radians(step_deg)
     return plane(_nelder_mead(f, 3, [step, step, step / 4], fev))
@@ -396,8 +409,11 @@ def _refine_axis(
     pts: np.ndarray,
     step_deg: float,
     fev: int,
+    cost: Callable[[np.ndarray], float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Nelder-Mead over (tilt, tilt, shift, shift) of an axis, scoring pts rotated by angles."""
+    """Nelder-Mead over (tilt, tilt, shift, shift) of an axis, scoring the cost of pts rotated
+    by angles (default :func:`_truncated_cost`)."""
+    cost = cost or _truncated_cost(cloud)
     e1, e2 = _basis(a0)
     D = cloud.diameter
 
@@ -406,7 +422,7 @@ def _refine_axis(
         return p0 + D * (x[2] * e1 + x[3] * e2), a / np.linalg.norm(a)
 
     def f(x: np.ndarray) -> float:
-        return float(cloud.nn(_rotate(pts, *axis(x), angles), cap=cloud.cap).mean())
+        return cost(_rotate(pts, *axis(x), angles))
 
     step = math.radians(step_deg)
     return axis(_nelder_mead(f, 4, [step, step, step / 4, step / 4], fev))
@@ -888,12 +904,33 @@ def _rounded(v: np.ndarray) -> list[float]:
 # ---------------------------------------------------------------------------- proposals
 
 
-def _weighed(cloud: _Cloud, moved: np.ndarray, confidence: float | None, weigh: bool):
-    """confidence x (1 - truncated residual of the moved points / cap) when ``weigh``."""
+def _weighed(cost: Callable[[np.ndarray], float], moved: np.ndarray, confidence: float | None,
+             weigh: bool, cap: float):  # fmt: skip
+    """confidence x (1 - refinement cost of the moved points / cap) when ``weigh``."""
     if not weigh or confidence is None:
         return confidence
-    residual = float(cloud.nn(moved, cap=cloud.cap).mean())
-    return confidence * max(0.0, 1.0 - residual / cloud.cap)
+    return confidence * max(0.0, 1.0 - cost(moved) / cap)
+
+
+def _refinement_cost(
+    cloud: _Cloud,
+    cap: float,
+    occluded: float,
+    free_space: Callable[[np.ndarray], np.ndarray] | None,
+) -> Callable[[np.ndarray], float]:
+    """The mean cost of moved points (..., 3): each point's nearest-neighbour distance
+    truncated at ``occluded`` x cap, or cap when ``free_space`` says it lies in seen-empty
+    space."""
+    low = occluded * cap
+
+    def cost(moved: np.ndarray) -> float:
+        flat = moved.reshape(-1, 3)
+        d = cloud.nn(flat, cap=low)
+        if free_space is not None:
+            d = np.where(free_space(flat), cap, d)
+        return float(d.mean())
+
+    return cost
 
 
 def refine_symmetries(
@@ -906,42 +943,57 @@ def refine_symmetries(
     continuous_angles_deg: tuple[float, ...] = (10.0, 20.0, 30.0),
     weigh_confidence: bool = False,
     sample: int = 600,
+    free_space: Callable[[np.ndarray], np.ndarray] | None = None,
+    occluded: float = 1.0,
 ) -> list[Reflection | Rotation]:
     """Proposed symmetries (e.g. SymmetryNet's), each moved to the nearest local minimum of
-    the truncated nearest-neighbour residual of the observed points (N, 3) (camera frame,
-    metres): Nelder-Mead over tilt and offset from the proposal, simplex steps ``step_deg``
-    degrees, each distance truncated at ``cap`` metres so that points carried onto unseen
-    parts of the object (a partial view) weigh the same whatever the candidate. A rotation is
-    scored at 2 pi j / k (j = 1..k // 2) for order k, at ``continuous_angles_deg`` when
-    continuous (small turns: on a partial view larger ones carry the visible surface onto the
-    unseen side, where they say nothing). Orders and the order of the list are kept; so are the
-    confidences, unless ``weigh_confidence``: then each is multiplied by 1 - r / cap, r the
-    refined truncated residual on all points (how well the observed points support it).
-    The residual is minimised on a seeded subsample of ``sample`` points.
+    the cost of the observed points (N, 3) (camera frame, metres) it moves: Nelder-Mead over
+    tilt and offset from the proposal, simplex steps ``step_deg`` degrees.
+
+    The cost of a moved point is its distance to the nearest observed point truncated at
+    ``occluded`` x ``cap`` metres, or ``cap`` when ``free_space`` (a function of (M, 3) points
+    returning (M,) booleans, e.g. :class:`symmetrynet.verify.FreeSpace`) says it lies in
+    seen-empty space. On a partial view most points of a true symmetry land on the unseen side,
+    where they say nothing; the truncation makes every such point weigh the same whatever the
+    candidate, and the free-space cost makes a candidate that carries points where the camera
+    sees through dearer than one that carries them out of sight. With ``free_space`` None and
+    ``occluded`` 1 the cost is the truncated nearest-neighbour residual. Measured on 432
+    held-out rendered objects (the shipped network's proposals, verification on): reflection
+    best F1 0.62 with that residual at cap 1 cm, 0.65 at 5 mm, 0.68 with the free-space cost
+    (cap 1 cm, occluded 0.25).
+
+    A rotation is scored at 2 pi j / k (j = 1..k // 2) for order k, at
+    ``continuous_angles_deg`` when continuous (small turns). Orders and the order of the list
+    are kept; so are the confidences, unless ``weigh_confidence``: then each is multiplied by
+    1 - c / cap, c the refined cost on all points (how well the observed points support it).
+    The cost is minimised on a seeded subsample of ``sample`` points.
     """
     if not cap > 0:
         raise ValueError(f"cap must be > 0 metres, got {cap}")
+    if not 0 < occluded <= 1:
+        raise ValueError(f"occluded must be in (0, 1], got {occluded}")
     if not symmetries:
         return []
     cfg = DetectorConfig(seed=seed, refine_sample_size=sample)
     cloud = _cloud(_as_points(points), cfg)
-    cloud.cap = cap
+    cost = _refinement_cost(cloud, cap, occluded, free_space)
     out: list[Reflection | Rotation] = []
     for sym in symmetries:
         if isinstance(sym, Reflection):
             p, n = _refine_plane(cloud, sym.point, sym.normal, cloud.refine, step_deg,
-                                 evaluations)  # fmt: skip
+                                 evaluations, cost)  # fmt: skip
             moved = _reflect(cloud.points, p, n)
-            out.append(Reflection(p, n, _weighed(cloud, moved, sym.confidence, weigh_confidence)))
+            out.append(Reflection(p, n, _weighed(cost, moved, sym.confidence,
+                                                 weigh_confidence, cap)))  # fmt: skip
         elif isinstance(sym, Rotation):
             if sym.order:
                 angles = 2 * np.pi * np.arange(1, sym.order // 2 + 1) / sym.order
             else:
                 angles = np.radians(continuous_angles_deg)
             p, a = _refine_axis(cloud, sym.point, sym.axis, angles, cloud.refine, step_deg,
-                                evaluations)  # fmt: skip
+                                evaluations, cost)  # fmt: skip
             moved = _rotate(cloud.points, p, a, angles)
-            conf = _weighed(cloud, moved, sym.confidence, weigh_confidence)
+            conf = _weighed(cost, moved, sym.confidence, weigh_confidence, cap)
             out.append(Rotation(p, a, sym.order, conf))
         else:
             raise TypeError(f"symmetry must be a Reflection or a Rotation, got {type(sym)}")

@@ -1,10 +1,12 @@
 """SymmetryPredictor: symmetries of an object from one RGB-D image and its mask.
 
 Pipeline: sample points from the mask (as in training), run :class:`SymmetryNet`, turn every
-point's slot outputs into candidate symmetries with confidences, cluster them (DBSCAN,
-:mod:`symmetrynet.aggregate`) and drop those that move observed points into seen-empty space
-(:mod:`symmetrynet.verify`). Conventions: camera frame, metres; depth in metres (0 = missing);
-K the 3x3 intrinsics; class-agnostic (no class id is needed).
+point's slot outputs into candidate symmetries with confidences, aggregate them per output slot
+(or by DBSCAN; :mod:`symmetrynet.aggregate`), refine each on the observed points and the depth
+image (:func:`symmetrynet.detect.refine_symmetries`), drop the planes a continuous axis implies,
+and drop those that move observed points into seen-empty space (:mod:`symmetrynet.verify`).
+Conventions: camera frame, metres; depth in metres (0 = missing); K the 3x3
+intrinsics; class-agnostic (no class id is needed).
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from symmetrynet.model import (
     PointPredictions,
     SymmetryNet,
 )
-from symmetrynet.verify import VerificationConfig, verify
+from symmetrynet.verify import FreeSpace, VerificationConfig, verify
 from ycb_tools.camera import PLAUSIBLE_DEPTH, check_intrinsics
 from ycb_tools.dataset import observe_object
 
@@ -64,9 +66,16 @@ class PredictConfig:
             (:func:`symmetrynet.detect.refine_symmetries`). Measured on 150 held-out rendered
             objects (an early model): best F1 0.21 -> 0.50 (reflections), 0.23 -> 0.41
             (rotations); about 25 ms per symmetry on a 2-core CPU.
-        refine_cap: metres; the truncation of that residual.
+        refine_cap: metres; the cost of a moved point that lands in seen-empty space (the
+            verification's margin and window), and the largest truncation.
+        refine_occluded: the distance of any other moved point to the nearest observed one
+            is truncated at this fraction of ``refine_cap``: on a partial view a true
+            symmetry carries most points out of sight, where they say nothing. Measured on
+            432 held-out rendered objects of ``data_val`` (the shipped network, verification
+            on), reflection best F1: 0.62 with 1 (no look at the depth image), 0.65 at 0.5,
+            0.68 at 0.2 to 0.3, 0.65 at 0.1.
         refine_confidence: multiply each refined symmetry's confidence by how well the
-            observed points support it (1 - residual / refine_cap).
+            observed points support it (1 - cost / refine_cap).
     """
 
     num_points: int = 1000
@@ -75,6 +84,7 @@ class PredictConfig:
     verify: bool = True
     refine: bool = True
     refine_cap: float = 0.01
+    refine_occluded: float = 0.25
     refine_confidence: bool = False
     aggregation: AggregationConfig = field(default_factory=AggregationConfig)
     verification: VerificationConfig = field(default_factory=VerificationConfig)
@@ -190,16 +200,25 @@ def postprocess(
     """One object's symmetries from its candidates: aggregated, refined on the observed
     points (N, 3) when ``config.refine``, the planes implied by a continuous rotation dropped
     (``config.aggregation.drop_implied``), then verified against the depth image (H, W, metres)
-    with intrinsics K (3, 3) when ``config.verify`` (and a depth image is given)."""
+    with intrinsics K (3, 3) when ``config.verify`` (and a depth image is given). The
+    refinement counts points carried into the image's seen-empty space as misfits (see
+    ``PredictConfig.refine_occluded``)."""
     found = aggregate(points, cand, config.aggregation)
+    ver = config.verification
+    free = None if depth is None or K is None else FreeSpace(depth, K, ver.margin, ver.window)
     if config.refine and found:
         found = refine_symmetries(
-            points, found, cap=config.refine_cap, weigh_confidence=config.refine_confidence
+            points,
+            found,
+            cap=config.refine_cap,
+            weigh_confidence=config.refine_confidence,
+            free_space=free,
+            occluded=config.refine_occluded,
         )
     if config.aggregation.drop_implied:
         found = drop_implied_planes(found)
-    if config.verify and depth is not None and K is not None:
-        found = verify(found, points, depth, K, config.verification)
+    if config.verify and free is not None:
+        found = verify(found, points, depth, K, ver, free_space=free)
     return found
 
 

@@ -17,6 +17,8 @@ Conventions:
   counted; the fraction is over all transformed points.
 - Transforms: a Reflection once; a discrete Rotation of order k by 2 pi j / k, j = 1..k-1; a
   continuous Rotation by Gamma without the identity, k pi / 8, k = 1..15.
+- :class:`FreeSpace` holds one image's seen-empty space; :func:`verify` and the refinement of
+  :func:`symmetrynet.detect.refine_symmetries` query it.
 - By default :func:`verify` runs with BLAS / OpenMP (torch included) limited to one thread
   (threadpoolctl, scoped to the call): faster at these sizes, above all on a busy machine.
 """
@@ -27,6 +29,7 @@ import logging
 from dataclasses import dataclass
 from typing import Any
 
+import cv2
 import numpy as np
 import torch
 
@@ -115,39 +118,59 @@ def _depth(depth: Any) -> np.ndarray:
     return d
 
 
+class FreeSpace:
+    """The seen-empty space of one depth image: which camera-frame points lie more than
+    ``margin`` metres in front of the observed surface (module docstring).
+
+    The surface under a point is the smallest valid depth of the (2w + 1)^2 pixels around its
+    nearest pixel (clipped to the image; w = ``window``), so a point within w pixels of a depth
+    edge is judged against the nearer side; the nearest pixel itself must still be valid. That
+    smallest depth is computed once for the whole image (an erosion, OpenCV), so each query
+    costs O(N) whatever the window.
+
+    Args:
+        depth: (H, W) metres, 0 or non-finite = missing.
+        K: (3, 3) intrinsics.
+        margin: metres.
+        window: pixels (>= 0).
+    """
+
+    def __init__(self, depth: Any, K: Any, margin: float = 0.01, window: int = 1):
+        if window < 0:
+            raise ValueError(f"window must be >= 0 pixels, got {window}")
+        d = _depth(depth).astype(np.float64)
+        self.K = check_intrinsics(K)
+        self.margin = float(margin)
+        with np.errstate(invalid="ignore"):
+            valid = d > 0  # False for NaN
+        self.depth = np.where(valid, d, 0.0)
+        surface = np.where(valid, d, np.inf)
+        if window:
+            kernel = np.ones((2 * window + 1, 2 * window + 1), np.uint8)
+            surface = cv2.erode(surface, kernel, borderType=cv2.BORDER_REPLICATE)
+        self.surface = surface
+
+    def __call__(self, points: Any) -> np.ndarray:
+        """Boolean (N,): which points (N, 3), metres, lie in seen-empty space."""
+        pts = _points(points)
+        z = pts[:, 2]
+        K = self.K
+        front = z > 0
+        zs = np.where(front, z, 1.0)
+        u = np.rint((K[0, 0] * pts[:, 0] + K[0, 1] * pts[:, 1]) / zs + K[0, 2])
+        v = np.rint(K[1, 1] * pts[:, 1] / zs + K[1, 2])
+        height, width = self.depth.shape
+        inside = front & (u >= 0) & (u < width) & (v >= 0) & (v < height)
+        col = np.where(inside, u, 0).astype(np.intp)
+        row = np.where(inside, v, 0).astype(np.intp)
+        return inside & (self.depth[row, col] > 0) & (z < self.surface[row, col] - self.margin)
+
+
 def free_mask(points: Any, depth: Any, K: Any, margin: float = 0.01, window: int = 1) -> np.ndarray:
     """Boolean (N,): which camera-frame points (N, 3) lie in seen-empty space, more than
-    ``margin`` metres in front of the surface of the depth image (H, W) at their nearest pixel.
-
-    With ``window`` w > 0 the surface is the smallest valid depth of the (2w + 1)^2 pixels
-    around the nearest one (clipped to the image), so a point within w pixels of a depth edge
-    is judged against the nearer side; the nearest pixel itself must still be valid.
-    """
-    pts, d, K = _points(points), _depth(depth), check_intrinsics(K)
-    free = np.zeros(len(pts), dtype=bool)
-    z = pts[:, 2]
-    front = np.flatnonzero(z > 0)
-    if len(front) == 0:
-        return free
-    zf = z[front]
-    u = np.rint((K[0, 0] * pts[front, 0] + K[0, 1] * pts[front, 1]) / zf + K[0, 2])
-    v = np.rint(K[1, 1] * pts[front, 1] / zf + K[1, 2])
-    height, width = d.shape
-    inside = (u >= 0) & (u < width) & (v >= 0) & (v < height)
-    idx, col, row = front[inside], u[inside].astype(np.intp), v[inside].astype(np.intp)
-    with np.errstate(invalid="ignore"):
-        surface = d[row, col].astype(np.float64)
-        hit = (surface > 0) & (zf[inside] < surface - margin)  # free at the nearest pixel
-    idx, row, col = idx[hit], row[hit], col[hit]  # only these can be free within the window
-    for dv in range(-window, window + 1):
-        for du in range(-window, window + 1):
-            if (du or dv) and len(idx):
-                near = d[np.clip(row + dv, 0, height - 1), np.clip(col + du, 0, width - 1)]
-                with np.errstate(invalid="ignore"):
-                    keep = ~((near > 0) & (z[idx] >= near - margin))
-                idx, row, col = idx[keep], row[keep], col[keep]
-    free[idx] = True
-    return free
+    ``margin`` metres in front of the surface of the depth image (H, W) at their nearest pixel
+    (:class:`FreeSpace`; build one to query the same image many times)."""
+    return FreeSpace(depth, K, margin, window)(points)
 
 
 def free_space_fraction(
@@ -172,17 +195,22 @@ def verify(
     depth: Any,
     K: Any,
     config: VerificationConfig | None = None,
+    free_space: FreeSpace | None = None,
 ) -> list[Symmetry]:
     """The symmetries (Reflections / Rotations, kept in their order) whose free-space fraction
     (:func:`free_space_fraction`) for the observed points (N, 3), the depth image (H, W) in
-    metres and the intrinsics K (3, 3) is at most ``max_fraction``."""
+    metres and the intrinsics K (3, 3) is at most ``max_fraction``. ``free_space``: the
+    image's :class:`FreeSpace` when the caller has built it (with the config's margin and
+    window), else it is built here."""
     config = config or VerificationConfig()
-    pts, d, K = _points(points), _depth(depth), check_intrinsics(K)
+    pts = _points(points)
+    if free_space is None:  # also checks depth and K
+        free_space = FreeSpace(depth, K, config.margin, config.window)
     if not symmetries or len(pts) == 0:
         return list(symmetries)
     with single_threaded(config.single_thread):
         moved = [transformed_points(s, pts) for s in symmetries]
-        free = free_mask(np.concatenate(moved), d, K, config.margin, config.window)
+        free = free_space(np.concatenate(moved))
     kept = []
     for s, part in zip(
         symmetries, np.split(free, np.cumsum([len(m) for m in moved])[:-1]), strict=True

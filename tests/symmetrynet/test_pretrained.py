@@ -69,20 +69,27 @@ def rendered(render_dataset, tmp_path_factory) -> Path:
     return render_dataset(tmp_path_factory.mktemp("pretrained") / "data", names, 4, 21)
 
 
-def test_rendered_box_gets_its_gt_planes(predictor, rendered):
-    """A fixed seeded frame: every plane predicted for the cracker box is one of its three GT
-    planes, and at least two of them are found."""
-    dataset = YCBVideo(rendered)
-    frame = dataset.frame("data_syn/000001")
+def _box_planes(predictor, dataset: YCBVideo, name: str) -> list[float]:
+    """The dense errors of the planes predicted for the cracker box of a frame."""
+    frame = dataset.frame(name)
     cid = dataset.class_names.index("003_cracker_box") + 1
     mask = frame.label == cid
     found = predictor.predict(frame.rgb, frame.depth, mask, frame.K)
     obs = observe_object(frame.rgb, frame.depth, frame.K, mask, 1000, 160,
                          np.random.default_rng(0))  # fmt: skip
     gt = gt_symmetries("003_cracker_box", frame.R(cid), frame.t(cid))
-    planes = [s for s in found if isinstance(s, Reflection)]
-    errors = _errors(planes, gt, obs.points)
-    assert len(planes) >= 2 and max(errors) < 0.25, errors
+    return _errors([s for s in found if isinstance(s, Reflection)], gt, obs.points)
+
+
+def test_rendered_box_gets_its_gt_planes(predictor, rendered):
+    """A fixed seeded frame: every plane predicted for the cracker box is one of its three GT
+    planes; in each of the four frames at least two of its planes are found."""
+    dataset = YCBVideo(rendered)
+    errors = _box_planes(predictor, dataset, "data_syn/000000")
+    assert len(errors) == 3 and max(errors) < 0.25, errors
+    for name in dataset.frame_names():
+        errors = _box_planes(predictor, dataset, name)
+        assert sum(e < 0.25 for e in errors) >= 2, (name, errors)
 
 
 def test_rendered_frames_predict(predictor, rendered):

@@ -12,6 +12,7 @@ import pytest
 
 from symmetrynet.geometry import Reflection, Rotation
 from symmetrynet.verify import (
+    FreeSpace,
     VerificationConfig,
     free_mask,
     free_space_fraction,
@@ -122,6 +123,45 @@ def test_margin_rounding_and_counting():
     near[1, 2] = 0.3  # a nearer surface beside pixel (1, 2): the first point is ambiguous now
     assert not free_mask(pts[:1], near, K4, window=1)[0]
     assert free_mask(pts[:1], near, K4, window=0)[0]
+
+
+def _free_by_definition(pts, depth, K, margin, window):
+    """The module docstring's definition of a free point, one point at a time."""
+    height, width = depth.shape
+    out = []
+    for x, y, z in pts:
+        if not z > 0:
+            out.append(False)
+            continue
+        u, v = round(K[0, 0] * x / z + K[0, 2]), round(K[1, 1] * y / z + K[1, 2])
+        if not (0 <= u < width and 0 <= v < height and depth[v, u] > 0):
+            out.append(False)
+            continue
+        patch = depth[max(v - window, 0) : v + window + 1, max(u - window, 0) : u + window + 1]
+        out.append(bool(z < patch[patch > 0].min() - margin))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("window", [0, 1, 3])
+def test_free_space_matches_its_definition(window):
+    """FreeSpace (one erosion of the image, then O(N) per query) against the definition
+    applied point by point, on a random depth image with holes and NaNs."""
+    rng = np.random.default_rng(window)
+    depth = rng.uniform(0.5, 1.0, (30, 40))
+    depth[rng.random(depth.shape) < 0.1] = 0.0
+    depth[rng.random(depth.shape) < 0.05] = np.nan
+    K30 = np.array([[40.0, 0.0, 20.0], [0.0, 40.0, 15.0], [0.0, 0.0, 1.0]])
+    u, v = rng.uniform(-3, 43, 2000), rng.uniform(-3, 33, 2000)
+    z = rng.uniform(-0.1, 1.1, 2000)
+    pts = np.stack([(u - 20) * z / 40, (v - 15) * z / 40, z], -1)
+    clean = np.nan_to_num(depth, nan=0.0)
+    expected = _free_by_definition(pts, clean, K30, 0.01, window)
+    assert 100 < expected.sum() < 1900
+    space = FreeSpace(depth, K30, 0.01, window)
+    np.testing.assert_array_equal(space(pts), expected)
+    np.testing.assert_array_equal(free_mask(pts, depth, K30, 0.01, window), expected)
+    with pytest.raises(ValueError, match="window"):
+        FreeSpace(depth, K30, 0.01, -1)
 
 
 # ---------------------------------------------------------------------------- rotations
@@ -245,3 +285,38 @@ def test_rendered_wrong_symmetries_fail(rendered_cases, kind, least):
     wrong = [(p, d, K, _wrong(s, rng, kind)) for p, d, K, s in rendered_cases]
     rejected = sum(1 - len(verify([s], p, d, K)) for p, d, K, s in wrong)
     assert rejected >= least * len(wrong), f"{rejected} of {len(wrong)} rejected"
+
+
+def _nudged(s: Reflection, rng: np.random.Generator) -> Reflection:
+    """The plane tilted 5 degrees about a random perpendicular axis and moved 3 mm."""
+    side = rng.normal(size=3)
+    side -= (side @ s.normal) * s.normal
+    side /= np.linalg.norm(side)
+    a = math.radians(5)
+    n = s.normal * math.cos(a) + side * math.sin(a)
+    return Reflection(s.point + 0.003 * rng.choice([-1, 1]) * n, n)
+
+
+def test_refinement_with_free_space_keeps_planes_of_partial_views(rendered_cases):
+    """GT planes of rendered views nudged by 5 degrees / 3 mm (a network's typical error) and
+    refined: with the free-space cost (points carried out of sight cost a quarter of those
+    carried into seen-empty space) the refined plane is the GT one (dense error < 0.25) more
+    often than with the plain truncated residual, which drifts to planes that map more of
+    the visible surface onto itself. Measured: 72 of 93 planes with the free-space cost, 59
+    with the plain residual."""
+    from symmetrynet.detect import refine_symmetries
+    from symmetrynet.geometry import dense_symmetry_error
+
+    rng = np.random.default_rng(2)
+    cases = [c for c in rendered_cases if isinstance(c[3], Reflection)]
+    assert len(cases) >= 80
+    plain = with_free = 0
+    for points, depth, K, gt in cases:
+        start = [_nudged(gt, rng)]
+        a = refine_symmetries(points, start, cap=0.01)[0]
+        b = refine_symmetries(points, start, cap=0.01, occluded=0.25,
+                              free_space=FreeSpace(depth, K, 0.01, 5))[0]  # fmt: skip
+        plain += dense_symmetry_error(a, gt, points) < 0.25
+        with_free += dense_symmetry_error(b, gt, points) < 0.25
+    assert with_free >= 0.7 * len(cases), f"{with_free} of {len(cases)}"
+    assert with_free >= plain + 0.05 * len(cases), f"{with_free} vs {plain} of {len(cases)}"
