@@ -998,3 +998,60 @@ def refine_symmetries(
         else:
             raise TypeError(f"symmetry must be a Reflection or a Rotation, got {type(sym)}")
     return out
+
+
+def turn_support(
+    points: Any,
+    rotation: Rotation,
+    tolerance: float = 0.0025,
+    angles_deg: tuple[float, ...] = (10.0, 20.0, 30.0),
+) -> float:
+    """Fraction in [0, 1] of the points (N, 3), metres, turned about the rotation's axis by
+    each of ``angles_deg`` that land within ``tolerance`` metres of a point: how much of the
+    observed surface a continuous axis carries onto itself at small turns."""
+    pts = _as_points(points)
+    moved = _rotate(pts, rotation.point, rotation.axis, np.radians(angles_deg)).reshape(-1, 3)
+    d, _ = cKDTree(pts).query(moved, distance_upper_bound=tolerance)
+    return float((d < tolerance).mean())
+
+
+def axes_from_planes(
+    points: Any,
+    symmetries: list[Reflection | Rotation],
+    centre: Any,
+    support: float = 0.45,
+    weight: float = 0.5,
+    screen: float = 0.2,
+    tolerance: float = 0.0025,
+    same_deg: float = 15.0,
+    **refine: Any,
+) -> list[Rotation]:
+    """Continuous axes that the planes among ``symmetries`` point at: each plane's normal,
+    through ``centre`` (3,), is taken for an axis of revolution of the observed points (N, 3)
+    unless a continuous rotation of ``symmetries`` lies within ``same_deg`` of it.
+
+    A network that has not seen an object of revolution without a mid-plane (a bowl) still
+    finds a plane across its axis, like a can's mid-plane, but no axis. A hypothesis is kept
+    when :func:`turn_support` (at ``tolerance``) is above ``screen`` as proposed and above
+    ``support`` once refined (:func:`refine_symmetries` with the keyword arguments
+    ``refine``); its confidence is ``weight`` x the plane's x that support. Measured on 112
+    views of the bowl held out of training: rotation best F1 0.0 -> 0.80; on 432 views of the
+    training objects rotation AP 0.86 -> 0.94 and best F1 0.89 -> 0.86 (mugs whose handle is
+    out of sight).
+    """
+    pts = _as_points(points)
+    centre = np.asarray(centre, dtype=np.float64)
+    cos_same = math.cos(math.radians(same_deg))
+    axes = [s.axis for s in symmetries if isinstance(s, Rotation) and s.order == 0]
+    proposals = [
+        Rotation(centre, s.normal, 0, s.confidence)
+        for s in symmetries
+        if isinstance(s, Reflection) and all(abs(float(s.normal @ a)) <= cos_same for a in axes)
+    ]
+    proposals = [r for r in proposals if turn_support(pts, r, tolerance) > screen]
+    out = []
+    for r in refine_symmetries(pts, proposals, **refine):
+        share = turn_support(pts, r, tolerance)
+        if share > support:
+            out.append(Rotation(r.point, r.axis, 0, weight * (r.confidence or 0.0) * share))
+    return out

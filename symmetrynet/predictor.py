@@ -28,7 +28,7 @@ from symmetrynet.aggregate import (
     drop_implied_planes,
 )
 from symmetrynet.checkpoint import CheckpointError, checkpoint_contents, load_checkpoint
-from symmetrynet.detect import refine_symmetries
+from symmetrynet.detect import axes_from_planes, refine_symmetries
 from symmetrynet.geometry import Symmetry
 from symmetrynet.model import (
     TYPE_BOTH,
@@ -76,6 +76,10 @@ class PredictConfig:
             0.68 at 0.2 to 0.3, 0.65 at 0.1.
         refine_confidence: multiply each refined symmetry's confidence by how well the
             observed points support it (1 - cost / refine_cap).
+        plane_axes: with ``refine``, also take each aggregated plane's normal through the
+            predicted centre for a continuous axis, kept when the observed surface turns onto
+            itself (:func:`symmetrynet.detect.axes_from_planes`); such an axis drops no plane.
+        plane_axis_support: the share of turned points that must land on the surface.
     """
 
     num_points: int = 1000
@@ -86,6 +90,8 @@ class PredictConfig:
     refine_cap: float = 0.01
     refine_occluded: float = 0.25
     refine_confidence: bool = False
+    plane_axes: bool = True
+    plane_axis_support: float = 0.45
     aggregation: AggregationConfig = field(default_factory=AggregationConfig)
     verification: VerificationConfig = field(default_factory=VerificationConfig)
 
@@ -202,21 +208,28 @@ def postprocess(
     (``config.aggregation.drop_implied``), then verified against the depth image (H, W, metres)
     with intrinsics K (3, 3) when ``config.verify`` (and a depth image is given). The
     refinement counts points carried into the image's seen-empty space as misfits (see
-    ``PredictConfig.refine_occluded``)."""
+    ``PredictConfig.refine_occluded``); with ``config.plane_axes`` the axes the planes point
+    at are added after the implied planes are dropped."""
     found = aggregate(points, cand, config.aggregation)
     ver = config.verification
     free = None if depth is None or K is None else FreeSpace(depth, K, ver.margin, ver.window)
+    extra: list[Symmetry] = []
     if config.refine and found:
-        found = refine_symmetries(
-            points,
-            found,
-            cap=config.refine_cap,
-            weigh_confidence=config.refine_confidence,
-            free_space=free,
-            occluded=config.refine_occluded,
-        )
+        refine = {
+            "cap": config.refine_cap,
+            "weigh_confidence": config.refine_confidence,
+            "free_space": free,
+            "occluded": config.refine_occluded,
+        }
+        if config.plane_axes:
+            extra = axes_from_planes(
+                points, found, cand.centre, config.plane_axis_support,
+                tolerance=config.refine_occluded * config.refine_cap, **refine,
+            )  # fmt: skip
+        found = refine_symmetries(points, found, **refine)
     if config.aggregation.drop_implied:
         found = drop_implied_planes(found)
+    found += extra
     if config.verify and free is not None:
         found = verify(found, points, depth, K, ver, free_space=free)
     return found

@@ -397,3 +397,37 @@ def test_refine_symmetries_pulls_proposals_onto_the_symmetry():
     assert refine_symmetries(points, []) == []
     with pytest.raises(ValueError, match="cap"):
         refine_symmetries(points, [plane], cap=0.0)
+
+
+def test_axes_from_planes_finds_the_axis_a_plane_points_at():
+    """A bowl (a paraboloid of revolution, the part with y > -3 cm): a plane across its axis,
+    tilted 5 degrees, yields a continuous axis that matches the true one (dense error < 0.25)
+    with confidence weight x plane confidence x support; a plane along an axis already found is
+    not tried again; the face planes of a box seen from a corner (three faces) yield none."""
+    import trimesh
+
+    from symmetrynet.detect import axes_from_planes, turn_support
+    from symmetrynet.geometry import dense_symmetry_error
+
+    r = np.linspace(0.01, 0.08, 30)
+    bowl = trimesh.creation.revolve(np.stack([r, 0.06 * (r / 0.08) ** 2], 1), sections=96)
+    points, _ = trimesh.sample.sample_surface(bowl, 3000, seed=0)
+    points = points[points[:, 1] > -0.03][:1000]
+    a = math.radians(5)
+    across = Reflection([0.0, 0.0, 0.03], [math.sin(a), 0.0, math.cos(a)], 0.6)
+    found = axes_from_planes(points, [across], [0.003, 0.0, 0.03])
+    assert len(found) == 1 and found[0].order == 0
+    truth = Rotation([0.0, 0.0, 0.0], [0.0, 0.0, 1.0], 0)
+    assert dense_symmetry_error(found[0], truth, points) < 0.25
+    support = turn_support(points, found[0])
+    assert support > 0.45
+    assert found[0].confidence == pytest.approx(0.5 * 0.6 * support)
+    known = Rotation([0.0, 0.0, 0.0], [0.1, 0.0, 1.0] / np.hypot(0.1, 1.0), 0, 0.9)
+    assert axes_from_planes(points, [across, known], [0.003, 0.0, 0.03]) == []
+
+    box = trimesh.creation.box(extents=(0.10, 0.06, 0.04))
+    samples, faces = trimesh.sample.sample_surface(box, 4000, seed=0)
+    view = np.array([0.3, 0.4, -0.87])
+    corner = samples[box.face_normals[faces] @ view < -0.1][:1000]
+    planes = [Reflection([0.0, 0.0, 0.0], n, 0.8) for n in np.eye(3)]
+    assert axes_from_planes(corner, planes, [0.0, 0.0, 0.0]) == []
