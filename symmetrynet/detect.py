@@ -960,7 +960,7 @@ def refine_symmetries(
     ``occluded`` 1 the cost is the truncated nearest-neighbour residual. Measured on 432
     held-out rendered objects (the shipped network's proposals, verification on): reflection
     best F1 0.62 with that residual at cap 1 cm, 0.65 at 5 mm, 0.68 with the free-space cost
-    (cap 1 cm, occluded 0.25).
+    (cap 1 cm, occluded 0.2 to 0.3).
 
     A rotation is scored at 2 pi j / k (j = 1..k // 2) for order k, at
     ``continuous_angles_deg`` when continuous (small turns). Orders and the order of the list
@@ -1020,7 +1020,7 @@ def axes_from_planes(
     symmetries: list[Reflection | Rotation],
     centre: Any,
     support: float = 0.45,
-    weight: float = 0.5,
+    weight: float = 0.25,
     screen: float = 0.2,
     tolerance: float = 0.0025,
     same_deg: float = 15.0,
@@ -1034,10 +1034,11 @@ def axes_from_planes(
     finds a plane across its axis, like a can's mid-plane, but no axis. A hypothesis is kept
     when :func:`turn_support` (at ``tolerance``) is above ``screen`` as proposed and above
     ``support`` once refined (:func:`refine_symmetries` with the keyword arguments
-    ``refine``); its confidence is ``weight`` x the plane's x that support. Measured on 112
-    views of the bowl held out of training: rotation best F1 0.0 -> 0.80; on 432 views of the
-    training objects rotation AP 0.86 -> 0.94 and best F1 0.89 -> 0.86 (mugs whose handle is
-    out of sight).
+    ``refine``); its confidence is ``weight`` x the plane's x that support (below the
+    network's own axes). Measured on 112 views of the bowl held out of training: rotation
+    best F1 0.0 -> 0.80; on 432 views of the training objects (``data_val``) rotation AP
+    0.86 -> 0.95, best F1 0.89 either way (weight 0.5: 0.86, 1: 0.84; the false axes are
+    mostly mugs whose handle is out of sight).
     """
     pts = _as_points(points)
     centre = np.asarray(centre, dtype=np.float64)

@@ -73,7 +73,8 @@ class PredictConfig:
             symmetry carries most points out of sight, where they say nothing. Measured on
             432 held-out rendered objects of ``data_val`` (the shipped network, verification
             on), reflection best F1: 0.62 with 1 (no look at the depth image), 0.65 at 0.5,
-            0.68 at 0.2 to 0.3, 0.65 at 0.1.
+            0.68 at 0.2 to 0.3, 0.65 at 0.1; 0.3 rather than 0.25 for real sensor noise
+            (on the 12 planes of the real frames, 0.64 at 0.3, 0.55 at 0.25).
         refine_confidence: multiply each refined symmetry's confidence by how well the
             observed points support it (1 - cost / refine_cap).
         plane_axes: with ``refine``, also take each aggregated plane's normal through the
@@ -88,7 +89,7 @@ class PredictConfig:
     verify: bool = True
     refine: bool = True
     refine_cap: float = 0.01
-    refine_occluded: float = 0.25
+    refine_occluded: float = 0.3
     refine_confidence: bool = False
     plane_axes: bool = True
     plane_axis_support: float = 0.45

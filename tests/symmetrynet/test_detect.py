@@ -421,7 +421,7 @@ def test_axes_from_planes_finds_the_axis_a_plane_points_at():
     assert dense_symmetry_error(found[0], truth, points) < 0.25
     support = turn_support(points, found[0])
     assert support > 0.45
-    assert found[0].confidence == pytest.approx(0.5 * 0.6 * support)
+    assert found[0].confidence == pytest.approx(0.25 * 0.6 * support)
     known = Rotation([0.0, 0.0, 0.0], [0.1, 0.0, 1.0] / np.hypot(0.1, 1.0), 0, 0.9)
     assert axes_from_planes(points, [across, known], [0.003, 0.0, 0.03]) == []
 

@@ -299,10 +299,10 @@ def _nudged(s: Reflection, rng: np.random.Generator) -> Reflection:
 
 def test_refinement_with_free_space_keeps_planes_of_partial_views(rendered_cases):
     """GT planes of rendered views nudged by 5 degrees / 3 mm (a network's typical error) and
-    refined: with the free-space cost (points carried out of sight cost a quarter of those
+    refined: with the free-space cost (points carried out of sight cost at most 0.3 of those
     carried into seen-empty space) the refined plane is the GT one (dense error < 0.25) more
     often than with the plain truncated residual, which drifts to planes that map more of
-    the visible surface onto itself. Measured: 72 of 93 planes with the free-space cost, 59
+    the visible surface onto itself. Measured: 76 of 93 planes with the free-space cost, 59
     with the plain residual."""
     from symmetrynet.detect import refine_symmetries
     from symmetrynet.geometry import dense_symmetry_error
@@ -314,7 +314,7 @@ def test_refinement_with_free_space_keeps_planes_of_partial_views(rendered_cases
     for points, depth, K, gt in cases:
         start = [_nudged(gt, rng)]
         a = refine_symmetries(points, start, cap=0.01)[0]
-        b = refine_symmetries(points, start, cap=0.01, occluded=0.25,
+        b = refine_symmetries(points, start, cap=0.01, occluded=0.3,
                               free_space=FreeSpace(depth, K, 0.01, 5))[0]  # fmt: skip
         plain += dense_symmetry_error(a, gt, points) < 0.25
         with_free += dense_symmetry_error(b, gt, points) < 0.25
