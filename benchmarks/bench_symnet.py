@@ -1,8 +1,9 @@
 """SymmetryNet per-object inference time at N = 1000 points, batch 1: network forward,
 aggregation (the configured method, and DBSCAN over every point's slot outputs for
-comparison), refinement of the aggregated symmetries and visibility verification (of all of
-them, and of one reflection and one continuous rotation alone), in milliseconds; and the time
-of one training step (``symmetrynet.train.train_step``) at batch 1 and 8.
+comparison), the continuous axes the planes point at (``axes_from_planes``), refinement of the
+aggregated symmetries against the points and the depth image, and visibility verification (of
+all of them, and of one reflection and one continuous rotation alone), in milliseconds; and the
+time of one training step (``symmetrynet.train.train_step``) at batch 1 and 8.
 
 Usage: python benchmarks/bench_symnet.py [--checkpoint RUN/best.pt] [--repeats N]
        [--train-steps N] [--device cpu|cuda] [--json OUT]
@@ -24,12 +25,12 @@ from common import default_root, emit, fixed_batches, median_ms, synchronize
 
 from symmetrynet.aggregate import AggregationConfig
 from symmetrynet.config import TrainConfig
-from symmetrynet.detect import refine_symmetries
+from symmetrynet.detect import axes_from_planes, refine_symmetries
 from symmetrynet.geometry import Reflection, Rotation
 from symmetrynet.model import SymmetryNet
 from symmetrynet.predictor import PredictConfig, SymmetryPredictor, aggregate, candidates
 from symmetrynet.train import batch_to, train_step
-from symmetrynet.verify import verify
+from symmetrynet.verify import FreeSpace, verify
 from ycb_tools.dataset import PoseDataset, SampleConfig, observe_object
 from ycb_tools.reader import YCBVideo
 
@@ -54,8 +55,8 @@ def run(
         predictor = SymmetryPredictor(SymmetryNet(), device=device)
     cfg = predictor.config
     frame = YCBVideo(root).frame("0000/000001")
-    names = ("forward", "aggregation", "aggregation_dbscan", "refinement", "verification",
-             "verification_reflection", "verification_rotation")  # fmt: skip
+    names = ("forward", "aggregation", "aggregation_dbscan", "plane_axes", "refinement",
+             "verification", "verification_reflection", "verification_rotation")  # fmt: skip
     times: dict[str, list[float]] = {k: [] for k in names}
     dbscan = AggregationConfig(method="dbscan", anchor=cfg.aggregation.anchor)
     for i in range(warmup + repeats):
@@ -75,8 +76,13 @@ def run(
         t.append(time.perf_counter())
         aggregate(obs.points, cand, dbscan)
         t.append(time.perf_counter())
+        ver = cfg.verification
+        free = FreeSpace(frame.depth, frame.K, ver.margin, ver.window)
+        refine = {"cap": cfg.refine_cap, "free_space": free, "occluded": cfg.refine_occluded}
+        axes = axes_from_planes(obs.points, found, cand.centre, cfg.plane_axis_support, **refine)
+        t.append(time.perf_counter())
         if cfg.refine and found:
-            found = refine_symmetries(obs.points, found, cap=cfg.refine_cap)
+            found = refine_symmetries(obs.points, found, **refine) + axes
         t.append(time.perf_counter())
         verify(found, obs.points, frame.depth, frame.K, cfg.verification)
         t.append(time.perf_counter())

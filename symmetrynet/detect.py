@@ -1024,6 +1024,7 @@ def axes_from_planes(
     screen: float = 0.2,
     tolerance: float = 0.0025,
     same_deg: float = 15.0,
+    sample: int = 300,
     **refine: Any,
 ) -> list[Rotation]:
     """Continuous axes that the planes among ``symmetries`` point at: each plane's normal,
@@ -1033,12 +1034,13 @@ def axes_from_planes(
     A network that has not seen an object of revolution without a mid-plane (a bowl) still
     finds a plane across its axis, like a can's mid-plane, but no axis. A hypothesis is kept
     when :func:`turn_support` (at ``tolerance``) is above ``screen`` as proposed and above
-    ``support`` once refined (:func:`refine_symmetries` with the keyword arguments
-    ``refine``); its confidence is ``weight`` x the plane's x that support (below the
+    ``support`` once refined (:func:`refine_symmetries` on ``sample`` points, with the keyword
+    arguments ``refine``); its confidence is ``weight`` x the plane's x that support (below the
     network's own axes). Measured on 112 views of the bowl held out of training: rotation
     best F1 0.0 -> 0.80; on 432 views of the training objects (``data_val``) rotation AP
     0.86 -> 0.95, best F1 0.89 either way (weight 0.5: 0.86, 1: 0.84; the false axes are
-    mostly mugs whose handle is out of sight).
+    mostly mugs whose handle is out of sight). Refining on 300 points rather than 600 costs
+    nothing measurable there and saves about a third of the time.
     """
     pts = _as_points(points)
     centre = np.asarray(centre, dtype=np.float64)
@@ -1051,7 +1053,7 @@ def axes_from_planes(
     ]
     proposals = [r for r in proposals if turn_support(pts, r, tolerance) > screen]
     out = []
-    for r in refine_symmetries(pts, proposals, **refine):
+    for r in refine_symmetries(pts, proposals, sample=sample, **refine):
         share = turn_support(pts, r, tolerance)
         if share > support:
             out.append(Rotation(r.point, r.axis, 0, weight * (r.confidence or 0.0) * share))

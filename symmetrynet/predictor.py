@@ -80,7 +80,8 @@ class PredictConfig:
         plane_axes: with ``refine``, also take each aggregated plane's normal through the
             predicted centre for a continuous axis, kept when the observed surface turns onto
             itself (:func:`symmetrynet.detect.axes_from_planes`); such an axis drops no plane.
-        plane_axis_support: the share of turned points that must land on the surface.
+        plane_axis_support: the share of turned points that must land within 2.5 mm of the
+            surface.
     """
 
     num_points: int = 1000
@@ -224,9 +225,8 @@ def postprocess(
         }
         if config.plane_axes:
             extra = axes_from_planes(
-                points, found, cand.centre, config.plane_axis_support,
-                tolerance=config.refine_occluded * config.refine_cap, **refine,
-            )  # fmt: skip
+                points, found, cand.centre, config.plane_axis_support, **refine
+            )
         found = refine_symmetries(points, found, **refine)
     if config.aggregation.drop_implied:
         found = drop_implied_planes(found)
