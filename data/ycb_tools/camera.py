@@ -51,10 +51,11 @@ def project(points: np.ndarray, K: np.ndarray) -> np.ndarray:
 
 
 def pixel_rays(rows: np.ndarray, cols: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """Directions (N, 3) with z = 1 through pixels (rows, cols)."""
+    """Directions (N, 3) with z = 1 through pixels (rows, cols) (the inverse of
+    :func:`project`, skew K[0, 1] included)."""
     K = np.asarray(K, dtype=np.float64)
-    x = (np.asarray(cols, dtype=np.float64) - K[0, 2]) / K[0, 0]
     y = (np.asarray(rows, dtype=np.float64) - K[1, 2]) / K[1, 1]
+    x = (np.asarray(cols, dtype=np.float64) - K[0, 2] - K[0, 1] * y) / K[0, 0]
     return np.stack([x, y, np.ones_like(x)], axis=1)
 
 
