@@ -7,14 +7,11 @@ from dataclasses import asdict, dataclass, field
 
 from densefusion_sym.model import SYM_MODES
 from densefusion_sym.network import PoseNetConfig
-from symmetrynet.config import (
-    check_run_options,
-    dataclass_from_dict,
-    predict_config_from_dict,
-)
+from symmetrynet.checkpoint import dataclass_from_dict
+from symmetrynet.config import check_run_options
 from symmetrynet.losses import LossConfig
 from symmetrynet.model import ModelConfig
-from symmetrynet.predictor import PredictConfig
+from symmetrynet.predictor import PredictConfig, predict_config_from_dict
 from ycb_tools import registry
 
 

@@ -24,8 +24,12 @@ from densefusion_sym.loss import pose_distance, pose_loss
 from densefusion_sym.model import DenseFusionSym
 from densefusion_sym.pose import Pose
 from densefusion_sym.symfeatures import summary_size
-from symmetrynet.checkpoint import checkpoint_contents, load_checkpoint, save_checkpoint
-from symmetrynet.config import dataclass_from_dict
+from symmetrynet.checkpoint import (
+    checkpoint_contents,
+    dataclass_from_dict,
+    load_checkpoint,
+    save_checkpoint,
+)
 from symmetrynet.distributed import (
     Context,
     all_finite,

@@ -6,6 +6,7 @@ from __future__ import annotations
 import io
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import fields
 from pathlib import Path
 
 import torch
@@ -89,3 +90,12 @@ def export_weights(
         "epoch": data.get("epoch", -1),
     }
     return save_checkpoint(dst, kind, payload)
+
+
+def dataclass_from_dict(cls, values: dict):
+    """``cls(**values)``, with a clear error for keys that are not fields of ``cls``."""
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} fields {unknown}")
+    return cls(**values)

@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 
-from symmetrynet.aggregate import AggregationConfig
+from symmetrynet.checkpoint import dataclass_from_dict
 from symmetrynet.loop import AMP_MODES
 from symmetrynet.losses import LossConfig
 from symmetrynet.model import ModelConfig
-from symmetrynet.predictor import PredictConfig
-from symmetrynet.verify import VerificationConfig
+from symmetrynet.predictor import PredictConfig, predict_config_from_dict
 
 
 @dataclass
@@ -88,22 +87,6 @@ def check_run_options(cfg) -> None:
         raise ValueError(f"lr_gamma must be in (0, 1], got {cfg.lr_gamma}")
     if cfg.amp not in AMP_MODES:
         raise ValueError(f"amp must be one of {AMP_MODES}, got {cfg.amp!r}")
-
-
-def dataclass_from_dict(cls, values: dict):
-    """``cls(**values)``, with a clear error for keys that are not fields of ``cls``."""
-    known = {f.name for f in fields(cls)}
-    unknown = sorted(set(values) - known)
-    if unknown:
-        raise ValueError(f"unknown {cls.__name__} fields {unknown}")
-    return cls(**values)
-
-
-def predict_config_from_dict(d: dict) -> PredictConfig:
-    d = dict(d)
-    agg = dataclass_from_dict(AggregationConfig, d.pop("aggregation", {}))
-    ver = dataclass_from_dict(VerificationConfig, d.pop("verification", {}))
-    return dataclass_from_dict(PredictConfig, {**d, "aggregation": agg, "verification": ver})
 
 
 def train_config_from_dict(d: dict) -> TrainConfig:

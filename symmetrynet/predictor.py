@@ -27,7 +27,12 @@ from symmetrynet.aggregate import (
     aggregate_slot_rotations,
     drop_implied_planes,
 )
-from symmetrynet.checkpoint import CheckpointError, checkpoint_contents, load_checkpoint
+from symmetrynet.checkpoint import (
+    CheckpointError,
+    checkpoint_contents,
+    dataclass_from_dict,
+    load_checkpoint,
+)
 from symmetrynet.detect import axes_from_planes, refine_symmetries
 from symmetrynet.geometry import Symmetry
 from symmetrynet.model import (
@@ -117,6 +122,15 @@ class Candidates:
     rot_axes: np.ndarray
     rot_conf: np.ndarray
     rot_order_probs: np.ndarray
+
+
+def predict_config_from_dict(d: dict) -> PredictConfig:
+    """A :class:`PredictConfig` from its ``asdict`` form (a checkpoint's ``config["predict"]``);
+    fields it lacks take their defaults, unknown ones raise ValueError."""
+    d = dict(d)
+    agg = dataclass_from_dict(AggregationConfig, d.pop("aggregation", {}))
+    ver = dataclass_from_dict(VerificationConfig, d.pop("verification", {}))
+    return dataclass_from_dict(PredictConfig, {**d, "aggregation": agg, "verification": ver})
 
 
 def _np(x: torch.Tensor) -> np.ndarray:
@@ -299,8 +313,6 @@ class SymmetryPredictor:
     @classmethod
     def from_checkpoint(cls, path: str | Path, device: str = "cpu") -> SymmetryPredictor:
         """Load a ``symnet train`` checkpoint (``weights_only=True``)."""
-        from symmetrynet.config import predict_config_from_dict
-
         data = load_checkpoint(path, CHECKPOINT_KIND, map_location=device)
         with checkpoint_contents(path):
             model = SymmetryNet(ModelConfig(**data["config"]["model"]))
