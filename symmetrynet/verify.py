@@ -29,9 +29,9 @@ import logging
 from dataclasses import dataclass
 from typing import Any
 
-import cv2
 import numpy as np
 import torch
+from scipy.ndimage import minimum_filter
 
 from symmetrynet._threads import single_threaded
 from symmetrynet.geometry import (
@@ -125,8 +125,9 @@ class FreeSpace:
     The surface under a point is the smallest valid depth of the (2w + 1)^2 pixels around its
     nearest pixel (clipped to the image; w = ``window``), so a point within w pixels of a depth
     edge is judged against the nearer side; the nearest pixel itself must still be valid. That
-    smallest depth is computed once for the whole image (an erosion, OpenCV), so each query
-    costs O(N) whatever the window.
+    smallest depth is computed once for the whole image (a minimum filter, scipy: about 6 ms at
+    640 x 480; OpenCV's erosion is faster but starts a thread pool that aborts forked or
+    torchrun workers at exit), so each query costs O(N) whatever the window.
 
     Args:
         depth: (H, W) metres, 0 or non-finite = missing.
@@ -138,17 +139,17 @@ class FreeSpace:
     def __init__(self, depth: Any, K: Any, margin: float = 0.01, window: int = 1):
         if window < 0:
             raise ValueError(f"window must be >= 0 pixels, got {window}")
-        d = _depth(depth).astype(np.float64)
+        d = _depth(depth)
+        d = d.astype(np.float32 if d.dtype == np.float32 else np.float64)  # min is exact
         self.K = check_intrinsics(K)
         self.margin = float(margin)
         with np.errstate(invalid="ignore"):
             valid = d > 0  # False for NaN
-        self.depth = np.where(valid, d, 0.0)
+        self.depth = np.where(valid, d, 0.0).astype(np.float64)
         surface = np.where(valid, d, np.inf)
         if window:
-            kernel = np.ones((2 * window + 1, 2 * window + 1), np.uint8)
-            surface = cv2.erode(surface, kernel, borderType=cv2.BORDER_REPLICATE)
-        self.surface = surface
+            surface = minimum_filter(surface, size=2 * window + 1, mode="nearest")
+        self.surface = surface.astype(np.float64)
 
     def __call__(self, points: Any) -> np.ndarray:
         """Boolean (N,): which points (N, 3), metres, lie in seen-empty space."""
