@@ -13,13 +13,16 @@ from __future__ import annotations
 
 import logging
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypeVar
 
 import torch
 import torch.distributed as dist
 from torch import nn
 
 logger = logging.getLogger(__name__)
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -93,10 +96,28 @@ def setup(device_name: str) -> Context:
     return Context(rank, world_size, local_rank, device, owns)
 
 
-def teardown(ctx: Context) -> None:
-    """Leave the process group this process created."""
+def teardown(ctx: Context, finished: bool = True) -> None:
+    """Leave the process group this process created; after a barrier when the run
+    ``finished`` (a rank that destroys the group while another still talks to it can abort
+    with "terminate called without an active exception"); at once after an error, when the
+    other ranks may never reach the barrier."""
     if ctx.owns_group and dist.is_initialized():
+        if finished:
+            dist.barrier()
         dist.destroy_process_group()
+
+
+def in_group(device: str, body: Callable[[Context], T]) -> T:
+    """``body(ctx)`` inside this process's group (:func:`setup`), left by :func:`teardown`
+    (after a barrier when ``body`` returns, at once when it raises)."""
+    ctx = setup(device)
+    try:
+        result = body(ctx)
+    except BaseException:
+        teardown(ctx, finished=False)
+        raise
+    teardown(ctx)
+    return result
 
 
 def wrap(

@@ -24,8 +24,7 @@ from symmetrynet.distributed import (
     Context,
     all_finite,
     gather,
-    setup,
-    teardown,
+    in_group,
     wrap,
 )
 from symmetrynet.geometry import Reflection, Rotation, Symmetry
@@ -226,11 +225,7 @@ def train(
             at the epoch and step it was saved at, with its RNG states.
         progress: called after every step with (step in epoch, steps per epoch, losses).
     """
-    ctx = setup(cfg.device)
-    try:
-        return _train(cfg, ctx, resume, progress)
-    finally:
-        teardown(ctx)
+    return in_group(cfg.device, lambda ctx: _train(cfg, ctx, resume, progress))
 
 
 def _train(cfg: TrainConfig, ctx: Context, resume: bool, progress) -> dict:
