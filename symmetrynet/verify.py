@@ -126,9 +126,7 @@ class FreeSpace:
     nearest pixel (clipped to the image; w = ``window``), so a point within w pixels of a depth
     edge is judged against the nearer side; the nearest pixel itself must still be valid. That
     smallest depth is computed once for the whole image (a minimum filter, scipy: about 6 ms at
-    640 x 480; OpenCV's erosion is faster but starts a thread pool in the calling process,
-    which is suspected of aborting torchrun ranks at exit), so each query costs O(N) whatever
-    the window.
+    640 x 480), so each query costs O(N) whatever the window.
 
     Args:
         depth: (H, W) metres, 0 or non-finite = missing.
