@@ -1010,8 +1010,19 @@ def turn_support(
     each of ``angles_deg`` that land within ``tolerance`` metres of a point: how much of the
     observed surface a continuous axis carries onto itself at small turns."""
     pts = _as_points(points)
+    return _turn_support(pts, cKDTree(pts), rotation, tolerance, angles_deg)
+
+
+def _turn_support(
+    pts: np.ndarray,
+    tree: cKDTree,
+    rotation: Rotation,
+    tolerance: float,
+    angles_deg: tuple[float, ...] = (10.0, 20.0, 30.0),
+) -> float:
+    """:func:`turn_support` against the k-d tree of pts."""
     moved = _rotate(pts, rotation.point, rotation.axis, np.radians(angles_deg)).reshape(-1, 3)
-    d, _ = cKDTree(pts).query(moved, distance_upper_bound=tolerance)
+    d, _ = tree.query(moved, distance_upper_bound=tolerance)
     return float((d < tolerance).mean())
 
 
@@ -1051,10 +1062,11 @@ def axes_from_planes(
         for s in symmetries
         if isinstance(s, Reflection) and all(abs(float(s.normal @ a)) <= cos_same for a in axes)
     ]
-    proposals = [r for r in proposals if turn_support(pts, r, tolerance) > screen]
+    tree = cKDTree(pts)
+    proposals = [r for r in proposals if _turn_support(pts, tree, r, tolerance) > screen]
     out = []
     for r in refine_symmetries(pts, proposals, sample=sample, **refine):
-        share = turn_support(pts, r, tolerance)
+        share = _turn_support(pts, tree, r, tolerance)
         if share > support:
             out.append(Rotation(r.point, r.axis, 0, weight * (r.confidence or 0.0) * share))
     return out

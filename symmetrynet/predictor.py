@@ -228,7 +228,8 @@ def postprocess(
     at are added after the implied planes are dropped."""
     found = aggregate(points, cand, config.aggregation)
     ver = config.verification
-    free = None if depth is None or K is None else FreeSpace(depth, K, ver.margin, ver.window)
+    looks = (config.refine or config.verify) and depth is not None and K is not None
+    free = FreeSpace(depth, K, ver.margin, ver.window) if looks else None
     extra: list[Symmetry] = []
     if config.refine and found:
         refine = {
