@@ -21,14 +21,15 @@ from pathlib import Path
 import torch
 from common import default_root, emit, fixed_batches, median_ms
 
+from densefusion_sym.build import build_model
 from densefusion_sym.config import TrainConfig
 from densefusion_sym.estimator import PoseEstimator
-from densefusion_sym.train import Schedule, build_model, train_step
-from symmetrynet.checkpoint import save_checkpoint
+from densefusion_sym.train import Schedule, train_step
 from symmetrynet.config import TrainConfig as SymTrainConfig
+from symmetrynet.engine.checkpoint import save_checkpoint
+from symmetrynet.engine.device import batch_to
 from symmetrynet.model import SymmetryNet
 from symmetrynet.predictor import CHECKPOINT_KIND as SYMNET_KIND
-from symmetrynet.train import batch_to
 from ycb_tools.dataset import PoseDataset, SampleConfig
 from ycb_tools.reader import YCBVideo
 

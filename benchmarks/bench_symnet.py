@@ -26,12 +26,14 @@ from common import default_root, emit, fixed_batches, median_ms, synchronize
 from symmetrynet.aggregate import AggregationConfig
 from symmetrynet.config import TrainConfig
 from symmetrynet.detect import axes_from_planes, refine_symmetries
+from symmetrynet.engine.device import batch_to
 from symmetrynet.geometry import Reflection, Rotation
 from symmetrynet.model import SymmetryNet
 from symmetrynet.predictor import PredictConfig, SymmetryPredictor, aggregate, candidates
-from symmetrynet.train import batch_to, train_step
+from symmetrynet.train import train_step
 from symmetrynet.verify import FreeSpace, verify
-from ycb_tools.dataset import PoseDataset, SampleConfig, observe_object
+from ycb_tools.dataset import PoseDataset, SampleConfig
+from ycb_tools.observation import observe_object
 from ycb_tools.reader import YCBVideo
 
 FRAMES = ("0000/000001", "0000/000002")

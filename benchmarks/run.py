@@ -252,15 +252,14 @@ def machine_info(device: str, threads: int) -> dict:
 
 
 def resolve_device(name: str) -> str:
-    """The device of ``--device``: auto = cuda when available, else cpu (cuda without CUDA
-    is an error)."""
-    import torch
+    """The device of ``--device`` (:func:`symmetrynet.engine.device.resolve_device`); a
+    missing CUDA ends the run with its message."""
+    from symmetrynet.engine.device import resolve_device as resolve
 
-    if name == "auto":
-        return "cuda" if torch.cuda.is_available() else "cpu"
-    if name == "cuda" and not torch.cuda.is_available():
-        raise SystemExit("--device cuda: CUDA is not available on this machine")
-    return name
+    try:
+        return str(resolve(name))
+    except ValueError as e:
+        raise SystemExit(f"--device {name}: {e}") from None
 
 
 def run_suite(
@@ -292,7 +291,7 @@ def run_suite(
 
 def write_report(report: dict, path: Path) -> None:
     """Write the report as strict JSON (non-finite numbers as null), atomically."""
-    from ycb_tools.writer import write_bytes_atomic
+    from ycb_tools.files import write_bytes_atomic
 
     text = json.dumps(finite_or_none(report), indent=2, allow_nan=False) + "\n"
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -9,9 +9,10 @@ from pathlib import Path
 
 
 def _train(args: argparse.Namespace) -> int:
+    from densefusion_sym.build import CHECKPOINT_KIND
     from densefusion_sym.config import TrainConfig, train_config_from_dict
-    from densefusion_sym.train import CHECKPOINT_KIND, train
-    from ycb_tools.cli import (
+    from densefusion_sym.train import train
+    from symmetrynet.engine.clikit import (
         is_main_process,
         resumed_config,
         run_options,
@@ -91,8 +92,9 @@ def _predict(args: argparse.Namespace) -> int:
 
     from densefusion_sym.estimator import PoseEstimator
     from densefusion_sym.viz import draw_poses
-    from ycb_tools.cli import check_output_file
-    from ycb_tools.writer import encode_png, write_bytes_atomic
+    from ycb_tools.clikit import check_output_file
+    from ycb_tools.files import write_bytes_atomic
+    from ycb_tools.writer import encode_png
 
     check_output_file(args.out, "--out")
     check_output_file(args.viz, "--viz")
@@ -119,7 +121,7 @@ def _demo(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from densefusion_sym.demo import DemoConfig, run_demo
-    from ycb_tools.cli import check_output_folder
+    from ycb_tools.clikit import check_output_folder
 
     values = {
         k: getattr(args, k)
@@ -169,13 +171,9 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from symmetrynet.engine.clikit import add_training_arguments, device_type
     from ycb_tools import registry
-    from ycb_tools.cli import (
-        add_rgbd_arguments,
-        add_training_arguments,
-        device_type,
-        new_parser,
-    )
+    from ycb_tools.clikit import add_rgbd_arguments, new_parser
 
     parser, sub = new_parser("dfsym", __doc__)
 
@@ -242,7 +240,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from ycb_tools.cli import run
+    from ycb_tools.clikit import run
 
     return run(build_parser(), argv, (ValueError, OSError, FloatingPointError))
 

@@ -7,8 +7,8 @@ from dataclasses import asdict, dataclass, field
 
 from densefusion_sym.model import SYM_MODES
 from densefusion_sym.network import PoseNetConfig
-from symmetrynet.checkpoint import dataclass_from_dict
-from symmetrynet.config import check_run_options
+from symmetrynet.engine.checkpoint import dataclass_from_dict
+from symmetrynet.engine.options import check_run_options
 from symmetrynet.losses import LossConfig
 from symmetrynet.model import ModelConfig
 from symmetrynet.predictor import PredictConfig, predict_config_from_dict
@@ -112,8 +112,6 @@ class TrainConfig:
             raise ValueError(f"refine_iterations must be >= 0, got {self.refine_iterations}")
         if not 0 < self.lr < math.inf:
             raise ValueError(f"lr must be > 0 and finite, got {self.lr}")
-        if self.device not in ("auto", "cpu", "cuda"):
-            raise ValueError(f"device must be auto, cpu or cuda, got {self.device!r}")
         registry.symmetric_class_list(self.symmetric_list)
         check_run_options(self)
 

@@ -32,15 +32,16 @@ from densefusion_sym.evaluate import evaluate_poses
 from densefusion_sym.train import train as train_pose
 from densefusion_sym.viz import draw_poses
 from symmetrynet.config import TrainConfig as SymTrainConfig
+from symmetrynet.evaluate import evaluate_symmetries
 from symmetrynet.predictor import SymmetryPredictor
 from symmetrynet.train import train as train_symnet
 from ycb_eval.pose_metrics import ALL_KEY, MEAN_KEY
 from ycb_eval.report import write_pose_report, write_symmetry_report
-from ycb_eval.symmetry_eval import evaluate_symmetries
 from ycb_tools import registry
+from ycb_tools.files import write_bytes_atomic
 from ycb_tools.reader import YCBVideo, read_list
 from ycb_tools.synth import SynthConfig, synthesize
-from ycb_tools.writer import encode_png, write_bytes_atomic
+from ycb_tools.writer import encode_png
 
 logger = logging.getLogger(__name__)
 
@@ -294,6 +295,6 @@ def run_demo(cfg: DemoConfig, progress: Progress | None = None) -> dict:
 
 
 def _device(cfg: DemoConfig) -> str:
-    from symmetrynet.train import resolve_device
+    from symmetrynet.engine.device import resolve_device
 
     return str(resolve_device(cfg.device))

@@ -20,14 +20,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from densefusion_sym.build import CHECKPOINT_KIND, build_model
 from densefusion_sym.config import TrainConfig, train_config_from_dict
 from densefusion_sym.model import DenseFusionSym
-from densefusion_sym.train import CHECKPOINT_KIND, build_model
-from symmetrynet.checkpoint import checkpoint_contents, load_checkpoint
+from symmetrynet.engine.checkpoint import checkpoint_contents, load_checkpoint
 from symmetrynet.geometry import Symmetry
-from symmetrynet.predictor import candidates, check_inputs, postprocess
+from symmetrynet.predictor import candidates, postprocess
 from ycb_tools import registry
-from ycb_tools.dataset import observe_object
+from ycb_tools.observation import check_inputs, observe_object
 
 logger = logging.getLogger(__name__)
 

@@ -41,7 +41,7 @@ from ycb_eval.pose_metrics import PoseRecord, add, add_s, summarize
 from ycb_tools import registry
 from ycb_tools.errors import YCBFormatError
 from ycb_tools.frame import Frame
-from ycb_tools.reader import YCBVideo, frame_exists, normalize_frame_name, read_list, read_mask
+from ycb_tools.reader import YCBVideo, listed_frames, normalize_frame_name, read_mask
 
 logger = logging.getLogger(__name__)
 
@@ -193,25 +193,6 @@ def mask_path(masks_dir: str | Path, frame_name: str) -> Path:
 
 # --------------------------------------------------------------------------------------------
 # The loops
-
-
-def listed_frames(dataset: YCBVideo, list_file: str | Path, max_frames: int = 0) -> list[str]:
-    """The normalised frame names of ``list_file`` (``max_frames`` > 0: the first ones), each
-    checked to exist in ``dataset``.
-
-    Raises:
-        YCBFormatError: unreadable or empty list, or a listed frame not in the root.
-    """
-    if max_frames < 0:
-        raise ValueError(f"max_frames must be >= 0, got {max_frames}")
-    names = read_list(list_file)
-    if max_frames:
-        names = names[:max_frames]
-    missing = [n for n in names if not frame_exists(dataset.root, n)]
-    if missing:
-        more = f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""
-        raise YCBFormatError(list_file, f"frame {missing[0]} is not in {dataset.root}{more}")
-    return names
 
 
 def _require_files(paths: Sequence[Path], what: str) -> None:

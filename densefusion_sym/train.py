@@ -19,51 +19,25 @@ import torch
 from torch import nn
 from torch.utils.data import DataLoader
 
+from densefusion_sym.build import CHECKPOINT_KIND, build_model
 from densefusion_sym.config import TrainConfig, train_config_from_dict
 from densefusion_sym.loss import pose_distance, pose_loss
 from densefusion_sym.model import DenseFusionSym
 from densefusion_sym.pose import Pose
-from densefusion_sym.symfeatures import summary_size
-from symmetrynet.checkpoint import (
-    checkpoint_contents,
-    dataclass_from_dict,
-    load_checkpoint,
-    save_checkpoint,
-)
-from symmetrynet.distributed import (
-    Context,
-    all_finite,
-    gather,
-    in_group,
-    wrap,
-)
-from symmetrynet.loop import (
-    Position,
-    autocast,
-    check_amp,
-    float32,
-    grad_scaler,
+from symmetrynet.engine.device import batch_to
+from symmetrynet.engine.distributed import Context, gather, in_group
+from symmetrynet.engine.fit import EpochEnd, fit
+from symmetrynet.engine.fit import train_step as engine_step
+from symmetrynet.engine.precision import autocast, check_amp, float32
+from symmetrynet.engine.state import (
     load_resume_state,
-    make_datasets,
-    non_finite_message,
-    optimise,
-    resume_position,
-    rng_state,
-    run_epochs,
-    set_rng_state,
-    validation_loader,
 )
 from symmetrynet.losses import symmetry_loss
-from symmetrynet.model import ModelConfig, SymmetryNet
-from symmetrynet.predictor import CHECKPOINT_KIND as SYMNET_KIND
 from symmetrynet.targets import build_targets
-from symmetrynet.train import batch_to
 from ycb_tools import registry
-from ycb_tools.dataset import SampleConfig
+from ycb_tools.dataset import SampleConfig, make_datasets
 
 logger = logging.getLogger(__name__)
-
-CHECKPOINT_KIND = "densefusion_sym"
 
 
 def symmetric_mask(class_ids: torch.Tensor, list_name: str) -> torch.Tensor:
@@ -71,30 +45,6 @@ def symmetric_mask(class_ids: torch.Tensor, list_name: str) -> torch.Tensor:
     ids = registry.symmetric_class_list(list_name).class_ids
     ids = torch.tensor(sorted(ids), device=class_ids.device)
     return torch.isin(class_ids, ids)
-
-
-def build_model(
-    cfg: TrainConfig, device: torch.device | str = "cpu", load_symnet: bool = True
-) -> DenseFusionSym:
-    """The networks of a configuration. With ``load_symnet``, in mode "frozen" (and "joint"
-    with a checkpoint) the SymmetryNet weights and ModelConfig come from
-    ``cfg.symnet_checkpoint``, which updates ``cfg.symnet_model``; without it the networks are
-    built from ``cfg.symnet_model`` for weights loaded afterwards (resume, inference)."""
-    symnet = None
-    if cfg.sym != "none":
-        if cfg.symnet_checkpoint and load_symnet:
-            state = load_checkpoint(cfg.symnet_checkpoint, SYMNET_KIND, map_location=device)
-            with checkpoint_contents(cfg.symnet_checkpoint):
-                cfg.symnet_model = dataclass_from_dict(ModelConfig, state["config"]["model"])
-                symnet = SymmetryNet(cfg.symnet_model)
-                symnet.load_state_dict(state["model"])
-        else:
-            symnet = SymmetryNet(cfg.symnet_model)
-        m = cfg.symnet_model
-        cfg.network.sym_input = summary_size(m.num_reflections, m.num_rotations, m.max_order)
-    else:
-        cfg.network.sym_input = 0
-    return DenseFusionSym(cfg.network, cfg.sym, symnet).to(device)
 
 
 class Schedule:
@@ -204,14 +154,9 @@ def train_step(
         ctx: the process group (a non-finite loss on any rank stops every rank).
         scaler: fp16 loss scaling.
     """
-    model.train()
-    parts = (loss or PoseTrainingLoss(model, cfg, schedule))(batch)
-    total = parts["total"]
-    if not all_finite(total, ctx or Context()):
-        raise FloatingPointError(non_finite_message(total))
+    loss = loss or PoseTrainingLoss(model, cfg, schedule)
     optimizer = optimizers["refiner" if schedule.refining else "estimator"]
-    optimise(total, optimizer, scaler)
-    return {k: float(v.detach()) for k, v in parts.items()}
+    return engine_step(loss, model, optimizer, batch, ctx, scaler)
 
 
 def estimate_batch(
@@ -288,10 +233,53 @@ def train(
     return in_group(cfg.device, lambda ctx: _train(cfg, ctx, resume, progress))
 
 
+class PoseTask:
+    """DenseFusion-sym's side of :func:`symmetrynet.engine.fit.fit`: one Adam for the
+    estimator (with SymmetryNet in mode "joint") and one for the refiner, DenseFusion's
+    schedule after each validation, ``best_distance`` (the lowest mean validation distance) in
+    the checkpoints."""
+
+    kind = CHECKPOINT_KIND
+    find_unused = True  # one stage trains the estimator, the other the refiner
+
+    def __init__(self, cfg: TrainConfig, ctx: Context, load_symnet: bool = True):
+        self.cfg, self.ctx = cfg, ctx
+        self.model = build_model(cfg, ctx.device, load_symnet=load_symnet)
+        self.optimizers = _optimizers(self.model, cfg.lr)
+        self.schedule = Schedule(cfg)
+        self.loss = PoseTrainingLoss(self.model, cfg, self.schedule)
+        self.best = math.inf
+
+    def optimizer(self) -> torch.optim.Optimizer:
+        return self.optimizers["refiner" if self.schedule.refining else "estimator"]
+
+    def end_epoch(self, epoch: int, means: dict[str, float], val: DataLoader | None) -> EpochEnd:
+        stage = "refiner" if self.schedule.refining else "estimator"
+        summary: dict = {}
+        if val is not None:
+            summary = validate(self.model, val, self.cfg, self.schedule.refining, self.ctx)
+        distance = summary.get("distance", means.get("dis", math.inf))
+        improved, self.best = distance < self.best, min(self.best, distance)
+        self.schedule.update(self.cfg, distance, epoch + 1, self.optimizers.values())
+        record = {"epoch": epoch, "stage": stage, "train": means, "val": summary}
+        return EpochEnd(record, improved, summary)
+
+    def state_dict(self) -> dict:
+        return {
+            "optimizers": {k: v.state_dict() for k, v in self.optimizers.items()},
+            "schedule": self.schedule.state(),
+            "best_distance": self.best,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        for name, opt in self.optimizers.items():
+            opt.load_state_dict(state["optimizers"][name])
+        self.schedule.load(state["schedule"])
+        self.best = state["best_distance"]
+
+
 def _train(cfg: TrainConfig, ctx: Context, resume: bool, progress) -> dict:
-    out = Path(cfg.out)
-    device = ctx.device
-    check_amp(cfg.amp, device)
+    check_amp(cfg.amp, ctx.device)
     torch.manual_seed(cfg.seed)
     sample = SampleConfig(
         num_points=cfg.num_points, num_model_points=cfg.num_model_points, crop_size=cfg.crop_size
@@ -302,64 +290,7 @@ def _train(cfg: TrainConfig, ctx: Context, resume: bool, progress) -> dict:
         # what build_model derived from the SymmetryNet checkpoint comes from the run's own
         derived = ("network.sym_input",) + (("symnet_model",) if cfg.symnet_checkpoint else ())
         state = load_resume_state(
-            out, CHECKPOINT_KIND, cfg, train_config_from_dict, device, derived
+            Path(cfg.out), CHECKPOINT_KIND, cfg, train_config_from_dict, ctx.device, derived
         )
-    model = build_model(cfg, device, load_symnet=state is None)
-    optimizers = _optimizers(model, cfg.lr)
-    schedule = Schedule(cfg)
-    scaler = grad_scaler(cfg.amp, device)
-    position = Position(world_size=ctx.world_size, batch_size=cfg.batch_size)
-    best = math.inf
-    if state is not None:
-        with checkpoint_contents(out / "last.pt"):
-            model.load_state_dict(state["model"])
-            for name, opt in optimizers.items():
-                opt.load_state_dict(state["optimizers"][name])
-            schedule.load(state["schedule"])
-            if "scaler" in state:
-                scaler.load_state_dict(state["scaler"])
-        position, best = resume_position(state, ctx, cfg.batch_size), state["best_distance"]
-        set_rng_state(state["rng"])
-        logger.info("resumed from %s at epoch %d step %d", out / "last.pt", position.epoch,
-                    position.step)  # fmt: skip
-    loss = wrap(PoseTrainingLoss(model, cfg, schedule), ctx, cfg.sync_bn, find_unused=True)
-    val_loader = None
-    if val_set is not None:
-        val_loader = validation_loader(
-            val_set, cfg.batch_size, cfg.workers, cfg.seed, cfg.max_val_samples, ctx
-        )
-    summary: dict = {}
-
-    def payload(val: dict) -> dict:
-        return {
-            "config": cfg.to_dict(),
-            "model": model.state_dict(),
-            "optimizers": {k: v.state_dict() for k, v in optimizers.items()},
-            "schedule": schedule.state(),
-            "scaler": scaler.state_dict(),
-            "position": position.to_dict(),
-            "epoch": position.epoch - 1,  # the last finished epoch
-            "best_distance": best,
-            "val": val,
-            "rng": rng_state(),
-        }
-
-    def end_epoch(epoch: int, means: dict) -> tuple[dict, bool, dict]:
-        nonlocal best, summary
-        stage = "refiner" if schedule.refining else "estimator"
-        if val_loader is not None:
-            summary = validate(model, val_loader, cfg, schedule.refining, ctx)
-        distance = summary.get("distance", means.get("dis", math.inf))
-        improved, best = distance < best, min(best, distance)
-        schedule.update(cfg, distance, epoch + 1, optimizers.values())
-        return {"epoch": epoch, "stage": stage, "train": means, "val": summary}, improved, summary
-
-    def save(name: str, val: dict) -> None:
-        save_checkpoint(out / name, CHECKPOINT_KIND, payload(val))
-
-    def step(batch: dict) -> dict[str, float]:
-        batch = batch_to(batch, device)
-        return train_step(model, optimizers, batch, cfg, schedule, loss, ctx, scaler)
-
-    run_epochs(cfg, train_set, model, ctx, position, step, end_epoch, save, progress)
-    return summary
+    task = PoseTask(cfg, ctx, load_symnet=state is None)
+    return fit(cfg, task, ctx, train_set, val_set, state, progress)

@@ -47,9 +47,9 @@ def _pose(args: argparse.Namespace) -> int:
     from ycb_eval.pose_metrics import format_table
     from ycb_eval.report import write_pose_report
     from ycb_tools import registry
-    from ycb_tools.cli import check_output_folder
+    from ycb_tools.clikit import check_output_folder
+    from ycb_tools.files import write_bytes_atomic
     from ycb_tools.reader import YCBVideo
-    from ycb_tools.writer import write_bytes_atomic
 
     if args.results and args.masks != "gt":
         raise ValueError("--masks applies to --checkpoint only (results carry their own)")
@@ -90,13 +90,13 @@ def _pose(args: argparse.Namespace) -> int:
 
 
 def _symmetry(args: argparse.Namespace) -> int:
-    from densefusion_sym.evaluate import listed_frames
-    from symmetrynet.metrics import PAPER_THRESHOLD, RELEASED_THRESHOLD
+    from symmetrynet.evaluate import evaluate_symmetries
     from symmetrynet.predictor import SymmetryPredictor
     from ycb_eval.report import write_symmetry_report
-    from ycb_eval.symmetry_eval import SYMMETRY_TYPES, evaluate_symmetries
-    from ycb_tools.cli import check_output_folder
-    from ycb_tools.reader import YCBVideo
+    from ycb_eval.symmetry_eval import SYMMETRY_TYPES
+    from ycb_eval.symmetry_metrics import PAPER_THRESHOLD, RELEASED_THRESHOLD
+    from ycb_tools.clikit import check_output_folder
+    from ycb_tools.reader import YCBVideo, listed_frames
 
     threshold = {"paper": PAPER_THRESHOLD, "released": RELEASED_THRESHOLD}[args.threshold]
     check_output_folder(args.out, "--out")  # made when the report is written
@@ -151,8 +151,9 @@ def _symmetry(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from symmetrynet.engine.clikit import device_type
     from ycb_tools import registry
-    from ycb_tools.cli import device_type, new_parser
+    from ycb_tools.clikit import new_parser
 
     parser, sub = new_parser("ycb-eval", __doc__)
 
@@ -227,7 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from ycb_tools.cli import run
+    from ycb_tools.clikit import run
 
     return run(build_parser(), argv, (ValueError, OSError))
 

@@ -1,7 +1,7 @@
 """Evaluation reports: the JSON metrics, a Markdown table and plots, written into a folder.
 
 Every file is written atomically (temporary file and rename,
-:func:`ycb_tools.writer.write_bytes_atomic`), the JSON last, so a report folder whose JSON
+:func:`ycb_tools.files.write_bytes_atomic`), the JSON last, so a report folder whose JSON
 exists is complete. Plots use matplotlib's Agg canvas on a standalone ``Figure`` (no pyplot, no
 change to the process's matplotlib backend); matplotlib is imported only when a report is
 written.
@@ -29,7 +29,7 @@ from ycb_eval.pose_metrics import (
     format_table,
 )
 from ycb_tools import registry
-from ycb_tools.writer import write_bytes_atomic
+from ycb_tools.files import write_bytes_atomic
 
 logger = logging.getLogger(__name__)
 
@@ -304,7 +304,7 @@ def write_symmetry_report(
     Args:
         out_dir: the report folder (created).
         summary: :func:`~ycb_eval.symmetry_eval.symmetry_summary` (possibly with extra keys,
-            e.g. :meth:`~ycb_eval.symmetry_eval.SymmetryEvaluation.summary`'s
+            e.g. :meth:`~symmetrynet.evaluate.SymmetryEvaluation.summary`'s
             ``"conventions"``).
         baseline_summary: the same for the baseline, or None.
         title: the report's heading.

@@ -1,6 +1,6 @@
 """Symmetry evaluation of YCB-Video objects: predictions matched to the GT symmetries by the
 dense symmetry error, and the precision-recall summary (AP, best F1) per symmetry type, pooled
-and per class, under both conventions of :mod:`symmetrynet.metrics` (``"paper"`` and
+and per class, under both conventions of :mod:`ycb_eval.symmetry_metrics` (``"paper"`` and
 ``"released"``).
 
 Protocol (SymmetryNet's, on YCB-Video):
@@ -24,22 +24,20 @@ Protocol (SymmetryNet's, on YCB-Video):
   confidence ``max(0, 1 - relative_residual / max_relative_residual)`` (0.05 by default).
 
 Conventions: camera frame, metres; class ids 1-based. :func:`symmetry_records`,
-:func:`symmetry_summary` and :func:`geometric_baseline` are pure; :func:`evaluate_symmetries`
-runs a predictor over frames it is given (reading them is the caller's, through ycb_tools).
+:func:`symmetry_summary` and the rest are pure; running a predictor (or the geometric
+baseline) over frames is :mod:`symmetrynet.evaluate`'s.
 """
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
-from symmetrynet.detect import DetectorConfig, detect_symmetries
 from symmetrynet.geometry import Reflection, Rotation, Symmetry, symmetries_from_annotation
-from symmetrynet.metrics import (
+from ycb_eval.symmetry_metrics import (
     CONVENTION_NOTES,
     CONVENTIONS,
     DEFAULT_THRESHOLDS,
@@ -53,8 +51,6 @@ from symmetrynet.metrics import (
     symmetry_errors,
 )
 from ycb_tools import registry
-from ycb_tools.dataset import observe_object
-from ycb_tools.frame import Frame
 
 logger = logging.getLogger(__name__)
 
@@ -88,7 +84,7 @@ def symmetry_records(
             taken.
         threshold: dense-error threshold of a true positive (unitless); None: the
             convention's (paper 0.25, released tan 15 deg).
-        convention: ``"paper"`` or ``"released"`` (:mod:`symmetrynet.metrics`).
+        convention: ``"paper"`` or ``"released"`` (:mod:`ycb_eval.symmetry_metrics`).
 
     Returns:
         ``{"reflection": MatchRecords, "rotation": MatchRecords}`` (both keys always).
@@ -112,7 +108,8 @@ def _check_lengths(*per_object: Sequence) -> None:
         raise ValueError(f"{names} must have one entry per object, got {', '.join(map(str, n))}")
 
 
-def _empty_types() -> dict[str, MatchRecords]:
+def empty_types() -> dict[str, MatchRecords]:
+    """Empty records for each of :data:`SYMMETRY_TYPES`."""
     return {kind: MatchRecords.empty() for kind in SYMMETRY_TYPES}
 
 
@@ -150,7 +147,7 @@ def class_records(
     points_per_object: Sequence[Any],
     class_per_object: Sequence[str],
 ) -> dict[str, ClassRecords]:
-    """Per convention (:data:`symmetrynet.metrics.CONVENTIONS`, each at its own threshold),
+    """Per convention (:data:`ycb_eval.symmetry_metrics.CONVENTIONS`, each at its own threshold),
     per class name and per type, the records of many objects (arguments as in
     :func:`symmetry_records`, plus each object's class name)."""
     _check_lengths(predicted_per_object, gt_per_object, points_per_object, class_per_object)
@@ -158,13 +155,13 @@ def class_records(
     for pred, gt, points, name in zip(
         predicted_per_object, gt_per_object, points_per_object, class_per_object, strict=True
     ):
-        score_object(pred, gt, points, {c: out[c].setdefault(name, _empty_types()) for c in out})
+        score_object(pred, gt, points, {c: out[c].setdefault(name, empty_types()) for c in out})
     return out
 
 
 def merge_records(by_class: Mapping[str, Mapping[str, MatchRecords]]) -> dict[str, MatchRecords]:
     """The records of every class pooled, per type (both keys always)."""
-    out = _empty_types()
+    out = empty_types()
     for types in by_class.values():
         for kind, rec in types.items():
             out.setdefault(kind, MatchRecords.empty()).extend(rec)
@@ -193,7 +190,7 @@ def convention_summary(
 
     Returns:
         ``"error_threshold"`` (the dense-error threshold), the
-        :data:`symmetrynet.metrics.CONVENTION_NOTES`, ``"reflection"`` /
+        :data:`ycb_eval.symmetry_metrics.CONVENTION_NOTES`, ``"reflection"`` /
         ``"rotation"`` pooled over the classes (as :func:`symmetry_summary`, with the curve)
         and ``"per_class"``: class name (sorted) -> ``{"objects", "reflection", "rotation"}``,
         each type ``{"ap", "best_f1", "precision", "recall", "threshold" (the confidence of
@@ -231,7 +228,7 @@ def symmetry_summary(records: Mapping[str, MatchRecords]) -> dict[str, dict]:
 
     Returns:
         ``{"reflection": entry, "rotation": entry}``, each
-        :meth:`symmetrynet.metrics.PRCurve.to_dict` (``"ap"``, ``"best_f1"`` and the
+        :meth:`ycb_eval.symmetry_metrics.PRCurve.to_dict` (``"ap"``, ``"best_f1"`` and the
         ``"precision"``, ``"recall"`` and confidence ``"threshold"`` of the best F1, and
         ``"curve"``) plus ``"num_gt"`` and ``"num_predictions"``. A type with no GT or no
         prediction has AP = best F1 = 0 and an empty curve.
@@ -239,173 +236,7 @@ def symmetry_summary(records: Mapping[str, MatchRecords]) -> dict[str, dict]:
     return {kind: _entry(records.get(kind, MatchRecords.empty())) for kind in SYMMETRY_TYPES}
 
 
-def baseline_confidence(relative_residual: float, max_relative_residual: float = 0.05) -> float:
-    """Confidence of a detected symmetry: ``max(0, 1 - relative_residual /
-    max_relative_residual)``, 1 for a perfect fit and 0 at the detector's acceptance limit."""
-    return max(0.0, 1.0 - float(relative_residual) / float(max_relative_residual))
-
-
-def _with_confidence(sym: Symmetry, confidence: float) -> Symmetry:
-    if isinstance(sym, Reflection):
-        return Reflection(sym.point, sym.normal, confidence)
-    return Rotation(sym.point, sym.axis, sym.order, confidence)
-
-
-def geometric_baseline(points: Any, config: DetectorConfig | None = None) -> list[Symmetry]:
-    """The geometric detector's symmetries of (N, 3) points (metres), each with
-    :func:`baseline_confidence` of its relative residual."""
-    cfg = config or DetectorConfig()
-    return [
-        _with_confidence(
-            d.symmetry, baseline_confidence(d.relative_residual, cfg.max_relative_residual)
-        )
-        for d in detect_symmetries(points, cfg)
-    ]
-
-
-# --------------------------------------------------------------------------------------------
-# Running a predictor over frames
-
-
-@dataclass
-class SymmetryEvaluation:
-    """The outcome of :func:`evaluate_symmetries`.
-
-    Attributes:
-        records: the predictor's matches per type (paper convention at ``threshold``).
-        baseline_records: the geometric baseline's matches, or None when not run.
-        threshold: the dense-error threshold of ``records``.
-        objects: objects evaluated.
-        skipped: ``{"frame", "class_id", "reason"}`` of each skipped object.
-        by_class: the predictor's matches per convention, class name and type, each
-            convention at its own threshold.
-        baseline_by_class: the same for the baseline, or None when not run.
-        objects_per_class: class name -> objects evaluated.
-    """
-
-    records: dict[str, MatchRecords]
-    baseline_records: dict[str, MatchRecords] | None
-    threshold: float
-    objects: int = 0
-    skipped: list[dict] = field(default_factory=list)
-    by_class: dict[str, ClassRecords] = field(default_factory=lambda: {c: {} for c in CONVENTIONS})
-    baseline_by_class: dict[str, ClassRecords] | None = None
-    objects_per_class: dict[str, int] = field(default_factory=dict)
-
-    def summary(self) -> dict:
-        """:func:`symmetry_summary` of the predictor plus ``"error_threshold"``,
-        ``"objects"``, ``"skipped"`` (count), ``"skipped_objects"`` and ``"conventions"``
-        (:func:`conventions_summary`)."""
-        return {
-            **symmetry_summary(self.records),
-            "error_threshold": self.threshold,
-            "objects": self.objects,
-            "skipped": len(self.skipped),
-            "skipped_objects": list(self.skipped),
-            "conventions": conventions_summary(self.by_class, self.objects_per_class),
-        }
-
-    def baseline_summary(self) -> dict | None:
-        """:func:`symmetry_summary` of the baseline (with ``"name"`` and ``"conventions"``),
-        None when not run."""
-        if self.baseline_records is None:
-            return None
-        return {
-            "name": "geometric",
-            **symmetry_summary(self.baseline_records),
-            "conventions": conventions_summary(
-                self.baseline_by_class or {}, self.objects_per_class
-            ),
-        }
-
-
 def gt_symmetries(class_name: str, R: np.ndarray, t: np.ndarray) -> list[Symmetry]:
     """The registry's symmetries of a class carried to the camera by the pose (R (3, 3),
     t (3,) metres), typed."""
     return symmetries_from_annotation(registry.symmetries(class_name).to_camera(R, t))
-
-
-def evaluate_symmetries(
-    predictor: Any,
-    frames: Iterable[Frame],
-    threshold: float = PAPER_THRESHOLD,
-    baseline: bool = False,
-    max_objects: int = 0,
-    class_names: Sequence[str] = registry.CLASS_NAMES,
-    seed: int = 0,
-    detector: DetectorConfig | None = None,
-    progress: Callable[[int], None] | None = None,
-) -> SymmetryEvaluation:
-    """Predict the symmetries of every GT object of ``frames`` and match them to the GT.
-
-    Args:
-        predictor: a :class:`symmetrynet.predictor.SymmetryPredictor` (anything with
-            ``predict(rgb, depth, mask, K, seed)`` and ``config.num_points / crop_size /
-            min_points``).
-        frames: the frames, read lazily (iteration stops once ``max_objects`` are done).
-        threshold: dense-error threshold of a true positive of the headline (paper
-            convention) records; each convention of ``by_class`` uses its own.
-        baseline: also run the geometric baseline on the same points.
-        max_objects: > 0: stop after this many evaluated objects.
-        class_names: names of class ids 1..len (the dataset's); a name the registry has no
-            annotation for is skipped.
-        seed: of the point sampling (the predictor's and the evaluation's).
-        detector: the baseline's settings.
-        progress: called with the number of objects evaluated so far.
-    """
-    if max_objects < 0:
-        raise ValueError(f"max_objects must be >= 0, got {max_objects}")
-    cfg = predictor.config
-    threshold = resolve_threshold("paper", threshold)
-    base = _empty_types() if baseline else None
-    result = SymmetryEvaluation(_empty_types(), base, threshold)
-    if baseline:
-        result.baseline_by_class = {c: {} for c in CONVENTIONS}
-
-    def per_class(by_class: dict[str, ClassRecords], name: str) -> dict:
-        return {c: by_class[c].setdefault(name, _empty_types()) for c in by_class}
-
-    def skip(frame: Frame, class_id: int, reason: str) -> None:
-        logger.warning("skipping class %d of %s: %s", class_id, frame.name, reason)
-        result.skipped.append({"frame": frame.name, "class_id": class_id, "reason": reason})
-
-    for frame in frames:
-        depth = np.asarray(frame.depth, dtype=np.float32)
-        for class_id in frame.class_ids:
-            if max_objects and result.objects >= max_objects:
-                return result
-            name = class_names[class_id - 1] if 1 <= class_id <= len(class_names) else ""
-            if name not in registry.CLASS_NAMES:
-                skip(frame, class_id, f"no symmetry annotation for class {name or class_id!r}")
-                continue
-            mask = frame.mask(class_id)
-            valid = int((mask & (depth > 0)).sum())
-            if valid < cfg.min_points:
-                skip(frame, class_id, f"{valid} valid depth points, fewer than {cfg.min_points}")
-                continue
-            predicted = predictor.predict(frame.rgb, depth, mask, frame.K, seed=seed)
-            obs = observe_object(
-                frame.rgb,
-                depth,
-                frame.K,
-                mask,
-                cfg.num_points,
-                cfg.crop_size,
-                np.random.default_rng(seed),
-                min_points=cfg.min_points,
-            )
-            gt = gt_symmetries(name, frame.R(class_id), frame.t(class_id))
-            score_object(predicted, gt, obs.points, per_class(result.by_class, name),
-                         result.records, threshold)  # fmt: skip
-            if base is not None and result.baseline_by_class is not None:
-                found = geometric_baseline(obs.points, detector)
-                score_object(found, gt, obs.points, per_class(result.baseline_by_class, name),
-                             base, threshold)  # fmt: skip
-            result.objects += 1
-            result.objects_per_class[name] = result.objects_per_class.get(name, 0) + 1
-            logger.info(
-                "%s %s: %d predicted, %d GT symmetries", frame.name, name, len(predicted), len(gt)
-            )
-            if progress:
-                progress(result.objects)
-    return result

@@ -10,15 +10,15 @@ from pathlib import Path
 
 def _train(args: argparse.Namespace) -> int:
     from symmetrynet.config import TrainConfig, train_config_from_dict
-    from symmetrynet.model import ModelConfig
-    from symmetrynet.predictor import CHECKPOINT_KIND
-    from symmetrynet.train import train
-    from ycb_tools.cli import (
+    from symmetrynet.engine.clikit import (
         is_main_process,
         resumed_config,
         run_options,
         train_with_progress,
     )
+    from symmetrynet.model import ModelConfig
+    from symmetrynet.predictor import CHECKPOINT_KIND
+    from symmetrynet.train import train
 
     if args.resume:
         cfg = resumed_config(args.resume, CHECKPOINT_KIND, train_config_from_dict, args.epochs)
@@ -88,8 +88,9 @@ def _predict(args: argparse.Namespace) -> int:
 
     from symmetrynet.predictor import SymmetryPredictor
     from symmetrynet.viz import draw_symmetries
-    from ycb_tools.cli import check_output_file
-    from ycb_tools.writer import encode_png, write_bytes_atomic
+    from ycb_tools.clikit import check_output_file
+    from ycb_tools.files import write_bytes_atomic
+    from ycb_tools.writer import encode_png
 
     check_output_file(args.out, "--out")
     check_output_file(args.viz, "--viz")
@@ -113,9 +114,9 @@ def _predict(args: argparse.Namespace) -> int:
 def _export(args: argparse.Namespace) -> int:
     from dataclasses import asdict
 
-    from symmetrynet.checkpoint import checkpoint_contents, export_weights, load_checkpoint
+    from symmetrynet.engine.checkpoint import checkpoint_contents, export_weights, load_checkpoint
     from symmetrynet.predictor import CHECKPOINT_KIND, PredictConfig
-    from ycb_tools.cli import check_output_file
+    from ycb_tools.clikit import check_output_file
 
     check_output_file(args.out, "--out")
     config = None
@@ -136,9 +137,9 @@ def _annotate(args: argparse.Namespace) -> int:
     import trimesh
 
     from symmetrynet.detect import detect_symmetries, to_registry_entry
-    from ycb_tools.cli import check_output_file
+    from ycb_tools.clikit import check_output_file
+    from ycb_tools.files import write_bytes_atomic
     from ycb_tools.reader import read_points_xyz
-    from ycb_tools.writer import write_bytes_atomic
 
     check_output_file(args.out, "--out")
     if args.samples < 1:
@@ -170,12 +171,8 @@ def _annotate(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from ycb_tools.cli import (
-        add_rgbd_arguments,
-        add_training_arguments,
-        device_type,
-        new_parser,
-    )
+    from symmetrynet.engine.clikit import add_training_arguments, device_type
+    from ycb_tools.clikit import add_rgbd_arguments, new_parser
 
     parser, sub = new_parser("symnet", __doc__)
 
@@ -251,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from ycb_tools.cli import run
+    from ycb_tools.clikit import run
 
     return run(build_parser(), argv, (ValueError, OSError, FloatingPointError))
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 
-from symmetrynet.checkpoint import dataclass_from_dict
-from symmetrynet.loop import AMP_MODES
+from symmetrynet.engine.checkpoint import dataclass_from_dict
+from symmetrynet.engine.options import check_run_options
 from symmetrynet.losses import LossConfig
 from symmetrynet.model import ModelConfig
 from symmetrynet.predictor import PredictConfig, predict_config_from_dict
@@ -65,8 +65,6 @@ class TrainConfig:
             raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
         if not 0 < self.lr < math.inf:
             raise ValueError(f"lr must be > 0 and finite, got {self.lr}")
-        if self.device not in ("auto", "cpu", "cuda"):
-            raise ValueError(f"device must be auto, cpu or cuda, got {self.device!r}")
         if self.train_points < 0:
             raise ValueError(f"train_points must be >= 0, got {self.train_points}")
         if not 0 <= self.roll_deg <= 180:
@@ -75,18 +73,6 @@ class TrainConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
-
-
-def check_run_options(cfg) -> None:
-    """The checks both trainers' configs share: seed, workers, validation size, checkpoint
-    interval, lr schedule and mixed precision."""
-    for name in ("seed", "workers", "max_val_samples", "checkpoint_every", "lr_step_epochs"):
-        if getattr(cfg, name, 0) < 0:
-            raise ValueError(f"{name} must be >= 0, got {getattr(cfg, name)}")
-    if hasattr(cfg, "lr_gamma") and not 0 < cfg.lr_gamma <= 1:
-        raise ValueError(f"lr_gamma must be in (0, 1], got {cfg.lr_gamma}")
-    if cfg.amp not in AMP_MODES:
-        raise ValueError(f"amp must be one of {AMP_MODES}, got {cfg.amp!r}")
 
 
 def train_config_from_dict(d: dict) -> TrainConfig:

@@ -27,13 +27,13 @@ from symmetrynet.aggregate import (
     aggregate_slot_rotations,
     drop_implied_planes,
 )
-from symmetrynet.checkpoint import (
+from symmetrynet.detect import axes_from_planes, refine_symmetries
+from symmetrynet.engine.checkpoint import (
     CheckpointError,
     checkpoint_contents,
     dataclass_from_dict,
     load_checkpoint,
 )
-from symmetrynet.detect import axes_from_planes, refine_symmetries
 from symmetrynet.geometry import Symmetry
 from symmetrynet.model import (
     TYPE_BOTH,
@@ -44,8 +44,7 @@ from symmetrynet.model import (
     SymmetryNet,
 )
 from symmetrynet.verify import FreeSpace, VerificationConfig, verify
-from ycb_tools.camera import PLAUSIBLE_DEPTH, check_intrinsics
-from ycb_tools.dataset import observe_object
+from ycb_tools.observation import check_inputs, observe_object
 
 logger = logging.getLogger(__name__)
 
@@ -53,8 +52,6 @@ CHECKPOINT_KIND = "symmetrynet"
 PRETRAINED = Path(__file__).parent / "weights" / "symmetrynet_ycb.pt"
 """The shipped weights: trained on rendered frames of the 21 YCB-Video objects (README,
 "SymmetryNet model card"; ``scripts/train_symnet_release.sh`` reproduces them)."""
-MIN_PLAUSIBLE_DEPTH, MAX_PLAUSIBLE_DEPTH = PLAUSIBLE_DEPTH
-"""Metres; a median depth in the mask outside this range is taken for wrong units."""
 
 
 @dataclass
@@ -249,56 +246,6 @@ def postprocess(
     if config.verify and free is not None:
         found = verify(found, points, depth, K, ver, free_space=free)
     return found
-
-
-def check_inputs(
-    rgb, depth, mask, K
-) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
-    """Validate one image's inputs; ValueError naming the argument and the problem.
-
-    Args:
-        rgb: (H, W, 3) uint8 (RGBA and grayscale arrays are refused; ``read_color`` drops
-            alpha); depth: (H, W) float metres, 0 = missing; mask: (H, W) bool, or None to
-            check the depth of the whole image; K: (3, 3).
-
-    Returns:
-        (rgb, depth as float32, mask as bool or None, K as float64).
-    """
-    rgb, depth = np.asarray(rgb), np.asarray(depth)
-    if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
-        raise ValueError(f"rgb must be (H, W, 3) uint8 RGB, got {rgb.shape} {rgb.dtype}")
-    if depth.ndim != 2 or depth.shape != rgb.shape[:2]:
-        raise ValueError(f"depth must be (H, W) = {rgb.shape[:2]}, got {depth.shape}")
-    if depth.dtype.kind != "f":
-        raise ValueError(
-            f"depth must be float metres, got {depth.dtype}: divide raw sensor values by the "
-            "depth scale (units per metre)"
-        )
-    depth = depth.astype(np.float32)
-    if not np.all(np.isfinite(depth)):
-        raise ValueError("depth contains NaN or inf; use 0 for missing values")
-    if depth.min() < 0:
-        raise ValueError(f"depth has negative values (min {depth.min():.3g}); use 0 for missing")
-    where = "in the image"
-    if mask is not None:
-        mask = np.asarray(mask)
-        if mask.shape != depth.shape:
-            raise ValueError(f"mask must be (H, W) = {depth.shape}, got {mask.shape}")
-        mask = mask.astype(bool)
-        if not mask.any():
-            raise ValueError("mask is empty")
-        where = "inside the mask"
-    valid = depth[depth > 0] if mask is None else depth[mask & (depth > 0)]
-    if valid.size == 0:
-        raise ValueError(f"depth is zero everywhere {where}")
-    median = float(np.median(valid))
-    if not MIN_PLAUSIBLE_DEPTH <= median <= MAX_PLAUSIBLE_DEPTH:
-        units = "millimetres or raw sensor units" if median > MAX_PLAUSIBLE_DEPTH else "too small"
-        raise ValueError(
-            f"depth {where} has median {median:.4g} m, outside {MIN_PLAUSIBLE_DEPTH:g} to "
-            f"{MAX_PLAUSIBLE_DEPTH:g} m ({units}?); pass metres (raw values / depth scale)"
-        )
-    return rgb, depth, mask, check_intrinsics(K, "K")
 
 
 class SymmetryPredictor:

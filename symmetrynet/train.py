@@ -18,53 +18,24 @@ import torch.nn.functional as F
 from torch import nn
 from torch.utils.data import DataLoader
 
-from symmetrynet.checkpoint import checkpoint_contents, save_checkpoint
 from symmetrynet.config import TrainConfig, train_config_from_dict
-from symmetrynet.distributed import (
-    Context,
-    all_finite,
-    gather,
-    in_group,
-    wrap,
+from symmetrynet.engine.device import batch_to
+from symmetrynet.engine.distributed import Context, gather, in_group
+from symmetrynet.engine.fit import EpochEnd, fit
+from symmetrynet.engine.fit import train_step as engine_step
+from symmetrynet.engine.precision import autocast, check_amp, float32
+from symmetrynet.engine.state import (
+    load_resume_state,
 )
 from symmetrynet.geometry import Reflection, Rotation, Symmetry
-from symmetrynet.loop import (
-    Position,
-    autocast,
-    check_amp,
-    float32,
-    grad_scaler,
-    load_resume_state,
-    make_datasets,
-    non_finite_message,
-    optimise,
-    resume_position,
-    rng_state,
-    run_epochs,
-    set_rng_state,
-    validation_loader,
-)
 from symmetrynet.losses import symmetry_loss
-from symmetrynet.metrics import MatchRecords, match, pr_curve
 from symmetrynet.model import SymmetryNet
 from symmetrynet.predictor import CHECKPOINT_KIND, aggregate, candidates
 from symmetrynet.targets import build_targets, symmetry_centre
-from ycb_tools.dataset import SampleConfig
+from ycb_eval.symmetry_metrics import MatchRecords, match, pr_curve
+from ycb_tools.dataset import SampleConfig, make_datasets
 
 logger = logging.getLogger(__name__)
-
-
-def resolve_device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise ValueError("device 'cuda' requested but CUDA is not available")
-    return torch.device(name)
-
-
-def batch_to(batch: dict, device: torch.device) -> dict:
-    """The tensors of a collated batch moved to ``device``; other values as they are."""
-    return {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
 
 
 class SymmetryNetLoss(nn.Module):
@@ -106,13 +77,8 @@ def train_step(
         ctx: the process group (a non-finite loss on any rank stops every rank).
         scaler: fp16 loss scaling.
     """
-    model.train()
-    parts = (loss or SymmetryNetLoss(model, cfg))(batch)
-    total = parts["total"]
-    if not all_finite(total, ctx or Context()):
-        raise FloatingPointError(non_finite_message(total))
-    optimise(total, optimizer, scaler)
-    return {k: float(v.detach()) for k, v in parts.items()}
+    loss = loss or SymmetryNetLoss(model, cfg)
+    return engine_step(loss, model, optimizer, batch, ctx, scaler)
 
 
 def gt_symmetries(batch: dict, b: int) -> list[Symmetry]:
@@ -228,10 +194,50 @@ def train(
     return in_group(cfg.device, lambda ctx: _train(cfg, ctx, resume, progress))
 
 
+class SymmetryNetTask:
+    """SymmetryNet's side of :func:`symmetrynet.engine.fit.fit`: Adam with a step lr
+    schedule, validation by the mean best-F1 over the types (the training loss when there is
+    no validation set), ``best_score`` in the checkpoints."""
+
+    kind = CHECKPOINT_KIND
+    find_unused = False
+
+    def __init__(self, cfg: TrainConfig, ctx: Context):
+        self.cfg, self.ctx = cfg, ctx
+        self.model = SymmetryNet(cfg.model).to(ctx.device)
+        self.loss = SymmetryNetLoss(self.model, cfg)
+        self.adam = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
+        step, gamma = (cfg.lr_step_epochs, cfg.lr_gamma) if cfg.lr_step_epochs else (1, 1.0)
+        self.scheduler = torch.optim.lr_scheduler.StepLR(self.adam, step_size=step, gamma=gamma)
+        self.best = -math.inf
+
+    def optimizer(self) -> torch.optim.Optimizer:
+        return self.adam
+
+    def end_epoch(self, epoch: int, means: dict[str, float], val: DataLoader | None) -> EpochEnd:
+        self.scheduler.step()
+        summary = validate(self.model, val, self.cfg, self.ctx) if val is not None else {}
+        score = summary.get("score", -means.get("total", 0.0))
+        improved, self.best = score > self.best, max(self.best, score)
+        brief = _brief(summary)
+        return EpochEnd({"epoch": epoch, "train": means, "val": brief}, improved, summary, brief)
+
+    def state_dict(self) -> dict:
+        return {
+            "optimizer": self.adam.state_dict(),
+            "scheduler": self.scheduler.state_dict(),
+            "best_score": self.best,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.adam.load_state_dict(state["optimizer"])
+        if "scheduler" in state:
+            self.scheduler.load_state_dict(state["scheduler"])
+        self.best = state["best_score"]
+
+
 def _train(cfg: TrainConfig, ctx: Context, resume: bool, progress) -> dict:
-    out = Path(cfg.out)
-    device = ctx.device
-    check_amp(cfg.amp, device)
+    check_amp(cfg.amp, ctx.device)
     torch.manual_seed(cfg.seed)
     sample = SampleConfig(
         num_points=cfg.train_points or cfg.predict.num_points,
@@ -241,63 +247,13 @@ def _train(cfg: TrainConfig, ctx: Context, resume: bool, progress) -> dict:
     train_set, val_set = make_datasets(cfg.data, cfg.train_list, cfg.val_list, sample)
     if val_set is not None:  # validation sees what inference sees
         val_set.config.num_points = cfg.predict.num_points
-    model = SymmetryNet(cfg.model).to(device)
-    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    step, gamma = (cfg.lr_step_epochs, cfg.lr_gamma) if cfg.lr_step_epochs else (1, 1.0)
-    scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step_size=step, gamma=gamma)
-    scaler = grad_scaler(cfg.amp, device)
-    position = Position(world_size=ctx.world_size, batch_size=cfg.batch_size)
-    best = -math.inf
+    state = None
     if resume:
-        state = load_resume_state(out, CHECKPOINT_KIND, cfg, train_config_from_dict, device)
-        with checkpoint_contents(out / "last.pt"):
-            model.load_state_dict(state["model"])
-            optimizer.load_state_dict(state["optimizer"])
-            if "scheduler" in state:
-                scheduler.load_state_dict(state["scheduler"])
-                scaler.load_state_dict(state["scaler"])
-        position, best = resume_position(state, ctx, cfg.batch_size), state["best_score"]
-        set_rng_state(state["rng"])
-        logger.info("resumed from %s at epoch %d step %d", out / "last.pt", position.epoch,
-                    position.step)  # fmt: skip
-    loss = wrap(SymmetryNetLoss(model, cfg), ctx, sync_bn=cfg.sync_bn)
-    val_loader = None
-    if val_set is not None:
-        val_loader = validation_loader(
-            val_set, cfg.batch_size, cfg.workers, cfg.seed, cfg.max_val_samples, ctx
+        state = load_resume_state(
+            Path(cfg.out), CHECKPOINT_KIND, cfg, train_config_from_dict, ctx.device
         )
-    summary: dict = {}
-
-    def payload(val: dict) -> dict:
-        return {
-            "config": cfg.to_dict(),
-            "model": model.state_dict(),
-            "optimizer": optimizer.state_dict(),
-            "scheduler": scheduler.state_dict(),
-            "scaler": scaler.state_dict(),
-            "position": position.to_dict(),
-            "epoch": position.epoch - 1,  # the last finished epoch
-            "best_score": best,
-            "val": val,
-            "rng": rng_state(),
-        }
-
-    def end_epoch(epoch: int, means: dict) -> tuple[dict, bool, dict]:
-        nonlocal best, summary
-        scheduler.step()
-        summary = validate(model, val_loader, cfg, ctx) if val_loader is not None else {}
-        score = summary.get("score", -means.get("total", 0.0))
-        improved, best = score > best, max(best, score)
-        return {"epoch": epoch, "train": means, "val": _brief(summary)}, improved, _brief(summary)
-
-    def save(name: str, val: dict) -> None:
-        save_checkpoint(out / name, CHECKPOINT_KIND, payload(val))
-
-    def step(batch: dict) -> dict[str, float]:
-        return train_step(model, optimizer, batch_to(batch, device), cfg, loss, ctx, scaler)
-
-    run_epochs(cfg, train_set, model, ctx, position, step, end_epoch, save, progress)
-    return summary
+    task = SymmetryNetTask(cfg, ctx)
+    return fit(cfg, task, ctx, train_set, val_set, state, progress)
 
 
 def _brief(summary: dict) -> dict:

@@ -32,14 +32,14 @@ import scipy.io
 import torch
 from PIL import Image
 
+from densefusion_sym.build import CHECKPOINT_KIND as DFSYM_KIND
+from densefusion_sym.build import build_model
 from densefusion_sym.cli import main as dfsym_main
 from densefusion_sym.config import TrainConfig as PoseTrainConfig
 from densefusion_sym.estimator import PoseEstimator
-from densefusion_sym.train import CHECKPOINT_KIND as DFSYM_KIND
-from densefusion_sym.train import build_model
-from symmetrynet.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from symmetrynet.cli import main as symnet_main
 from symmetrynet.config import TrainConfig as SymTrainConfig
+from symmetrynet.engine.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from symmetrynet.model import ModelConfig, SymmetryNet
 from symmetrynet.predictor import CHECKPOINT_KIND as SYMNET_KIND
 from symmetrynet.predictor import SymmetryPredictor
@@ -47,9 +47,9 @@ from ycb_eval.cli import main as eval_main
 from ycb_tools import YCBFormatError
 from ycb_tools.cli import main as tools_main
 from ycb_tools.dataset import PoseDataset, SampleConfig
+from ycb_tools.files import write_bytes_atomic
 from ycb_tools.reader import YCBVideo, read_color, read_depth, read_intrinsics, read_mask
 from ycb_tools.synth import SynthConfig
-from ycb_tools.writer import write_bytes_atomic
 
 MAINS = {"symnet": symnet_main, "dfsym": dfsym_main, "ycb-eval": eval_main, "ycb-tools": tools_main}
 FRAME = "0000/000001"
@@ -407,7 +407,7 @@ def _depth_arrays(frame) -> dict:
         "NaN outside the mask": (nan, "NaN"),
         "inf": (inf, "inf"),
         "negative": (negative, "negative values"),
-        "all zero": (np.zeros_like(frame.depth), "depth is zero everywhere"),
+        "all zero": (np.zeros_like(frame.depth), "depth is 0 everywhere"),
     }
 
 

@@ -20,14 +20,15 @@ import torch
 from densefusion_sym.config import TrainConfig as PoseTrainConfig
 from densefusion_sym.train import train as train_pose
 from symmetrynet import train as symnet_train
-from symmetrynet.checkpoint import load_checkpoint
 from symmetrynet.cli import main as symnet_main
 from symmetrynet.config import TrainConfig as SymTrainConfig
-from symmetrynet.distributed import Context, wrap
-from symmetrynet.loop import Position, epoch_loader, resume_position, rng_state, set_rng_state
+from symmetrynet.engine.checkpoint import load_checkpoint
+from symmetrynet.engine.device import batch_to
+from symmetrynet.engine.distributed import Context, wrap
+from symmetrynet.engine.loaders import epoch_loader
+from symmetrynet.engine.state import Position, resume_position, rng_state, set_rng_state
 from symmetrynet.model import ModelConfig, SymmetryNet
 from symmetrynet.predictor import CHECKPOINT_KIND as SYMNET_KIND
-from symmetrynet.train import batch_to
 
 PROJECT = Path(__file__).resolve().parents[1]
 WORKER = PROJECT / "tests" / "workers" / "ddp_train.py"

@@ -14,16 +14,22 @@ PLAUSIBLE_DEPTH = (0.05, 20.0)
 powers of ten), not a real scene."""
 
 
-def implausible_depth(depth: np.ndarray) -> str | None:
+def implausible_depth(depth: np.ndarray, mask: np.ndarray | None = None) -> str | None:
     """Why a (H, W) depth image in metres (0 = missing) cannot be right, or None: no valid
-    pixel, or a median valid depth outside :data:`PLAUSIBLE_DEPTH`."""
-    valid = depth[depth > 0]
+    pixel, or a median valid depth outside :data:`PLAUSIBLE_DEPTH`. With ``mask`` ((H, W)
+    bool), only the pixels inside it count."""
+    where = "" if mask is None else " inside the mask"
+    valid = depth[depth > 0] if mask is None else depth[mask & (depth > 0)]
     if valid.size == 0:
-        return "depth is 0 everywhere (no valid pixel)"
+        return f"depth is 0 everywhere{where} (no valid pixel)"
     median = float(np.median(valid))
     lo, hi = PLAUSIBLE_DEPTH
     if not lo <= median <= hi:
-        return f"median valid depth {median:.4g} m is implausible (expected {lo:g} to {hi:g} m)"
+        hint = "millimetres or raw sensor units?" if median > hi else "too small?"
+        return (
+            f"median valid depth{where} {median:.4g} m is implausible (expected {lo:g} to "
+            f"{hi:g} m): {hint}"
+        )
     return None
 
 

@@ -17,24 +17,18 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 import torch
 from torch.utils.data import Dataset
 
 from ycb_tools import registry
-from ycb_tools.camera import backproject, mask_box
+from ycb_tools.files import write_bytes_atomic
 from ycb_tools.frame import Frame
+from ycb_tools.observation import observe_object
 from ycb_tools.reader import YCBVideo, read_list
 from ycb_tools.registry import SymmetryAnnotation
-from ycb_tools.writer import write_bytes_atomic
 
 logger = logging.getLogger(__name__)
-
-CROP_BORDER_STEP = 40
-"""DenseFusion rounds crop sides up to multiples of 40 px (its border list 40, 80, ..., 680)."""
-IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
-IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
 
 
 @dataclass
@@ -86,102 +80,10 @@ class SampleConfig:
         return SampleConfig(**{**asdict(self), **plain})
 
 
-def crop_box(mask_box: tuple[int, int, int, int], height: int, width: int) -> tuple[int, ...]:
-    """DenseFusion-style crop (rmin, rmax, cmin, cmax), end-exclusive, around a tight mask box:
-    each side rounded up to a multiple of 40 px, centred on the box, shifted inside the image
-    (and clipped to it when larger)."""
-    rmin, rmax, cmin, cmax = mask_box
-    out = []
-    for lo, hi, size in ((rmin, rmax, height), (cmin, cmax, width)):
-        side = int(np.ceil((hi - lo) / CROP_BORDER_STEP)) * CROP_BORDER_STEP
-        side = min(max(side, CROP_BORDER_STEP), size)
-        start = (lo + hi) // 2 - side // 2
-        start = min(max(start, 0), size - side)
-        out += [start, start + side]
-    return tuple(out)
-
-
 def optical_axis_rotation(angle: float) -> np.ndarray:
     """(3, 3) rotation by ``angle`` radians about the camera's z axis (the optical axis)."""
     c, s = np.cos(angle), np.sin(angle)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def jitter_colors(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Random brightness, contrast, saturation (factors in [0.8, 1.2]) and hue (+-0.05 turn)."""
-    img = rgb.astype(np.float32)
-    img *= rng.uniform(0.8, 1.2)
-    gray = img @ np.array([0.299, 0.587, 0.114], dtype=np.float32)
-    img = (img - gray.mean()) * rng.uniform(0.8, 1.2) + gray.mean()
-    gray = img @ np.array([0.299, 0.587, 0.114], dtype=np.float32)
-    img = gray[..., None] + (img - gray[..., None]) * rng.uniform(0.8, 1.2)
-    hsv = cv2.cvtColor(np.clip(img, 0, 255).astype(np.uint8), cv2.COLOR_RGB2HSV)
-    shift = int(round(rng.uniform(-0.05, 0.05) * 180))
-    hsv[..., 0] = ((hsv[..., 0].astype(np.int16) + shift) % 180).astype(np.uint8)
-    return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)
-
-
-@dataclass(frozen=True)
-class Observation:
-    """What the networks see of one object: sampled points and the normalised RGB crop.
-
-    Attributes:
-        points: (N, 3) float64 camera-frame points, metres.
-        rows, cols: (N,) pixel of each point in the image.
-        choose: (N,) int64 index of each point's pixel in the flattened resized crop.
-        img: (3, S, S) float32 ImageNet-normalised RGB crop.
-        box: (rmin, rmax, cmin, cmax) of the crop in the image, end-exclusive.
-    """
-
-    points: np.ndarray
-    rows: np.ndarray
-    cols: np.ndarray
-    choose: np.ndarray
-    img: np.ndarray
-    box: tuple[int, int, int, int]
-
-
-def observe_object(
-    rgb: np.ndarray,
-    depth: np.ndarray,
-    K: np.ndarray,
-    mask: np.ndarray,
-    num_points: int,
-    crop_size: int,
-    rng: np.random.Generator,
-    min_points: int = 50,
-    jitter: bool = False,
-) -> Observation:
-    """Sample ``num_points`` points from valid depth inside ``mask`` (wrap-padded when fewer)
-    and cut the DenseFusion-rounded crop of the mask's box, resized to ``crop_size``.
-
-    Args:
-        rgb: (H, W, 3) uint8; depth: (H, W) metres, 0 = missing; mask: (H, W) bool.
-
-    Raises:
-        ValueError: fewer than ``min_points`` valid depth pixels in the mask.
-    """
-    rows, cols = np.nonzero(mask & (depth > 0))
-    if len(rows) < min_points:
-        raise ValueError(f"{len(rows)} valid depth points in the mask, fewer than {min_points}")
-    pick = rng.permutation(len(rows))[:num_points]
-    if len(pick) < num_points:
-        pick = np.pad(pick, (0, num_points - len(pick)), mode="wrap")
-    rows, cols = rows[pick], cols[pick]
-    points = backproject(depth, K, rows, cols)
-
-    h, w = depth.shape[:2]
-    rmin, rmax, cmin, cmax = crop_box(mask_box(mask), h, w)
-    crop = rgb[rmin:rmax, cmin:cmax]
-    if jitter:
-        crop = jitter_colors(crop, rng)
-    crop = cv2.resize(crop, (crop_size, crop_size), interpolation=cv2.INTER_LINEAR)
-    img = (crop.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
-    crop_r = ((rows - rmin) * crop_size) // (rmax - rmin)
-    crop_c = ((cols - cmin) * crop_size) // (cmax - cmin)
-    choose = (crop_r * crop_size + crop_c).astype(np.int64)
-    img = np.ascontiguousarray(img.transpose(2, 0, 1))
-    return Observation(points, rows, cols, choose, img, (rmin, rmax, cmin, cmax))
 
 
 def padded_symmetries(
@@ -393,3 +295,14 @@ class PoseDataset(Dataset):
         padded = padded_symmetries(sym, cfg.max_reflections, cfg.max_rotations)
         sample.update({key: torch.from_numpy(v) for key, v in padded.items()})
         return sample
+
+
+def make_datasets(
+    data: str, train_list: str, val_list: str, sample: SampleConfig
+) -> tuple[PoseDataset, PoseDataset | None]:
+    """The augmented training set and (when ``val_list`` is given) the plain validation set."""
+    train = PoseDataset([(data, train_list)], sample, augment=True)
+    val = None
+    if val_list:
+        val = PoseDataset([(data, val_list)], sample.without_augmentation(), augment=False)
+    return train, val

@@ -29,8 +29,8 @@ from scipy.spatial import cKDTree
 
 from ycb_tools import registry
 from ycb_tools.errors import YCBFormatError
+from ycb_tools.files import write_bytes_atomic
 from ycb_tools.reader import read_points_xyz
-from ycb_tools.writer import write_bytes_atomic
 
 logger = logging.getLogger(__name__)
 

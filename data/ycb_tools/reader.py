@@ -556,3 +556,22 @@ class YCBVideo:
 
     def __repr__(self) -> str:
         return f"YCBVideo({str(self.root)!r})"
+
+
+def listed_frames(dataset: YCBVideo, list_file: str | Path, max_frames: int = 0) -> list[str]:
+    """The normalised frame names of ``list_file`` (``max_frames`` > 0: the first ones), each
+    checked to exist in ``dataset``.
+
+    Raises:
+        YCBFormatError: unreadable or empty list, or a listed frame not in the root.
+    """
+    if max_frames < 0:
+        raise ValueError(f"max_frames must be >= 0, got {max_frames}")
+    names = read_list(list_file)
+    if max_frames:
+        names = names[:max_frames]
+    missing = [n for n in names if not frame_exists(dataset.root, n)]
+    if missing:
+        more = f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""
+        raise YCBFormatError(list_file, f"frame {missing[0]} is not in {dataset.root}{more}")
+    return names

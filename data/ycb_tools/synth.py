@@ -35,9 +35,10 @@ import trimesh
 from ycb_tools import registry
 from ycb_tools.camera import mask_box, project
 from ycb_tools.errors import YCBFormatError
+from ycb_tools.files import write_bytes_atomic
 from ycb_tools.frame import Frame
 from ycb_tools.scene import SceneObject, place_objects, sample_camera, scene_object
-from ycb_tools.writer import write_bytes_atomic, write_frame
+from ycb_tools.writer import write_frame
 
 logger = logging.getLogger(__name__)
 

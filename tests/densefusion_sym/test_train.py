@@ -11,13 +11,14 @@ import pytest
 import torch
 from torch.utils.data import DataLoader
 
+from densefusion_sym.build import build_model
 from densefusion_sym.cli import main
 from densefusion_sym.config import TrainConfig
 from densefusion_sym.estimator import PoseEstimator
 from densefusion_sym.evaluate import evaluate_poses
-from densefusion_sym.train import Schedule, build_model, train, train_step
-from symmetrynet.checkpoint import CheckpointError, save_checkpoint
+from densefusion_sym.train import Schedule, train, train_step
 from symmetrynet.config import TrainConfig as SymTrainConfig
+from symmetrynet.engine.checkpoint import CheckpointError, save_checkpoint
 from symmetrynet.model import ModelConfig, SymmetryNet
 from symmetrynet.predictor import CHECKPOINT_KIND as SYMNET_KIND
 from ycb_tools.dataset import PoseDataset, SampleConfig

@@ -11,8 +11,8 @@ import pytest
 import torch
 from torch.utils.data import DataLoader
 
-from symmetrynet.checkpoint import CheckpointError, save_checkpoint
 from symmetrynet.config import TrainConfig
+from symmetrynet.engine.checkpoint import CheckpointError, save_checkpoint
 from symmetrynet.losses import LossConfig, assign, symmetry_loss
 from symmetrynet.model import ModelConfig, SymmetryNet, match_columns
 from symmetrynet.predictor import SymmetryPredictor
@@ -201,7 +201,7 @@ def test_bad_inputs(tmp_path: Path, ycb_sample_root, capsys):
     cases = [
         ((rgb, depth, np.zeros_like(mask), K), "mask is empty"),
         ((rgb, np.where(mask, np.nan, depth), mask, K), "NaN"),
-        ((rgb, np.zeros_like(depth), mask, K), "zero everywhere inside the mask"),
+        ((rgb, np.zeros_like(depth), mask, K), "0 everywhere inside the mask"),
         ((rgb, depth * 1000, mask, K), "millimetres"),
         ((rgb[:100], depth, mask, K), "depth must be"),
         ((rgb, depth, mask, np.zeros((3, 3))), "K"),
@@ -344,8 +344,8 @@ def test_roll_augmentation_turns_cloud_pose_and_symmetries_together(synthetic_ba
 
 
 def test_export_writes_half_weights_that_predict_the_same(synthetic_batch, tmp_path: Path):
-    from symmetrynet.checkpoint import load_checkpoint
     from symmetrynet.cli import main
+    from symmetrynet.engine.checkpoint import load_checkpoint
 
     root, batch = synthetic_batch
     train(_cfg(root, tmp_path / "run"))

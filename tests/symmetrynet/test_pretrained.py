@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 import torch
 
-from symmetrynet.checkpoint import load_checkpoint
+from symmetrynet.engine.checkpoint import load_checkpoint
 from symmetrynet.geometry import Reflection, dense_symmetry_error
 from symmetrynet.predictor import CHECKPOINT_KIND, PRETRAINED, SymmetryPredictor
 from ycb_eval.symmetry_eval import gt_symmetries
 from ycb_tools import registry
-from ycb_tools.dataset import observe_object
+from ycb_tools.observation import observe_object
 from ycb_tools.reader import YCBVideo
 
 

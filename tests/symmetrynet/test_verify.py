@@ -235,7 +235,7 @@ def rendered_cases(render_dataset, tmp_path_factory):
     objects (no sensor noise), 1000 points each."""
     from symmetrynet.geometry import symmetries_from_annotation
     from ycb_tools import registry
-    from ycb_tools.dataset import observe_object
+    from ycb_tools.observation import observe_object
     from ycb_tools.reader import YCBVideo
 
     root = render_dataset(tmp_path_factory.mktemp("verify") / "data", registry.CLASS_NAMES, 12, 7)

@@ -12,16 +12,18 @@ from pathlib import Path
 
 import torch
 
+from densefusion_sym.build import build_model
 from densefusion_sym.config import TrainConfig as PoseTrainConfig
-from densefusion_sym.train import PoseTrainingLoss, Schedule, _optimizers, build_model
+from densefusion_sym.train import PoseTrainingLoss, Schedule, _optimizers
 from densefusion_sym.train import train_step as pose_step
 from symmetrynet.config import TrainConfig as SymTrainConfig
-from symmetrynet.distributed import mean_over_ranks, setup, sync_buffers, teardown, wrap
-from symmetrynet.loop import epoch_loader, make_datasets
+from symmetrynet.engine.device import batch_to
+from symmetrynet.engine.distributed import mean_over_ranks, setup, sync_buffers, teardown, wrap
+from symmetrynet.engine.loaders import epoch_loader
 from symmetrynet.model import ModelConfig, SymmetryNet
-from symmetrynet.train import SymmetryNetLoss, batch_to
+from symmetrynet.train import SymmetryNetLoss
 from symmetrynet.train import train_step as sym_step
-from ycb_tools.dataset import SampleConfig
+from ycb_tools.dataset import SampleConfig, make_datasets
 
 SMALL = ModelConfig(color_channels=16, global_dim=32, embed_dim=4)
 POINTS, CROP = 64, 64

@@ -11,17 +11,18 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation as ScipyRotation
 
+from densefusion_sym.build import CHECKPOINT_KIND, build_model
 from densefusion_sym.config import TrainConfig
-from densefusion_sym.train import CHECKPOINT_KIND, build_model
-from symmetrynet.checkpoint import save_checkpoint
 from symmetrynet.config import TrainConfig as SymTrainConfig
+from symmetrynet.engine.checkpoint import save_checkpoint
 from symmetrynet.model import ModelConfig, SymmetryNet
 from symmetrynet.predictor import CHECKPOINT_KIND as SYMNET_KIND
 from ycb_eval.cli import main
 from ycb_eval.pose_metrics import add, add_s, auc, lt_2cm
 from ycb_tools import registry
+from ycb_tools.files import write_bytes_atomic
 from ycb_tools.reader import YCBVideo, read_mask
-from ycb_tools.writer import encode_png, write_bytes_atomic, write_frame
+from ycb_tools.writer import encode_png, write_frame
 
 FRAMES = ("0000/000001", "0000/000002", "data_syn/000000")
 PNG = b"\x89PNG\r\n\x1a\n"

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from symmetrynet.metrics import MatchRecords
 from ycb_eval.pose_metrics import PoseRecord, format_table, summarize
 from ycb_eval.report import write_pose_report, write_symmetry_report
 from ycb_eval.symmetry_eval import symmetry_summary
+from ycb_eval.symmetry_metrics import MatchRecords
 
 PNG = b"\x89PNG\r\n\x1a\n"
 

@@ -11,7 +11,8 @@ import torch
 from scipy.spatial import cKDTree
 from torch.utils.data import DataLoader
 
-from ycb_tools.dataset import PoseDataset, SampleConfig, crop_box
+from ycb_tools.dataset import PoseDataset, SampleConfig
+from ycb_tools.observation import crop_box
 from ycb_tools.reader import YCBVideo
 
 NAMES = ["0000/000001", "0000/000002", "data_syn/000000"]

@@ -105,7 +105,7 @@ def test_check_bad_arguments(tmp_path: Path, capsys):
 
 
 def test_stale_temporaries_of_a_killed_write_are_removed(tmp_path: Path):
-    from ycb_tools.writer import remove_stale_temporaries, write_bytes_atomic
+    from ycb_tools.files import remove_stale_temporaries, write_bytes_atomic
 
     target = tmp_path / "last.pt"
     write_bytes_atomic(target, b"whole")
@@ -130,11 +130,11 @@ def test_a_kill_during_an_atomic_write_leaves_the_old_file_whole(tmp_path: Path)
     # a child that stops inside write_bytes_atomic, after writing, before fsync and rename
     code = (
         "import os, sys, time\n"
-        "from ycb_tools import writer\n"
+        "from ycb_tools import files\n"
         "def stall(fd):\n"
         "    print('writing', flush=True); time.sleep(60)\n"
-        "writer.os.fsync = stall\n"
-        f"writer.write_bytes_atomic({str(target)!r}, b'new' * 1000000)\n"
+        "files.os.fsync = stall\n"
+        f"files.write_bytes_atomic({str(target)!r}, b'new' * 1000000)\n"
     )
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2] / "data")}
     child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, env=env)

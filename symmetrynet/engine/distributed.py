@@ -21,6 +21,8 @@ import torch
 import torch.distributed as dist
 from torch import nn
 
+from symmetrynet.engine.device import resolve_device
+
 logger = logging.getLogger(__name__)
 T = TypeVar("T")
 
@@ -68,11 +70,7 @@ def setup(device_name: str) -> Context:
     Args:
         device_name: "auto" (CUDA when available), "cpu" or "cuda".
     """
-    if device_name not in ("auto", "cpu", "cuda"):
-        raise ValueError(f"device must be auto, cpu or cuda, got {device_name!r}")
-    if device_name == "cuda" and not torch.cuda.is_available():
-        raise ValueError("device 'cuda' requested but CUDA is not available")
-    use_cuda = device_name == "cuda" or (device_name == "auto" and torch.cuda.is_available())
+    use_cuda = resolve_device(device_name).type == "cuda"
     world_size = _env_int("WORLD_SIZE", 1)
     rank, local_rank = _env_int("RANK", 0), _env_int("LOCAL_RANK", 0)
     if world_size < 1 or not 0 <= rank < world_size:

@@ -17,7 +17,7 @@ from symmetrynet.geometry import (
     released_rotation_error,
     released_symmetry_error,
 )
-from symmetrynet.metrics import (
+from ycb_eval.symmetry_metrics import (
     CONVENTIONS,
     DEFAULT_THRESHOLDS,
     PAPER_THRESHOLD,

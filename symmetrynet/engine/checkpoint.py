@@ -11,7 +11,7 @@ from pathlib import Path
 
 import torch
 
-from ycb_tools.writer import write_bytes_atomic
+from ycb_tools.files import write_bytes_atomic
 
 
 class CheckpointError(ValueError):

@@ -1,0 +1,155 @@
+"""What the networks see of one object in one RGB-D image: the checks of the raw inputs, the
+points sampled from valid depth inside the mask and the DenseFusion-style RGB crop. Training
+samples (:mod:`ycb_tools.dataset`) and both predictors go through it, so training and
+inference see the same thing.
+
+Conventions: metres; camera frame x right, y down, z forward; rgb (H, W, 3) uint8; depth
+(H, W) float metres, 0 = missing; mask (H, W) bool.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ycb_tools.camera import backproject, check_intrinsics, implausible_depth, mask_box
+
+CROP_BORDER_STEP = 40
+"""DenseFusion rounds crop sides up to multiples of 40 px (its border list 40, 80, ..., 680)."""
+IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
+IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
+
+
+def check_inputs(
+    rgb, depth, mask, K
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
+    """Validate one image's inputs; ValueError naming the argument and the problem.
+
+    Args:
+        rgb: (H, W, 3) uint8 (RGBA and grayscale arrays are refused; ``read_color`` drops
+            alpha); depth: (H, W) float metres, 0 = missing; mask: (H, W) bool, or None to
+            check the depth of the whole image; K: (3, 3).
+
+    Returns:
+        (rgb, depth as float32, mask as bool or None, K as float64).
+    """
+    rgb, depth = np.asarray(rgb), np.asarray(depth)
+    if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+        raise ValueError(f"rgb must be (H, W, 3) uint8 RGB, got {rgb.shape} {rgb.dtype}")
+    if depth.ndim != 2 or depth.shape != rgb.shape[:2]:
+        raise ValueError(f"depth must be (H, W) = {rgb.shape[:2]}, got {depth.shape}")
+    if depth.dtype.kind != "f":
+        raise ValueError(
+            f"depth must be float metres, got {depth.dtype}: divide raw sensor values by the "
+            "depth scale (units per metre)"
+        )
+    depth = depth.astype(np.float32)
+    if not np.all(np.isfinite(depth)):
+        raise ValueError("depth contains NaN or inf; use 0 for missing values")
+    if depth.min() < 0:
+        raise ValueError(f"depth has negative values (min {depth.min():.3g}); use 0 for missing")
+    if mask is not None:
+        mask = np.asarray(mask)
+        if mask.shape != depth.shape:
+            raise ValueError(f"mask must be (H, W) = {depth.shape}, got {mask.shape}")
+        mask = mask.astype(bool)
+        if not mask.any():
+            raise ValueError("mask is empty")
+    problem = implausible_depth(depth, mask)
+    if problem:
+        raise ValueError(f"{problem}; pass metres (raw values / depth scale)")
+    return rgb, depth, mask, check_intrinsics(K, "K")
+
+
+def crop_box(mask_box: tuple[int, int, int, int], height: int, width: int) -> tuple[int, ...]:
+    """DenseFusion-style crop (rmin, rmax, cmin, cmax), end-exclusive, around a tight mask box:
+    each side rounded up to a multiple of 40 px, centred on the box, shifted inside the image
+    (and clipped to it when larger)."""
+    rmin, rmax, cmin, cmax = mask_box
+    out = []
+    for lo, hi, size in ((rmin, rmax, height), (cmin, cmax, width)):
+        side = int(np.ceil((hi - lo) / CROP_BORDER_STEP)) * CROP_BORDER_STEP
+        side = min(max(side, CROP_BORDER_STEP), size)
+        start = (lo + hi) // 2 - side // 2
+        start = min(max(start, 0), size - side)
+        out += [start, start + side]
+    return tuple(out)
+
+
+def jitter_colors(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Random brightness, contrast, saturation (factors in [0.8, 1.2]) and hue (+-0.05 turn)."""
+    img = rgb.astype(np.float32)
+    img *= rng.uniform(0.8, 1.2)
+    gray = img @ np.array([0.299, 0.587, 0.114], dtype=np.float32)
+    img = (img - gray.mean()) * rng.uniform(0.8, 1.2) + gray.mean()
+    gray = img @ np.array([0.299, 0.587, 0.114], dtype=np.float32)
+    img = gray[..., None] + (img - gray[..., None]) * rng.uniform(0.8, 1.2)
+    hsv = cv2.cvtColor(np.clip(img, 0, 255).astype(np.uint8), cv2.COLOR_RGB2HSV)
+    shift = int(round(rng.uniform(-0.05, 0.05) * 180))
+    hsv[..., 0] = ((hsv[..., 0].astype(np.int16) + shift) % 180).astype(np.uint8)
+    return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the networks see of one object: sampled points and the normalised RGB crop.
+
+    Attributes:
+        points: (N, 3) float64 camera-frame points, metres.
+        rows, cols: (N,) pixel of each point in the image.
+        choose: (N,) int64 index of each point's pixel in the flattened resized crop.
+        img: (3, S, S) float32 ImageNet-normalised RGB crop.
+        box: (rmin, rmax, cmin, cmax) of the crop in the image, end-exclusive.
+    """
+
+    points: np.ndarray
+    rows: np.ndarray
+    cols: np.ndarray
+    choose: np.ndarray
+    img: np.ndarray
+    box: tuple[int, int, int, int]
+
+
+def observe_object(
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    K: np.ndarray,
+    mask: np.ndarray,
+    num_points: int,
+    crop_size: int,
+    rng: np.random.Generator,
+    min_points: int = 50,
+    jitter: bool = False,
+) -> Observation:
+    """Sample ``num_points`` points from valid depth inside ``mask`` (wrap-padded when fewer)
+    and cut the DenseFusion-rounded crop of the mask's box, resized to ``crop_size``.
+
+    Args:
+        rgb: (H, W, 3) uint8; depth: (H, W) metres, 0 = missing; mask: (H, W) bool.
+
+    Raises:
+        ValueError: fewer than ``min_points`` valid depth pixels in the mask.
+    """
+    rows, cols = np.nonzero(mask & (depth > 0))
+    if len(rows) < min_points:
+        raise ValueError(f"{len(rows)} valid depth points in the mask, fewer than {min_points}")
+    pick = rng.permutation(len(rows))[:num_points]
+    if len(pick) < num_points:
+        pick = np.pad(pick, (0, num_points - len(pick)), mode="wrap")
+    rows, cols = rows[pick], cols[pick]
+    points = backproject(depth, K, rows, cols)
+
+    h, w = depth.shape[:2]
+    rmin, rmax, cmin, cmax = crop_box(mask_box(mask), h, w)
+    crop = rgb[rmin:rmax, cmin:cmax]
+    if jitter:
+        crop = jitter_colors(crop, rng)
+    crop = cv2.resize(crop, (crop_size, crop_size), interpolation=cv2.INTER_LINEAR)
+    img = (crop.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
+    crop_r = ((rows - rmin) * crop_size) // (rmax - rmin)
+    crop_c = ((cols - cmin) * crop_size) // (cmax - cmin)
+    choose = (crop_r * crop_size + crop_c).astype(np.int64)
+    img = np.ascontiguousarray(img.transpose(2, 0, 1))
+    return Observation(points, rows, cols, choose, img, (rmin, rmax, cmin, cmax))
