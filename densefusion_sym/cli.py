@@ -8,37 +8,44 @@ import sys
 from pathlib import Path
 
 
+def train_flags() -> tuple:
+    """``dfsym train``'s own flags, each bound to its field of
+    :class:`densefusion_sym.config.TrainConfig`."""
+    from densefusion_sym.model import SYM_MODES
+    from symmetrynet.engine.clikit import Flag
+    from ycb_tools import registry
+
+    return (
+        Flag("--sym", "sym", "symmetry features: none (plain DenseFusion), a frozen "
+             "SymmetryNet, or SymmetryNet trained jointly", choices=SYM_MODES),
+        Flag("--symnet", "symnet_checkpoint", "symnet train checkpoint (frozen; joint: init)"),
+        Flag("--points", "num_points", "points per object"),
+        Flag("--crop-size", "crop_size", "side of the RGB crop"),
+        Flag("--sym-weight", "schedule.sym_weight", "lambda of the SymmetryNet loss"),
+        Flag("--model-points", "num_model_points", "model points in the loss"),
+        Flag("--refine-iterations", "refine_iterations", "refiner iterations"),
+        Flag("--refine-start-epoch", "schedule.refine_start_epoch",
+             "train the refiner from this epoch (-1: when under the refine margin)"),
+        Flag("--symmetric-list", "symmetric_list", "classes trained with ADD-S",
+             choices=tuple(sorted(registry.SYMMETRIC_CLASSES))),
+    )  # fmt: skip
+
+
 def _train(args: argparse.Namespace) -> int:
     from densefusion_sym.build import CHECKPOINT_KIND
     from densefusion_sym.config import TrainConfig, train_config_from_dict
     from densefusion_sym.train import train
     from symmetrynet.engine.clikit import (
+        config_from_arguments,
         is_main_process,
         resumed_config,
-        run_options,
         train_with_progress,
     )
 
     if args.resume:
         cfg = resumed_config(args.resume, CHECKPOINT_KIND, train_config_from_dict, args.epochs)
     else:
-        missing = [f"--{n.replace('_', '-')}" for n in ("data", "train_list", "out")
-                   if not getattr(args, n)]  # fmt: skip
-        if missing:
-            raise ValueError(f"{', '.join(missing)} required (or --resume RUN)")
-        epochs = 10 if args.epochs is None else args.epochs
-        cfg = TrainConfig(
-            data=str(args.data), train_list=str(args.train_list),
-            val_list=str(args.val_list or ""), out=str(args.out), sym=args.sym,
-            symnet_checkpoint=str(args.symnet or ""), epochs=epochs,
-            batch_size=args.batch_size, lr=args.lr, workers=args.workers, seed=args.seed,
-            device=args.device, num_points=args.points, num_model_points=args.model_points,
-            refine_iterations=args.refine_iterations, symmetric_list=args.symmetric_list,
-            max_val_samples=args.max_val, crop_size=args.crop_size, **run_options(args),
-        )  # fmt: skip
-        cfg.schedule.sym_weight = args.sym_weight
-        cfg.schedule.refine_start_epoch = args.refine_start_epoch
-        cfg.schedule.__post_init__()
+        cfg = config_from_arguments(args, TrainConfig(), train_config_from_dict, train_flags())
     summary = train_with_progress(train, cfg, bool(args.resume), f"dfsym train ({cfg.sym})")
     brief = {k: v for k, v in summary.items() if k != "per_class"}
     if is_main_process():
@@ -171,33 +178,16 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from densefusion_sym.config import TrainConfig
+    from densefusion_sym.demo import DemoConfig
     from symmetrynet.engine.clikit import add_training_arguments, device_type
-    from ycb_tools import registry
+    from symmetrynet.engine.device import DEVICE_NAMES
     from ycb_tools.clikit import add_rgbd_arguments, new_parser
 
     parser, sub = new_parser("dfsym", __doc__)
 
     t = sub.add_parser("train", help="train DenseFusion-sym on a YCB-Video-format dataset")
-    add_training_arguments(t)
-    t.add_argument("--sym", default="joint", choices=("none", "frozen", "joint"),
-                   help="symmetry features: none (plain DenseFusion), a frozen SymmetryNet, "
-                   "or SymmetryNet trained jointly")  # fmt: skip
-    t.add_argument("--symnet", type=Path, help="symnet train checkpoint (frozen; joint: init)")
-    t.add_argument("--sym-weight", type=float, default=1.0, help="lambda of the SymmetryNet loss")
-    t.add_argument("--model-points", type=int, default=500, help="model points in the loss")
-    t.add_argument("--refine-iterations", type=int, default=2)
-    t.add_argument(
-        "--refine-start-epoch",
-        type=int,
-        default=-1,
-        help="train the refiner from this epoch (-1: when under the refine margin)",
-    )
-    t.add_argument(
-        "--symmetric-list",
-        default=registry.DEFAULT_SYMMETRIC_LIST,
-        choices=sorted(registry.SYMMETRIC_CLASSES),
-        help="classes trained with ADD-S",
-    )
+    add_training_arguments(t, TrainConfig(), train_flags())
     t.set_defaults(run=_train)
 
     p = sub.add_parser("predict", help="estimate the poses of the objects of one image")
@@ -219,22 +209,29 @@ def build_parser() -> argparse.ArgumentParser:
         help="synthesise data, train SymmetryNet and DenseFusion-sym (and plain DenseFusion), "
         "evaluate, write a report",
     )
-    d.add_argument("--out", type=Path, default=Path("runs/demo"), help="run folder")
+    dc = DemoConfig()  # the defaults shown; the values come from DemoConfig (or .quick)
+    d.add_argument("--out", type=Path, help=f"run folder (default {dc.out})")
     d.add_argument("--quick", action="store_true", help="a first look (about a minute on 2 cores)")
     d.add_argument("--root", type=Path, help="a YCB-Video root instead of synthetic data")
     d.add_argument("--train-list", type=Path, help="with --root (default image_sets/train.txt)")
     d.add_argument("--test-list", type=Path, help="with --root (default image_sets/test.txt)")
-    d.add_argument("--frames", type=int, help="synthetic frames (default 160)")
-    d.add_argument("--symnet-epochs", type=int, help="SymmetryNet epochs (default 4)")
-    d.add_argument("--pose-epochs", type=int, help="pose network epochs (default 4)")
-    d.add_argument("--points", type=int, help="points per object (default 256)")
-    d.add_argument("--model-points", type=int, help="model points in the loss (default 300)")
-    d.add_argument("--batch-size", type=int)
+    d.add_argument("--frames", type=int, help=f"synthetic frames (default {dc.frames})")
+    d.add_argument(
+        "--symnet-epochs", type=int, help=f"SymmetryNet epochs (default {dc.symnet_epochs})"
+    )
+    d.add_argument(
+        "--pose-epochs", type=int, help=f"pose network epochs (default {dc.pose_epochs})"
+    )
+    d.add_argument("--points", type=int, help=f"points per object (default {dc.points})")
+    d.add_argument(
+        "--model-points", type=int, help=f"model points in the loss (default {dc.model_points})"
+    )
+    d.add_argument("--batch-size", type=int, help=f"(default {dc.batch_size})")
     d.add_argument("--max-test-frames", type=int, help="test frames evaluated (default all)")
     d.add_argument("--no-baseline", action="store_true", help="skip plain DenseFusion")
-    d.add_argument("--workers", type=int, help="rendering processes (default 2)")
-    d.add_argument("--seed", type=int)
-    d.add_argument("--device", choices=("auto", "cpu", "cuda"))
+    d.add_argument("--workers", type=int, help=f"rendering processes (default {dc.workers})")
+    d.add_argument("--seed", type=int, help=f"(default {dc.seed})")
+    d.add_argument("--device", choices=DEVICE_NAMES, help=f"(default {dc.device})")
     d.set_defaults(run=_demo)
     return parser
 

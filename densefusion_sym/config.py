@@ -75,7 +75,7 @@ class TrainConfig:
     train_list: str = ""
     val_list: str = ""
     out: str = "runs/dfsym"
-    sym: str = "none"
+    sym: str = "joint"
     symnet_checkpoint: str = ""
     epochs: int = 10
     batch_size: int = 8

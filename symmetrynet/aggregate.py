@@ -73,9 +73,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import sklearn
 from scipy.spatial import cKDTree
-from sklearn.cluster import DBSCAN
 
 from symmetrynet._threads import single_threaded
 from symmetrynet.geometry import Reflection, Rotation
@@ -268,6 +266,9 @@ def _cluster(x: np.ndarray, w: np.ndarray, num_points: int, config: AggregationC
     else:
         sub = np.arange(count)
     min_samples = max(1, math.ceil(config.min_fraction * num_points - 1e-9))
+    import sklearn  # here: scikit-learn takes 0.4 s to import, and only "dbscan" needs it
+    from sklearn.cluster import DBSCAN
+
     db = DBSCAN(eps=config.eps, min_samples=min_samples, metric="euclidean", algorithm="brute")
     # inputs are checked here already; scikit-learn's own checks cost ~0.5 ms a call
     with sklearn.config_context(assume_finite=True, skip_parameter_validation=True):

@@ -8,49 +8,52 @@ import sys
 from pathlib import Path
 
 
+def train_flags() -> tuple:
+    """``symnet train``'s own flags, each bound to its field of
+    :class:`symmetrynet.config.TrainConfig`."""
+    from symmetrynet.aggregate import METHODS
+    from symmetrynet.engine.clikit import Flag
+    from symmetrynet.losses import LOSS_SHAPES
+
+    return (
+        Flag("--points", "predict.num_points", "points per object"),
+        Flag("--crop-size", "predict.crop_size", "side of the RGB crop"),
+        Flag("--no-rgb", "model.use_rgb", "ablation: geometry only", negate=True),
+        Flag("--no-counterparts", "model.counterparts", "ablation: no counterparts", negate=True),
+        Flag("--paper-normals", "model.explicit_normals",
+             "plane normals from the counterpart offsets (the paper) instead of their own head",
+             negate=True),
+        Flag("--no-verify", "predict.verify", "ablation: no verification", negate=True),
+        Flag("--distance-unit", "loss.distance_unit", "metres; unit of the regression losses"),
+        Flag("--lr-step", "lr_step_epochs", "multiply the lr by --lr-gamma every N epochs"),
+        Flag("--lr-gamma", "lr_gamma", "the lr factor of --lr-step"),
+        Flag("--loss-shape", "loss.shape",
+             "robust: smooth L1 distances and angles; squared: the paper's squared distances",
+             choices=LOSS_SHAPES),
+        Flag("--match-points", "model.match_points", "heat-map columns per point (0 = all N)"),
+        Flag("--train-points", "train_points", "points per training sample (0 = --points)"),
+        Flag("--roll-deg", "roll_deg", "+-degrees of roll augmentation (0 = off)"),
+        Flag("--aggregation", "predict.aggregation.method",
+             "slot: one candidate per output slot; dbscan: the paper's clustering",
+             choices=METHODS),
+    )  # fmt: skip
+
+
 def _train(args: argparse.Namespace) -> int:
     from symmetrynet.config import TrainConfig, train_config_from_dict
     from symmetrynet.engine.clikit import (
+        config_from_arguments,
         is_main_process,
         resumed_config,
-        run_options,
         train_with_progress,
     )
-    from symmetrynet.model import ModelConfig
     from symmetrynet.predictor import CHECKPOINT_KIND
     from symmetrynet.train import train
 
     if args.resume:
         cfg = resumed_config(args.resume, CHECKPOINT_KIND, train_config_from_dict, args.epochs)
     else:
-        missing = [f"--{n}" for n in ("data", "train_list", "out") if not getattr(args, n)]
-        if missing:
-            raise ValueError(f"{', '.join(missing)} required (or --resume RUN)")
-        model = ModelConfig(
-            use_rgb=not args.no_rgb,
-            counterparts=not args.no_counterparts,
-            explicit_normals=not args.paper_normals,
-        )
-        epochs = 10 if args.epochs is None else args.epochs
-        cfg = TrainConfig(
-            data=str(args.data), train_list=str(args.train_list),
-            val_list=str(args.val_list or ""), out=str(args.out), epochs=epochs,
-            batch_size=args.batch_size, lr=args.lr, workers=args.workers, seed=args.seed,
-            max_val_samples=args.max_val, device=args.device, model=model,
-            lr_step_epochs=args.lr_step, lr_gamma=args.lr_gamma, **run_options(args),
-        )  # fmt: skip
-        cfg.loss.distance_unit = args.distance_unit
-        cfg.loss.shape = args.loss_shape
-        cfg.loss.__post_init__()
-        cfg.model.match_points = args.match_points
-        cfg.model.__post_init__()
-        cfg.train_points, cfg.roll_deg = args.train_points, args.roll_deg
-        cfg.__post_init__()
-        cfg.predict.aggregation.method = args.aggregation
-        cfg.predict.aggregation.__post_init__()
-        cfg.predict.num_points = args.points
-        cfg.predict.crop_size = args.crop_size
-        cfg.predict.verify = not args.no_verify
+        cfg = config_from_arguments(args, TrainConfig(), train_config_from_dict, train_flags())
     summary = train_with_progress(train, cfg, bool(args.resume), "symnet train")
     brief = {k: v.get("best_f1") if isinstance(v, dict) else v for k, v in summary.items()}
     if is_main_process():
@@ -171,45 +174,14 @@ def _annotate(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from symmetrynet.config import TrainConfig
     from symmetrynet.engine.clikit import add_training_arguments, device_type
     from ycb_tools.clikit import add_rgbd_arguments, new_parser
 
     parser, sub = new_parser("symnet", __doc__)
 
     t = sub.add_parser("train", help="train SymmetryNet on a YCB-Video-format dataset")
-    add_training_arguments(t)
-    t.add_argument("--no-rgb", action="store_true", help="ablation: geometry only")
-    t.add_argument("--no-counterparts", action="store_true", help="ablation: no counterparts")
-    t.add_argument(
-        "--paper-normals",
-        action="store_true",
-        help="plane normals from the counterpart offsets (the paper) instead of their own head",
-    )
-    t.add_argument("--no-verify", action="store_true", help="ablation: no verification")
-    t.add_argument(
-        "--distance-unit", type=float, default=0.1, help="metres; unit of the regression losses"
-    )
-    t.add_argument(
-        "--lr-step", type=int, default=0, help="multiply the lr by --lr-gamma every N epochs"
-    )
-    t.add_argument("--lr-gamma", type=float, default=0.1)
-    t.add_argument(
-        "--loss-shape", default="robust", choices=("robust", "squared"),
-        help="robust: smooth L1 distances and angles; squared: the paper's squared distances",
-    )  # fmt: skip
-    t.add_argument(
-        "--match-points", type=int, default=64, help="heat-map columns per point (0 = all N)"
-    )
-    t.add_argument(
-        "--train-points", type=int, default=0, help="points per training sample (0 = --points)"
-    )
-    t.add_argument(
-        "--roll-deg", type=float, default=45.0, help="+-degrees of roll augmentation (0 = off)"
-    )
-    t.add_argument(
-        "--aggregation", default="slot", choices=("slot", "dbscan"),
-        help="slot: one candidate per output slot; dbscan: the paper's clustering",
-    )  # fmt: skip
+    add_training_arguments(t, TrainConfig(), train_flags())
     t.set_defaults(run=_train)
 
     p = sub.add_parser("predict", help="predict the symmetries of one object")

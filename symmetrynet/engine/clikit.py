@@ -7,36 +7,121 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from symmetrynet.engine.checkpoint import checkpoint_contents, load_checkpoint
+from symmetrynet.engine.device import DEVICE_NAMES
+from symmetrynet.engine.precision import AMP_MODES
 
 
-def add_training_arguments(parser: argparse.ArgumentParser) -> None:
-    """The flags every ``train`` subcommand takes: data, lists, run folder, resume, sizes."""
+@dataclass(frozen=True)
+class Flag:
+    """One ``train`` flag and the config field it sets; its type and default are the field's
+    (the config's default is the flag's, so a default exists once).
+
+    Attributes:
+        name: the flag, e.g. ``"--batch-size"``.
+        field: the dotted path of the field in the trainer's config, e.g. ``"loss.shape"``.
+        help: what the flag does (the default is appended).
+        choices: the allowed values, where the field has a fixed set.
+        negate: a ``--no-...`` switch of a boolean field that defaults to True.
+    """
+
+    name: str
+    field: str
+    help: str = ""
+    choices: tuple[str, ...] | None = None
+    negate: bool = False
+
+    @property
+    def dest(self) -> str:
+        return self.name.removeprefix("--").replace("-", "_")
+
+
+RUN_FLAGS: tuple[Flag, ...] = (
+    Flag("--val-list", "val_list", "list file of validation frames (default: none)"),
+    Flag("--epochs", "epochs", "epochs; with --resume, the run's new total"),
+    Flag("--batch-size", "batch_size", "samples per step (per process under torchrun)"),
+    Flag("--lr", "lr", "Adam learning rate"),
+    Flag("--workers", "workers", "DataLoader workers"),
+    Flag("--seed", "seed", "seed of the run"),
+    Flag("--max-val", "max_val_samples", "validation objects per epoch (0 = all)"),
+    Flag("--device", "device", "where to train", choices=DEVICE_NAMES),
+    Flag("--checkpoint-every", "checkpoint_every", "also save last.pt every N steps"),
+    Flag("--amp", "amp", "mixed precision", choices=AMP_MODES),
+    Flag("--sync-bn", "sync_bn", "synchronised batch norm under torchrun (CUDA)"),
+)
+"""The flags of both ``train`` subcommands (the fields both trainers' configs have)."""
+
+_REQUIRED = ("data", "train_list", "out")
+
+
+def field_value(cfg: Any, path: str) -> Any:
+    """The value of the dotted field ``path`` of a (nested) config dataclass."""
+    for part in path.split("."):
+        cfg = getattr(cfg, part)
+    return cfg
+
+
+def add_training_arguments(
+    parser: argparse.ArgumentParser, defaults: Any, flags: Sequence[Flag] = ()
+) -> None:
+    """The flags of a ``train`` subcommand: data, lists, run folder, resume, then
+    :data:`RUN_FLAGS` and the trainer's own ``flags``, each with the type and default of its
+    field in ``defaults`` (the trainer's default config)."""
     parser.add_argument("--data", type=Path, help="dataset root")
     parser.add_argument("--train-list", type=Path, help="list file of training frames")
-    parser.add_argument("--val-list", type=Path, help="list file of validation frames")
     parser.add_argument("--out", type=Path, help="run folder")
     parser.add_argument("--resume", type=Path, help="continue the run in this folder")
-    parser.add_argument("--epochs", type=int, help="epochs (default 10)")
-    parser.add_argument("--batch-size", type=int, default=8)
-    parser.add_argument("--lr", type=float, default=1e-4)
-    parser.add_argument("--workers", type=int, default=0, help="DataLoader workers")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--points", type=int, default=1000, help="points per object")
-    parser.add_argument("--crop-size", type=int, default=160, help="side of the RGB crop")
-    parser.add_argument("--max-val", type=int, default=200, help="validation objects per epoch")
-    parser.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
-    parser.add_argument(
-        "--checkpoint-every", type=int, default=0, help="also save last.pt every N steps"
-    )
-    parser.add_argument(
-        "--amp", default="none", choices=("none", "bf16", "fp16"), help="mixed precision"
-    )
-    parser.add_argument(
-        "--sync-bn", action="store_true", help="synchronised batch norm under torchrun (CUDA)"
-    )
+    for flag in (*RUN_FLAGS, *flags):
+        default = field_value(defaults, flag.field)
+        if isinstance(default, bool):
+            if default is not flag.negate:  # a switch turns the default around
+                raise ValueError(f"{flag.name}: {flag.field} defaults to {default}")
+            parser.add_argument(flag.name, action="store_true", help=flag.help)
+            continue
+        shown = default if default != "" else "none"
+        help_text = f"{flag.help} (default {shown})" if "default" not in flag.help else flag.help
+        parser.add_argument(
+            flag.name,
+            type=type(default),
+            default=None if flag.name == "--epochs" else default,
+            choices=flag.choices,
+            help=help_text.strip(),
+        )
+
+
+def config_from_arguments(
+    args: argparse.Namespace,
+    defaults: Any,
+    from_dict: Callable[[dict], Any],
+    flags: Sequence[Flag] = (),
+) -> Any:
+    """The config of a new run: ``defaults`` (the trainer's default config) with the values
+    of :func:`add_training_arguments`' flags, rebuilt (and so checked) by ``from_dict``.
+
+    Raises:
+        ValueError: ``--data``, ``--train-list`` or ``--out`` missing.
+    """
+    missing = [f"--{n.replace('_', '-')}" for n in _REQUIRED if not getattr(args, n)]
+    if missing:
+        raise ValueError(f"{', '.join(missing)} required (or --resume RUN)")
+    values = defaults.to_dict()
+    for name in _REQUIRED:
+        values[name] = str(getattr(args, name))
+    for flag in (*RUN_FLAGS, *flags):
+        value = getattr(args, flag.dest)
+        if value is None:  # --epochs not given
+            continue
+        *parents, leaf = flag.field.split(".")
+        node = values
+        for part in parents:
+            node = node[part]
+        node[leaf] = (not value) if flag.negate else value
+    return from_dict(values)
 
 
 def is_main_process() -> bool:
@@ -81,15 +166,6 @@ def resumed_config(run_folder: Path, kind: str, from_dict, epochs: int):
         cfg.epochs = epochs
         cfg.__post_init__()
     return cfg
-
-
-def run_options(args: argparse.Namespace) -> dict:
-    """The TrainConfig values of the run flags both trainers share."""
-    return {
-        "checkpoint_every": args.checkpoint_every,
-        "amp": args.amp,
-        "sync_bn": args.sync_bn,
-    }
 
 
 def device_type(value: str) -> str:

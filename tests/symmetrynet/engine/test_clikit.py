@@ -1,0 +1,99 @@
+"""The train flags are generated from the typed configs: every CLI default is its config's."""
+
+from __future__ import annotations
+
+import argparse
+
+import pytest
+
+from densefusion_sym import cli as dfsym_cli
+from densefusion_sym.config import TrainConfig as PoseTrainConfig
+from densefusion_sym.config import train_config_from_dict as pose_from_dict
+from symmetrynet import cli as symnet_cli
+from symmetrynet.config import TrainConfig as SymTrainConfig
+from symmetrynet.config import train_config_from_dict as sym_from_dict
+from symmetrynet.engine.clikit import (
+    RUN_FLAGS,
+    Flag,
+    add_training_arguments,
+    config_from_arguments,
+    field_value,
+)
+
+TRAINERS = {
+    "symnet": (symnet_cli, SymTrainConfig, sym_from_dict),
+    "dfsym": (dfsym_cli, PoseTrainConfig, pose_from_dict),
+}
+REQUIRED = ["--data", "D", "--train-list", "L", "--out", "O"]
+
+
+def _train_parser(cli) -> argparse.ArgumentParser:
+    sub = next(a for a in cli.build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    return sub.choices["train"]
+
+
+@pytest.mark.parametrize("name", TRAINERS)
+def test_every_flag_default_is_the_config_default(name):
+    cli, config, _ = TRAINERS[name]
+    parser, defaults = _train_parser(cli), config()
+    by_flag = {a.option_strings[-1]: a for a in parser._actions if a.option_strings}
+    flags = (*RUN_FLAGS, *cli.train_flags())
+    for flag in flags:
+        action, value = by_flag[flag.name], field_value(defaults, flag.field)
+        if flag.negate:
+            assert value is True and action.default is False, flag.name
+        elif flag.name == "--epochs":  # None: a resumed run keeps its own
+            assert action.default is None and f"default {value}" in action.help
+        else:
+            assert action.default == value and type(action.default) is type(value), flag.name
+    # every option of the train subcommand is a config flag or one of the run's own four
+    own = {"--help", "--data", "--train-list", "--out", "--resume"}
+    assert set(by_flag) - own == {f.name for f in flags}
+
+
+@pytest.mark.parametrize("name", TRAINERS)
+def test_a_run_without_flags_gets_the_default_config(name):
+    cli, config, from_dict = TRAINERS[name]
+    args = _train_parser(cli).parse_args(REQUIRED)
+    cfg = config_from_arguments(args, config(), from_dict, cli.train_flags())
+    assert cfg.to_dict() == config(data="D", train_list="L", out="O").to_dict()
+
+
+def test_each_flag_sets_its_own_field():
+    cli, config, from_dict = TRAINERS["symnet"]
+    parser, flags = _train_parser(cli), cli.train_flags()
+    cases = {
+        "--loss-shape": ("squared", "loss.shape", "squared"),
+        "--aggregation": ("dbscan", "predict.aggregation.method", "dbscan"),
+        "--points": ("800", "predict.num_points", 800),
+        "--lr": ("0.003", "lr", 0.003),
+        "--val-list": ("V", "val_list", "V"),
+    }
+    base = config_from_arguments(parser.parse_args(REQUIRED), config(), from_dict, flags)
+    for flag, (text, field, expected) in cases.items():
+        cfg = config_from_arguments(
+            parser.parse_args([*REQUIRED, flag, text]), config(), from_dict, flags
+        )
+        assert field_value(cfg, field) == expected
+        changed = {k for k, v in cfg.to_dict().items() if base.to_dict()[k] != v}
+        assert changed == {field.split(".")[0]}
+    switch = config_from_arguments(
+        parser.parse_args([*REQUIRED, "--no-rgb", "--sync-bn"]), config(), from_dict, flags
+    )
+    assert switch.model.use_rgb is False and switch.sync_bn is True
+
+
+def test_flags_are_checked_by_the_config():
+    cli, config, from_dict = TRAINERS["dfsym"]
+    args = _train_parser(cli).parse_args([*REQUIRED, "--batch-size", "0"])
+    with pytest.raises(ValueError, match="batch_size must be >= 1"):
+        config_from_arguments(args, config(), from_dict, cli.train_flags())
+    with pytest.raises(ValueError, match="--data, --out required"):
+        args = _train_parser(cli).parse_args(["--train-list", "L"])
+        config_from_arguments(args, config(), from_dict, cli.train_flags())
+
+
+def test_a_switch_must_turn_its_default_around():
+    parser = argparse.ArgumentParser()
+    with pytest.raises(ValueError, match="use_rgb defaults to True"):
+        add_training_arguments(parser, SymTrainConfig(), [Flag("--rgb", "model.use_rgb")])
