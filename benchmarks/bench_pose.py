@@ -27,7 +27,6 @@ from densefusion_sym.estimator import PoseEstimator
 from densefusion_sym.train import Schedule, train_step
 from symmetrynet.config import TrainConfig as SymTrainConfig
 from symmetrynet.engine.checkpoint import save_checkpoint
-from symmetrynet.engine.device import batch_to
 from symmetrynet.model import SymmetryNet
 from symmetrynet.predictor import CHECKPOINT_KIND as SYMNET_KIND
 from ycb_tools.dataset import PoseDataset, SampleConfig
@@ -74,9 +73,9 @@ def run_inference(
     dev = torch.device(device)
     with tempfile.TemporaryDirectory() as tmp:
         listing, dataset = _frames_dataset(root, Path(tmp), points, crop)
-        one = batch_to(fixed_batches(dataset, (1,))[1], dev)
-    img, cloud, choose = one["img"], one["points"], one["choose"]
-    cls = one["class_id"] - 1
+        one = fixed_batches(dataset, (1,))[1].to(dev)
+    img, cloud, choose = one.img, one.points, one.choose
+    cls = one.class_id - 1
     torch.manual_seed(0)
     plain_cfg, joint_cfg = (
         _config(root, listing, s, device, points, crop) for s in ("none", "joint")
@@ -156,7 +155,7 @@ def run_train(
             {"config": SymTrainConfig().to_dict(), "model": SymmetryNet().state_dict()},
         )  # fmt: skip
         listing, dataset = _frames_dataset(root, tmp, points, crop)
-        batches = {b: batch_to(x, dev) for b, x in fixed_batches(dataset, batch_sizes).items()}
+        batches = {b: x.to(dev) for b, x in fixed_batches(dataset, batch_sizes).items()}
         for sym in modes:
             ckpt = symnet_ckpt if sym == "frozen" else None
             cfg = _config(root, listing, sym, device, points, crop, ckpt)

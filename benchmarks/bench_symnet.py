@@ -26,7 +26,6 @@ from common import default_root, emit, fixed_batches, median_ms, synchronize
 from symmetrynet.aggregate import AggregationConfig
 from symmetrynet.config import TrainConfig
 from symmetrynet.detect import axes_from_planes, refine_symmetries
-from symmetrynet.engine.device import batch_to
 from symmetrynet.geometry import Reflection, Rotation
 from symmetrynet.model import SymmetryNet
 from symmetrynet.predictor import PredictConfig, SymmetryPredictor, aggregate, candidates
@@ -134,7 +133,7 @@ def run_train(
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     result: dict = {"benchmark": "symmetrynet_train_step", "points": points, "crop": crop}
     for b, batch in batches.items():
-        batch = batch_to(batch, torch.device(device))
+        batch = batch.to(torch.device(device))
         step_ms = median_ms(lambda batch=batch: train_step(model, optimizer, batch, cfg),
                             steps, device, warmup)  # fmt: skip
         result[f"train_batch{b}_step_ms"] = step_ms

@@ -104,12 +104,13 @@ def emit(result: dict, json_path: Path | None = None) -> None:
         Path(json_path).write_text(text + "\n")
 
 
-def fixed_batches(dataset, sizes: tuple[int, ...], seed: int = 0) -> dict[int, dict]:
+def fixed_batches(dataset, sizes: tuple[int, ...], seed: int = 0) -> dict:
     """One collated batch of each size in ``sizes``, drawn once under ``torch.manual_seed``
     (items repeat when the dataset is smaller, each with fresh random points), so that the
     timed training steps do not count data loading."""
     import torch
-    from torch.utils.data import default_collate
+
+    from ycb_tools.batch import collate
 
     torch.manual_seed(seed)
-    return {b: default_collate([dataset[i % len(dataset)] for i in range(b)]) for b in sizes}
+    return {b: collate([dataset[i % len(dataset)] for i in range(b)]) for b in sizes}

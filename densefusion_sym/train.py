@@ -24,7 +24,6 @@ from densefusion_sym.config import TrainConfig, train_config_from_dict
 from densefusion_sym.loss import pose_distance, pose_loss
 from densefusion_sym.model import DenseFusionSym
 from densefusion_sym.pose import Pose
-from symmetrynet.engine.device import batch_to
 from symmetrynet.engine.distributed import Context, gather, in_group
 from symmetrynet.engine.fit import EpochEnd, fit
 from symmetrynet.engine.fit import train_step as engine_step
@@ -35,6 +34,7 @@ from symmetrynet.engine.state import (
 from symmetrynet.losses import symmetry_loss
 from symmetrynet.targets import build_targets
 from ycb_tools import registry
+from ycb_tools.batch import Batch
 from ycb_tools.dataset import SampleConfig, make_datasets
 
 logger = logging.getLogger(__name__)
@@ -95,19 +95,19 @@ class PoseTrainingLoss(nn.Module):
         super().__init__()
         self.model, self.cfg, self.schedule = model, cfg, schedule
 
-    def forward(self, batch: dict) -> dict[str, torch.Tensor]:
+    def forward(self, batch: Batch) -> dict[str, torch.Tensor]:
         model, cfg = self.model, self.cfg
-        points, cls = batch["points"], batch["class_id"] - 1
-        symmetric = symmetric_mask(batch["class_id"], cfg.symmetric_list)
+        points, cls = batch.points, batch.class_id - 1
+        symmetric = symmetric_mask(batch.class_id, cfg.symmetric_list)
         device = points.device
         parts: dict[str, torch.Tensor] = {}
         if not self.schedule.refining:
             with autocast(cfg.amp, device):
-                fwd = model(batch["img"], points, batch["choose"], cls, matches=True)
+                fwd = model(batch.img, points, batch.choose, cls, matches=True)
             fwd = float32(fwd)
             pl = pose_loss(
                 fwd.dense.rotation(), fwd.dense.translation, fwd.dense.confidence,
-                batch["model_points"], batch["target"], symmetric, self.schedule.w,
+                batch.model_points, batch.target, symmetric, self.schedule.w,
             )  # fmt: skip
             total = parts["pose"] = pl.loss
             if model.sym == "joint" and cfg.schedule.sym_weight > 0:
@@ -122,12 +122,12 @@ class PoseTrainingLoss(nn.Module):
             parts["dis"] = pl.distance.detach().mean()
         else:
             with torch.no_grad(), autocast(cfg.amp, device):
-                fwd = model(batch["img"], points, batch["choose"], cls)
+                fwd = model(batch.img, points, batch.choose, cls)
             fwd = float32(fwd)
             pose, total = fwd.pose, points.new_zeros(())
             for _ in range(cfg.refine_iterations):
                 pose = model.refine_step(points, fwd, cls, pose)
-                d = pose_distance(pose, batch["model_points"], batch["target"], symmetric)
+                d = pose_distance(pose, batch.model_points, batch.target, symmetric)
                 total = total + d.mean()
             parts["refine"] = total.detach() / max(1, cfg.refine_iterations)
             parts["dis"] = d.detach().mean()
@@ -138,7 +138,7 @@ class PoseTrainingLoss(nn.Module):
 def train_step(
     model: DenseFusionSym,
     optimizers: dict[str, torch.optim.Optimizer],
-    batch: dict,
+    batch: Batch,
     cfg: TrainConfig,
     schedule: Schedule,
     loss: nn.Module | None = None,
@@ -160,17 +160,17 @@ def train_step(
 
 
 def estimate_batch(
-    model: DenseFusionSym, batch: dict, iterations: int
+    model: DenseFusionSym, batch: Batch, iterations: int
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Estimator + ``iterations`` refinements under no_grad: R (B, 3, 3), t (B, 3) and the
     estimator's confidence (B,)."""
     model.eval()
-    cls = batch["class_id"] - 1
+    cls = batch.class_id - 1
     with torch.no_grad():
-        fwd = model(batch["img"], batch["points"], batch["choose"], cls)
+        fwd = model(batch.img, batch.points, batch.choose, cls)
         pose = fwd.pose
         for _ in range(iterations):
-            pose = model.refine_step(batch["points"], fwd, cls, pose)
+            pose = model.refine_step(batch.points, fwd, cls, pose)
     return pose.R, pose.t, fwd.dense.confidence.max(dim=1).values
 
 
@@ -187,13 +187,13 @@ def validate(
     device = next(model.parameters()).device
     found: list[tuple[int, float]] = []
     for batch in loader:
-        batch = batch_to(batch, device)
+        batch = batch.to(device)
         with autocast(cfg.amp, device):
             R, t, _ = estimate_batch(model, batch, cfg.refine_iterations if refine else 0)
-        symmetric = symmetric_mask(batch["class_id"], cfg.symmetric_list)
+        symmetric = symmetric_mask(batch.class_id, cfg.symmetric_list)
         pose = Pose(R.float(), t.float())
-        d = pose_distance(pose, batch["model_points"], batch["target"], symmetric)
-        found += zip(batch["class_id"].tolist(), d.tolist(), strict=True)
+        d = pose_distance(pose, batch.model_points, batch.target, symmetric)
+        found += zip(batch.class_id.tolist(), d.tolist(), strict=True)
     dists: list[float] = []
     per_class: dict[int, list[float]] = {}
     for part in gather(found, ctx or Context()):

@@ -21,6 +21,7 @@ from symmetrynet.model import (
     TYPE_ROTATION,
     match_columns,
 )
+from ycb_tools.batch import Batch
 
 CENTRE_PRIOR = 1e-4
 """Weight of the pull of the symmetry centre towards the model origin (see
@@ -100,14 +101,14 @@ def symmetry_centre(
 
 def build_targets(
     points: torch.Tensor,
-    batch: dict,
+    batch: Batch,
     max_order: int,
     tolerance: float = 0.01,
     matches: bool = True,
     match_points: int = 0,
 ) -> Targets:
     """Targets for points (B, N, 3) from a batch's padded GT symmetries and GT translation
-    ``batch["t"]`` (B, 3) (the model origin; the centroid of the points when absent).
+    ``batch.t`` (B, 3) (the model origin).
 
     Args:
         tolerance: metres; a point counts as a counterpart (or on the orbit) within it.
@@ -116,24 +117,24 @@ def build_targets(
     """
     with torch.no_grad():
         pts = points[:, None]  # (B, 1, N, 3)
-        ref_valid = batch["ref_valid"].to(points.device)
-        rot_valid = batch["rot_valid"].to(points.device)
+        ref_valid = batch.ref_valid.to(points.device)
+        rot_valid = batch.rot_valid.to(points.device)
         # unused slots get a harmless unit direction so that every target stays finite
-        n = _unit_or_z(batch["ref_normal"].to(points), ref_valid)
-        p = batch["ref_point"].to(points)
+        n = _unit_or_z(batch.ref_normal.to(points), ref_valid)
+        p = batch.ref_point.to(points)
         offset = ((pts - p[:, :, None]) * n[:, :, None]).sum(-1, keepdim=True)
         ref_foot = -offset * n[:, :, None]
         reflected = reflect_points(pts.expand(-1, n.shape[1], -1, -1), p, n)
         ref_cp = reflected - pts
 
-        a = _unit_or_z(batch["rot_axis"].to(points), rot_valid)
-        q = batch["rot_point"].to(points)
+        a = _unit_or_z(batch.rot_axis.to(points), rot_valid)
+        q = batch.rot_point.to(points)
         rel = pts - q[:, :, None]
         along = (rel * a[:, :, None]).sum(-1, keepdim=True) * a[:, :, None]
         rot_foot = along - rel
-        order = batch["rot_order"].to(points.device)
+        order = batch.rot_order.to(points.device)
 
-        origin = batch["t"].to(points) if "t" in batch else points.mean(1)
+        origin = batch.t.to(points)
         centre = symmetry_centre(p, n, ref_valid, q, a, rot_valid, origin)
 
         ref_match = rot_match = None

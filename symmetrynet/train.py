@@ -19,7 +19,6 @@ from torch import nn
 from torch.utils.data import DataLoader
 
 from symmetrynet.config import TrainConfig, train_config_from_dict
-from symmetrynet.engine.device import batch_to
 from symmetrynet.engine.distributed import Context, gather, in_group
 from symmetrynet.engine.fit import EpochEnd, fit
 from symmetrynet.engine.fit import train_step as engine_step
@@ -33,6 +32,7 @@ from symmetrynet.model import SymmetryNet
 from symmetrynet.predictor import CHECKPOINT_KIND, aggregate, candidates
 from symmetrynet.targets import build_targets, symmetry_centre
 from ycb_eval.symmetry_metrics import MatchRecords, match, pr_curve
+from ycb_tools.batch import Batch
 from ycb_tools.dataset import SampleConfig, make_datasets
 
 logger = logging.getLogger(__name__)
@@ -46,11 +46,11 @@ class SymmetryNetLoss(nn.Module):
         super().__init__()
         self.model, self.cfg = model, cfg
 
-    def forward(self, batch: dict) -> dict[str, torch.Tensor]:
+    def forward(self, batch: Batch) -> dict[str, torch.Tensor]:
         cfg = self.cfg
-        points = batch["points"]
+        points = batch.points
         with autocast(cfg.amp, points.device):
-            pred = self.model(batch["img"], points, batch["choose"])
+            pred = self.model(batch.img, points, batch.choose)
         pred = float32(pred)
         m = cfg.model
         targets = build_targets(
@@ -63,7 +63,7 @@ class SymmetryNetLoss(nn.Module):
 def train_step(
     model: SymmetryNet,
     optimizer: torch.optim.Optimizer,
-    batch: dict,
+    batch: Batch,
     cfg: TrainConfig,
     loss: nn.Module | None = None,
     ctx: Context | None = None,
@@ -81,19 +81,17 @@ def train_step(
     return engine_step(loss, model, optimizer, batch, ctx, scaler)
 
 
-def gt_symmetries(batch: dict, b: int) -> list[Symmetry]:
+def gt_symmetries(batch: Batch, b: int) -> list[Symmetry]:
     """The valid GT symmetries of sample ``b`` of a batch, typed."""
     out: list[Symmetry] = []
-    for k in torch.nonzero(batch["ref_valid"][b]).flatten().tolist():
-        out.append(
-            Reflection(batch["ref_point"][b, k].double(), batch["ref_normal"][b, k].double())
-        )
-    for k in torch.nonzero(batch["rot_valid"][b]).flatten().tolist():
+    for k in torch.nonzero(batch.ref_valid[b]).flatten().tolist():
+        out.append(Reflection(batch.ref_point[b, k].double(), batch.ref_normal[b, k].double()))
+    for k in torch.nonzero(batch.rot_valid[b]).flatten().tolist():
         out.append(
             Rotation(
-                batch["rot_point"][b, k].double(),
-                batch["rot_axis"][b, k].double(),
-                int(batch["rot_order"][b, k]),
+                batch.rot_point[b, k].double(),
+                batch.rot_axis[b, k].double(),
+                int(batch.rot_order[b, k]),
             )
         )
     return out
@@ -114,14 +112,14 @@ def validate(
     anchor = cfg.predict.aggregation.anchor
     with torch.no_grad():
         for batch in loader:
-            batch = batch_to(batch, device)
+            batch = batch.to(device)
             with autocast(cfg.amp, device):
-                pred = model(batch["img"], batch["points"], batch["choose"], matches=False)
+                pred = model(batch.img, batch.points, batch.choose, matches=False)
             pred = float32(pred)
             for name, values in point_errors(batch, pred).items():
                 errors[name] += values
-            for b, cand in enumerate(candidates(batch["points"], pred, anchor)):
-                points = batch["points"][b].double().cpu().numpy()
+            for b, cand in enumerate(candidates(batch.points, pred, anchor)):
+                points = batch.points[b].double().cpu().numpy()
                 found = aggregate(points, cand, cfg.predict.aggregation)
                 match(found, gt_symmetries(batch, b), points, records)
                 seen += 1
@@ -146,24 +144,24 @@ def validate(
     return summary
 
 
-def point_errors(batch: dict, pred) -> dict[str, list[float]]:
+def point_errors(batch: Batch, pred) -> dict[str, list[float]]:
     """Per-point accuracy of a batch's predictions, one value per GT symmetry / object:
     ``ref_angle_deg`` / ``rot_angle_deg``, for each GT plane (axis), the smallest over the
     slots of the median over points of the angle between the point's normal (axis) and the
     GT's (degrees, sign-free); ``centre_mm``, per object with a symmetry, the distance of the
     predicted centre (median over points) to the GT symmetry centre (millimetres)."""
-    points = batch["points"]
+    points = batch.points
     centre = symmetry_centre(
-        batch["ref_point"].to(points), batch["ref_normal"].to(points), batch["ref_valid"],
-        batch["rot_point"].to(points), batch["rot_axis"].to(points), batch["rot_valid"],
-        batch["t"].to(points),
+        batch.ref_point.to(points), batch.ref_normal.to(points), batch.ref_valid,
+        batch.rot_point.to(points), batch.rot_axis.to(points), batch.rot_valid,
+        batch.t.to(points),
     )  # fmt: skip
     found = (points + pred.centre).median(dim=1).values
-    has = batch["ref_valid"].any(1) | batch["rot_valid"].any(1)
+    has = batch.ref_valid.any(1) | batch.rot_valid.any(1)
     out = {"centre_mm": (1000 * (found - centre).norm(dim=-1))[has].tolist()}
     for name, dirs, gt, valid in (
-        ("ref_angle_deg", pred.ref_normal, batch["ref_normal"], batch["ref_valid"]),
-        ("rot_angle_deg", pred.rot_axis, batch["rot_axis"], batch["rot_valid"]),
+        ("ref_angle_deg", pred.ref_normal, batch.ref_normal, batch.ref_valid),
+        ("rot_angle_deg", pred.rot_axis, batch.rot_axis, batch.rot_valid),
     ):
         if dirs.shape[2] == 0:
             out[name] = []

@@ -23,7 +23,6 @@ from symmetrynet import train as symnet_train
 from symmetrynet.cli import main as symnet_main
 from symmetrynet.config import TrainConfig as SymTrainConfig
 from symmetrynet.engine.checkpoint import load_checkpoint
-from symmetrynet.engine.device import batch_to
 from symmetrynet.engine.distributed import Context, wrap
 from symmetrynet.engine.loaders import epoch_loader
 from symmetrynet.engine.state import Position, resume_position, rng_state, set_rng_state
@@ -96,7 +95,7 @@ def test_two_gloo_ranks_hold_identical_weights_and_reduce_the_first_loss(data, t
     train_set = worker.training_set(data)
     single, _ = epoch_loader(train_set, 4, 0, 0, 0, Context())
     batch4 = next(iter(single))
-    assert sorted(batch4["index"].tolist()) == sorted(r0["first_indices"] + r1["first_indices"])
+    assert sorted(batch4.index.tolist()) == sorted(r0["first_indices"] + r1["first_indices"])
     # Its loss on each rank's half (batch norm normalises over each process's own batch
     # without SyncBatchNorm, which torch runs on GPUs only) averages to the reduced loss.
     fresh.train()
@@ -104,9 +103,9 @@ def test_two_gloo_ranks_hold_identical_weights_and_reduce_the_first_loss(data, t
     for rank, indices in ((0, r0["first_indices"]), (1, r1["first_indices"])):
         loader, _ = epoch_loader(train_set, 2, 0, 0, 0, Context(rank=rank, world_size=2))
         batch = next(iter(loader))
-        assert batch["index"].tolist() == indices
+        assert batch.index.tolist() == indices
         with torch.no_grad():
-            halves.append(float(loss(batch_to(batch, "cpu"))["total"]))
+            halves.append(float(loss(batch.to("cpu"))["total"]))
     assert sum(halves) / 2 == pytest.approx(r0["first_reduced"]["total"], rel=1e-5)
 
 
@@ -295,7 +294,7 @@ def test_epochs_reshuffle_and_ranks_split_the_samples(data):
 
     def order(epoch: int, rank: int = 0, world: int = 1) -> list[int]:
         loader, _ = epoch_loader(train_set, 1, 0, 0, epoch, Context(rank=rank, world_size=world))
-        return [int(b["index"]) for b in loader]
+        return [int(i) for b in loader for i in b.index]
 
     e0, e1 = order(0), order(1)
     assert e0 != e1 and sorted(e0) == sorted(e1) == list(range(len(train_set)))

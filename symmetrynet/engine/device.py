@@ -21,8 +21,3 @@ def resolve_device(name: str) -> torch.device:
     if name == "cuda" and not torch.cuda.is_available():
         raise ValueError("device 'cuda' requested but CUDA is not available")
     return torch.device(name)
-
-
-def batch_to(batch: dict, device: torch.device) -> dict:
-    """The tensors of a collated batch moved to ``device``; other values as they are."""
-    return {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}

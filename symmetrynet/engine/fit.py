@@ -20,12 +20,12 @@ from torch import nn
 from torch.utils.data import DataLoader
 
 from symmetrynet.engine.checkpoint import checkpoint_contents, save_checkpoint
-from symmetrynet.engine.device import batch_to
 from symmetrynet.engine.distributed import Context, all_finite, mean_over_ranks, sync_buffers, wrap
 from symmetrynet.engine.loaders import epoch_loader, validation_loader
 from symmetrynet.engine.precision import grad_scaler
 from symmetrynet.engine.runlog import append_log, trim_log
 from symmetrynet.engine.state import Position, resume_position, rng_state, set_rng_state
+from ycb_tools.batch import Batch
 from ycb_tools.dataset import PoseDataset
 from ycb_tools.files import remove_stale_temporaries
 
@@ -55,7 +55,7 @@ def optimise(
 def run_epoch(
     loader: DataLoader,
     steps: int,
-    step: Callable[[dict], dict[str, float]],
+    step: Callable[[Batch], dict[str, float]],
     position: Position,
     ctx: Context,
     out: Path,
@@ -103,7 +103,7 @@ def run_epochs(
     model: torch.nn.Module,
     ctx: Context,
     position: Position,
-    step: Callable[[dict], dict[str, float]],
+    step: Callable[[Batch], dict[str, float]],
     end_epoch: Callable[[int, dict[str, float]], tuple[dict, bool, dict]],
     save: Callable[[str, dict], None],
     progress: Callable[[int, int, dict], None] | None = None,
@@ -156,7 +156,7 @@ def train_step(
     loss: nn.Module,
     model: nn.Module,
     optimizer: torch.optim.Optimizer,
-    batch: dict,
+    batch: Batch,
     ctx: Context | None = None,
     scaler: torch.amp.GradScaler | None = None,
 ) -> dict[str, float]:
@@ -291,8 +291,8 @@ def fit(
         summary = end.summary
         return end.record, end.improved, end.summary if end.saved is None else end.saved
 
-    def step(batch: dict) -> dict[str, float]:
-        batch = batch_to(batch, device)
+    def step(batch: Batch) -> dict[str, float]:
+        batch = batch.to(device)
         return train_step(loss, task.model, task.optimizer(), batch, ctx, scaler)
 
     run_epochs(cfg, train_set, task.model, ctx, position, step, end_epoch, save, progress)

@@ -8,6 +8,7 @@ import torch
 from torch.utils.data import DataLoader, DistributedSampler
 
 from symmetrynet.engine.distributed import Context
+from ycb_tools.batch import collate
 from ycb_tools.dataset import PoseDataset
 
 
@@ -20,8 +21,8 @@ def epoch_loader(
     ctx: Context,
     skip: int = 0,
 ) -> tuple[DataLoader, int]:
-    """The training batches of ``epoch`` for this rank, after the first ``skip``; and the
-    number of batches of the whole epoch.
+    """The training batches (:class:`ycb_tools.batch.Batch`) of ``epoch`` for this rank,
+    after the first ``skip``; and the number of batches of the whole epoch.
 
     The order is a DistributedSampler's (shuffled with ``seed`` + epoch, padded to a multiple
     of the world size); the last partial batch is dropped when there is more than one batch.
@@ -37,7 +38,7 @@ def epoch_loader(
     generator = torch.Generator().manual_seed(seed * 1_000_003 + epoch)
     loader = DataLoader(
         dataset, batch_size=batch_size, sampler=indices[skip * batch_size :],
-        num_workers=workers, generator=generator, drop_last=drop_last,
+        num_workers=workers, generator=generator, drop_last=drop_last, collate_fn=collate,
     )  # fmt: skip
     return loader, steps
 
@@ -50,4 +51,6 @@ def validation_loader(
     dataset.set_epoch(0, seed)
     n = min(len(dataset), limit) if limit else len(dataset)
     indices = list(range(ctx.rank, n, ctx.world_size))
-    return DataLoader(dataset, batch_size=batch_size, sampler=indices, num_workers=workers)
+    return DataLoader(
+        dataset, batch_size=batch_size, sampler=indices, num_workers=workers, collate_fn=collate
+    )

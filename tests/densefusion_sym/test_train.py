@@ -21,6 +21,7 @@ from symmetrynet.config import TrainConfig as SymTrainConfig
 from symmetrynet.engine.checkpoint import CheckpointError, save_checkpoint
 from symmetrynet.model import ModelConfig, SymmetryNet
 from symmetrynet.predictor import CHECKPOINT_KIND as SYMNET_KIND
+from ycb_tools.batch import collate
 from ycb_tools.dataset import PoseDataset, SampleConfig
 from ycb_tools.reader import YCBVideo
 
@@ -41,7 +42,7 @@ def tiny(tmp_path_factory, render_dataset):
     sample = SampleConfig(num_points=64, num_model_points=100, crop_size=64)
     ds = PoseDataset([(root, root / "image_sets" / "train.txt")], sample)
     torch.manual_seed(0)
-    batch = next(iter(DataLoader(ds, batch_size=4, shuffle=True)))
+    batch = next(iter(DataLoader(ds, batch_size=4, shuffle=True, collate_fn=collate)))
     return root, ckpt, batch
 
 

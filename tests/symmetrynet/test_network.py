@@ -18,6 +18,7 @@ from symmetrynet.model import ModelConfig, SymmetryNet, match_columns
 from symmetrynet.predictor import SymmetryPredictor
 from symmetrynet.targets import build_targets
 from symmetrynet.train import train, train_step
+from ycb_tools.batch import collate
 from ycb_tools.dataset import PoseDataset, SampleConfig
 from ycb_tools.reader import YCBVideo
 
@@ -104,7 +105,7 @@ def synthetic_batch(tmp_path_factory, render_dataset):
     root = render_dataset(tmp_path_factory.mktemp("symnet") / "data", names, 6, 5)
     ds = PoseDataset([(root, root / "image_sets" / "train.txt")], SampleConfig(num_points=96))
     torch.manual_seed(0)
-    batch = next(iter(DataLoader(ds, batch_size=4, shuffle=True)))
+    batch = next(iter(DataLoader(ds, batch_size=4, shuffle=True, collate_fn=collate)))
     return root, batch
 
 
@@ -121,9 +122,9 @@ def _cfg(root: Path, out: Path, **kw) -> TrainConfig:
 def test_every_loss_has_finite_gradients(synthetic_batch):
     _, batch = synthetic_batch
     model = SymmetryNet(SMALL)
-    pred = model(batch["img"], batch["points"], batch["choose"])
-    targets = build_targets(batch["points"], batch, SMALL.max_order)
-    parts = symmetry_loss(batch["points"], pred, targets, LossConfig())
+    pred = model(batch.img, batch.points, batch.choose)
+    targets = build_targets(batch.points, batch, SMALL.max_order)
+    parts = symmetry_loss(batch.points, pred, targets, LossConfig())
     for name in ("type", "presence", "ref_reg", "ref_cp", "rot_reg", "rot_cp"):
         model.zero_grad()
         assert torch.isfinite(parts[name]) and parts[name] > 0, name
@@ -134,7 +135,7 @@ def test_every_loss_has_finite_gradients(synthetic_batch):
 
 def test_targets_are_consistent(synthetic_batch):
     _, batch = synthetic_batch
-    t = build_targets(batch["points"], batch, 10)
+    t = build_targets(batch.points, batch, 10)
     valid = t.ref_valid
     # the foot is halfway to the counterpart, and both lie on / mirror about the GT plane
     torch.testing.assert_close(2 * t.ref_foot[valid], t.ref_counterpart[valid], atol=1e-6, rtol=0)
@@ -294,21 +295,21 @@ def test_robust_loss_shapes():
 def test_without_heat_maps_the_counterpart_regression_stays(synthetic_batch):
     _, batch = synthetic_batch
     cfg = ModelConfig(**{**SMALL.__dict__, "counterparts": False})
-    pred = SymmetryNet(cfg)(batch["img"], batch["points"], batch["choose"])
+    pred = SymmetryNet(cfg)(batch.img, batch.points, batch.choose)
     assert pred.ref_match is None and pred.rot_match is None
-    targets = build_targets(batch["points"], batch, cfg.max_order, matches=False)
-    parts = symmetry_loss(batch["points"], pred, targets, LossConfig())
+    targets = build_targets(batch.points, batch, cfg.max_order, matches=False)
+    parts = symmetry_loss(batch.points, pred, targets, LossConfig())
     assert parts["ref_cp"] > 0 and parts["centre"] > 0
 
 
 def test_heat_maps_use_detached_geometry_and_fewer_columns(synthetic_batch):
     _, batch = synthetic_batch
     model = SymmetryNet(ModelConfig(**{**SMALL.__dict__, "match_points": 32}))
-    pred = model(batch["img"], batch["points"], batch["choose"])
-    n = batch["points"].shape[1]
+    pred = model(batch.img, batch.points, batch.choose)
+    n = batch.points.shape[1]
     j = len(range(n)[match_columns(n, 32)])
     assert pred.ref_match.shape[-1] == j == 32 < n
-    targets = build_targets(batch["points"], batch, SMALL.max_order, match_points=32)
+    targets = build_targets(batch.points, batch, SMALL.max_order, match_points=32)
     assert targets.ref_match.shape[-1] == j and targets.rot_match.shape[-1] == j
     pred.ref_match.sum().backward(retain_graph=True)
     start = sum(list(model.sizes.values())[: list(model.sizes).index("ref_counterpart")])
@@ -361,8 +362,8 @@ def test_export_writes_half_weights_that_predict_the_same(synthetic_batch, tmp_p
     full = SymmetryPredictor.from_checkpoint(tmp_path / "run" / "last.pt").model
     half = SymmetryPredictor.from_checkpoint(out).model
     with torch.no_grad():
-        a = full(batch["img"], batch["points"], batch["choose"], matches=False)
-        b = half(batch["img"], batch["points"], batch["choose"], matches=False)
+        a = full(batch.img, batch.points, batch.choose, matches=False)
+        b = half(batch.img, batch.points, batch.choose, matches=False)
     torch.testing.assert_close(b.ref_normal, a.ref_normal, atol=0.02, rtol=0)
     torch.testing.assert_close(b.centre, a.centre, atol=2e-3, rtol=0)
     assert out.stat().st_size < 0.6 * (tmp_path / "run" / "last.pt").stat().st_size

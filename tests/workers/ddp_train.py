@@ -17,7 +17,6 @@ from densefusion_sym.config import TrainConfig as PoseTrainConfig
 from densefusion_sym.train import PoseTrainingLoss, Schedule, _optimizers
 from densefusion_sym.train import train_step as pose_step
 from symmetrynet.config import TrainConfig as SymTrainConfig
-from symmetrynet.engine.device import batch_to
 from symmetrynet.engine.distributed import mean_over_ranks, setup, sync_buffers, teardown, wrap
 from symmetrynet.engine.loaders import epoch_loader
 from symmetrynet.model import ModelConfig, SymmetryNet
@@ -65,10 +64,10 @@ def run(which: str, data: Path, out: Path, steps: int, batch_size: int) -> None:
     loader, _ = epoch_loader(train_set, batch_size, 0, 0, 0, ctx)
     losses = []
     for i, batch in zip(range(steps), loader, strict=False):
-        losses.append(step(batch_to(batch, ctx.device)))
+        losses.append(step(batch.to(ctx.device)))
         if i == 0:
             first_reduced = mean_over_ranks(losses[0], ctx)
-            first_indices = [int(k) for k in batch["index"]]
+            first_indices = [int(k) for k in batch.index]
     sync_buffers(model, ctx)  # as the trainers do at the end of an epoch
     torch.save(
         {

@@ -11,6 +11,7 @@ import torch
 from scipy.spatial import cKDTree
 from torch.utils.data import DataLoader
 
+from ycb_tools.batch import collate
 from ycb_tools.dataset import PoseDataset, SampleConfig
 from ycb_tools.observation import crop_box
 from ycb_tools.reader import YCBVideo
@@ -120,12 +121,12 @@ def test_augmentation_switches(ycb_sample_root: Path, list_file: Path, plain: Po
 
 def test_batches_and_determinism(plain: PoseDataset):
     torch.manual_seed(0)
-    batch = next(iter(DataLoader(plain, batch_size=4, shuffle=True)))
-    assert batch["points"].shape == (4, 1000, 3) and batch["img"].shape == (4, 3, 160, 160)
-    assert batch["ref_normal"].shape == (4, 3, 3) and len(batch["frame"]) == 4
+    batch = next(iter(DataLoader(plain, batch_size=4, shuffle=True, collate_fn=collate)))
+    assert batch.points.shape == (4, 1000, 3) and batch.img.shape == (4, 3, 160, 160)
+    assert batch.ref_normal.shape == (4, 3, 3) and len(batch.frame) == 4
     torch.manual_seed(0)
-    again = next(iter(DataLoader(plain, batch_size=4, shuffle=True)))
-    assert torch.equal(batch["points"], again["points"])
+    again = next(iter(DataLoader(plain, batch_size=4, shuffle=True, collate_fn=collate)))
+    assert torch.equal(batch.points, again.points)
 
 
 def test_crop_box_rounding():
