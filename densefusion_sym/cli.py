@@ -35,27 +35,19 @@ def _train(args: argparse.Namespace) -> int:
     from densefusion_sym.build import CHECKPOINT_KIND
     from densefusion_sym.config import TrainConfig, train_config_from_dict
     from densefusion_sym.train import train
-    from symmetrynet.engine.clikit import (
-        config_from_arguments,
-        is_main_process,
-        resumed_config,
-        train_with_progress,
-    )
+    from symmetrynet.engine.clikit import train_command
 
-    if args.resume:
-        cfg = resumed_config(args.resume, CHECKPOINT_KIND, train_config_from_dict, args.epochs)
-    else:
-        cfg = config_from_arguments(args, TrainConfig(), train_config_from_dict, train_flags())
-    summary = train_with_progress(train, cfg, bool(args.resume), f"dfsym train ({cfg.sym})")
-    brief = {k: v for k, v in summary.items() if k != "per_class"}
-    if is_main_process():
-        print(f"done: {cfg.out} (last.pt, best.pt); validation {json.dumps(brief)}")
-    return 0
+    return train_command(
+        args, TrainConfig(), train_config_from_dict, train_flags(), CHECKPOINT_KIND, train,
+        lambda cfg: f"dfsym train ({cfg.sym})",
+        lambda summary: {k: v for k, v in summary.items() if k != "per_class"},
+    )  # fmt: skip
 
 
 def _inputs(args: argparse.Namespace):
     """(rgb, depth in metres, label, K, model points or None) from a frame or raw files."""
-    from ycb_tools.reader import YCBVideo, read_color, read_depth, read_intrinsics, read_mask
+    from ycb_tools.clikit import read_rgbd
+    from ycb_tools.reader import YCBVideo, read_mask
 
     if args.root:
         if not args.frame:
@@ -71,9 +63,8 @@ def _inputs(args: argparse.Namespace):
         return frame.rgb, frame.depth, frame.label, frame.K, models
     if not (args.rgb and args.depth and args.label and args.intrinsics):
         raise ValueError("give --root/--frame, or --rgb --depth --label --intrinsics")
-    rgb = read_color(args.rgb)
-    depth = read_depth(args.depth, args.depth_scale)
-    return rgb, depth, read_mask(args.label), read_intrinsics(args.intrinsics), None
+    rgb, depth, K = read_rgbd(args)
+    return rgb, depth, read_mask(args.label), K, None
 
 
 def _check_label(label, path: Path, num_objects: int) -> None:

@@ -159,11 +159,9 @@ class PoseEstimator:
         img = torch.from_numpy(np.stack([o.img for _, o in observed])).to(dev)
         choose = torch.from_numpy(np.stack([o.choose for _, o in observed])).to(dev)
         cls = torch.tensor([r.class_id - 1 for r, _ in observed], device=dev)
+        iterations = self.config.refine_iterations if refine else 0
+        fwd, pose = self.model.estimate(img, points, choose, cls, iterations)
         with torch.no_grad():
-            fwd = self.model(img, points, choose, cls)
-            pose = fwd.pose
-            for _ in range(self.config.refine_iterations if refine else 0):
-                pose = self.model.refine_step(points, fwd, cls, pose)
             quat = pose.quaternion()
             conf = fwd.dense.confidence.max(dim=1).values
         found: list[list[Symmetry]] = [[] for _ in observed]

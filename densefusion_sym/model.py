@@ -114,6 +114,23 @@ class DenseFusionSym(nn.Module):
         residual = self.refiner(local, forward.dense.embedding.detach(), class_index, vector)
         return pose.compose(residual)
 
+    @torch.no_grad()
+    def estimate(
+        self,
+        img: torch.Tensor,
+        points: torch.Tensor,
+        choose: torch.Tensor,
+        class_index: torch.Tensor,
+        iterations: int,
+    ) -> tuple[Forward, Pose]:
+        """Inference: the forward pass and its pose after ``iterations`` refinements, under
+        no_grad (the caller sets eval mode). Shapes as in :meth:`forward`; the pose (B)."""
+        forward = self(img, points, choose, class_index)
+        pose = forward.pose
+        for _ in range(iterations):
+            pose = self.refine_step(points, forward, class_index, pose)
+        return forward, pose
+
     def estimator_parameters(self) -> list[nn.Parameter]:
         """What the estimator stage trains: PoseNet, and SymmetryNet in mode "joint"."""
         params = list(self.posenet.parameters())

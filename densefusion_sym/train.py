@@ -12,7 +12,6 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -24,18 +23,15 @@ from densefusion_sym.config import TrainConfig, train_config_from_dict
 from densefusion_sym.loss import pose_distance, pose_loss
 from densefusion_sym.model import DenseFusionSym
 from densefusion_sym.pose import Pose
-from symmetrynet.engine.distributed import Context, gather, in_group
-from symmetrynet.engine.fit import EpochEnd, fit
+from symmetrynet.engine.distributed import Context, gather
+from symmetrynet.engine.fit import EpochEnd, run_training
 from symmetrynet.engine.fit import train_step as engine_step
-from symmetrynet.engine.precision import autocast, check_amp, float32
-from symmetrynet.engine.state import (
-    load_resume_state,
-)
+from symmetrynet.engine.precision import autocast, float32
 from symmetrynet.losses import symmetry_loss
 from symmetrynet.targets import build_targets
 from ycb_tools import registry
 from ycb_tools.batch import Batch
-from ycb_tools.dataset import SampleConfig, make_datasets
+from ycb_tools.dataset import PoseDataset, SampleConfig, make_datasets
 
 logger = logging.getLogger(__name__)
 
@@ -165,12 +161,9 @@ def estimate_batch(
     """Estimator + ``iterations`` refinements under no_grad: R (B, 3, 3), t (B, 3) and the
     estimator's confidence (B,)."""
     model.eval()
-    cls = batch.class_id - 1
-    with torch.no_grad():
-        fwd = model(batch.img, batch.points, batch.choose, cls)
-        pose = fwd.pose
-        for _ in range(iterations):
-            pose = model.refine_step(batch.points, fwd, cls, pose)
+    fwd, pose = model.estimate(
+        batch.img, batch.points, batch.choose, batch.class_id - 1, iterations
+    )
     return pose.R, pose.t, fwd.dense.confidence.max(dim=1).values
 
 
@@ -219,18 +212,16 @@ def train(
     resume: bool = False,
     progress: Callable[[int, int, dict], None] | None = None,
 ) -> dict:
-    """Train DenseFusion-sym; returns the last validation summary (or {}).
-
-    Runs as one process, or as one of the processes of ``torchrun`` (DistributedDataParallel:
-    each rank takes ``cfg.batch_size`` samples a step; rank 0 writes the checkpoints and the
-    log).
-
-    Args:
-        resume: continue from ``cfg.out/last.pt`` (its config must match, except epochs):
-            at the epoch and step it was saved at, with its schedule and RNG states.
-        progress: called after every step with (step in epoch, steps per epoch, losses).
-    """
-    return in_group(cfg.device, lambda ctx: _train(cfg, ctx, resume, progress))
+    """Train DenseFusion-sym (one process or a torchrun rank; ``resume`` from
+    ``cfg.out/last.pt``, with its schedule; see :func:`symmetrynet.engine.fit.run_training`);
+    returns the last validation summary (or {})."""
+    # what build_model derives from the SymmetryNet checkpoint comes from the run's own
+    derived = ("network.sym_input",) + (("symnet_model",) if cfg.symnet_checkpoint else ())
+    return run_training(
+        cfg, CHECKPOINT_KIND, train_config_from_dict, lambda: _datasets(cfg),
+        lambda ctx, resumed: PoseTask(cfg, ctx, load_symnet=not resumed), resume, progress,
+        derived,
+    )  # fmt: skip
 
 
 class PoseTask:
@@ -278,19 +269,8 @@ class PoseTask:
         self.best = state["best_distance"]
 
 
-def _train(cfg: TrainConfig, ctx: Context, resume: bool, progress) -> dict:
-    check_amp(cfg.amp, ctx.device)
-    torch.manual_seed(cfg.seed)
+def _datasets(cfg: TrainConfig) -> tuple[PoseDataset, PoseDataset | None]:
     sample = SampleConfig(
         num_points=cfg.num_points, num_model_points=cfg.num_model_points, crop_size=cfg.crop_size
     )
-    train_set, val_set = make_datasets(cfg.data, cfg.train_list, cfg.val_list, sample)
-    state = None
-    if resume:
-        # what build_model derived from the SymmetryNet checkpoint comes from the run's own
-        derived = ("network.sym_input",) + (("symnet_model",) if cfg.symnet_checkpoint else ())
-        state = load_resume_state(
-            Path(cfg.out), CHECKPOINT_KIND, cfg, train_config_from_dict, ctx.device, derived
-        )
-    task = PoseTask(cfg, ctx, load_symnet=state is None)
-    return fit(cfg, task, ctx, train_set, val_set, state, progress)
+    return make_datasets(cfg.data, cfg.train_list, cfg.val_list, sample)

@@ -41,30 +41,23 @@ def train_flags() -> tuple:
 
 def _train(args: argparse.Namespace) -> int:
     from symmetrynet.config import TrainConfig, train_config_from_dict
-    from symmetrynet.engine.clikit import (
-        config_from_arguments,
-        is_main_process,
-        resumed_config,
-        train_with_progress,
-    )
+    from symmetrynet.engine.clikit import train_command
     from symmetrynet.predictor import CHECKPOINT_KIND
     from symmetrynet.train import train
 
-    if args.resume:
-        cfg = resumed_config(args.resume, CHECKPOINT_KIND, train_config_from_dict, args.epochs)
-    else:
-        cfg = config_from_arguments(args, TrainConfig(), train_config_from_dict, train_flags())
-    summary = train_with_progress(train, cfg, bool(args.resume), "symnet train")
-    brief = {k: v.get("best_f1") if isinstance(v, dict) else v for k, v in summary.items()}
-    if is_main_process():
-        print(f"done: {cfg.out} (last.pt, best.pt); validation {json.dumps(brief)}")
-    return 0
+    return train_command(
+        args, TrainConfig(), train_config_from_dict, train_flags(), CHECKPOINT_KIND, train,
+        lambda cfg: "symnet train",
+        lambda summary: {k: v.get("best_f1") if isinstance(v, dict) else v
+                         for k, v in summary.items()},
+    )  # fmt: skip
 
 
 def _inputs(args: argparse.Namespace):
     """(rgb, depth in metres, mask, K) from a YCB-Video frame or raw image files."""
+    from ycb_tools.clikit import read_rgbd
     from ycb_tools.errors import YCBFormatError
-    from ycb_tools.reader import YCBVideo, read_color, read_depth, read_intrinsics, read_mask
+    from ycb_tools.reader import YCBVideo, read_mask
 
     if args.root:
         if not args.frame or args.class_id is None:
@@ -78,12 +71,11 @@ def _inputs(args: argparse.Namespace):
         return frame.rgb, frame.depth, mask, frame.K
     if not (args.rgb and args.depth and args.mask and args.intrinsics):
         raise ValueError("give --root/--frame/--class-id, or --rgb --depth --mask --intrinsics")
-    rgb = read_color(args.rgb)
-    depth = read_depth(args.depth, args.depth_scale)
+    rgb, depth, K = read_rgbd(args)
     mask = read_mask(args.mask) > 0
     if not mask.any():
         raise YCBFormatError(args.mask, "mask is empty (no non-zero pixel)")
-    return rgb, depth, mask, read_intrinsics(args.intrinsics)
+    return rgb, depth, mask, K
 
 
 def _predict(args: argparse.Namespace) -> int:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -19,13 +18,10 @@ from torch import nn
 from torch.utils.data import DataLoader
 
 from symmetrynet.config import TrainConfig, train_config_from_dict
-from symmetrynet.engine.distributed import Context, gather, in_group
-from symmetrynet.engine.fit import EpochEnd, fit
+from symmetrynet.engine.distributed import Context, gather
+from symmetrynet.engine.fit import EpochEnd, run_training
 from symmetrynet.engine.fit import train_step as engine_step
-from symmetrynet.engine.precision import autocast, check_amp, float32
-from symmetrynet.engine.state import (
-    load_resume_state,
-)
+from symmetrynet.engine.precision import autocast, float32
 from symmetrynet.geometry import Reflection, Rotation, Symmetry
 from symmetrynet.losses import symmetry_loss
 from symmetrynet.model import SymmetryNet
@@ -33,7 +29,7 @@ from symmetrynet.predictor import CHECKPOINT_KIND, aggregate, candidates
 from symmetrynet.targets import build_targets, symmetry_centre
 from ycb_eval.symmetry_metrics import MatchRecords, match, pr_curve
 from ycb_tools.batch import Batch
-from ycb_tools.dataset import SampleConfig, make_datasets
+from ycb_tools.dataset import PoseDataset, SampleConfig, make_datasets
 
 logger = logging.getLogger(__name__)
 
@@ -178,18 +174,13 @@ def train(
     resume: bool = False,
     progress: Callable[[int, int, dict], None] | None = None,
 ) -> dict:
-    """Train SymmetryNet; returns the summary of the last validation (or {}).
-
-    Runs as one process, or as one of the processes of ``torchrun`` (DistributedDataParallel:
-    each rank takes ``cfg.batch_size`` samples a step; rank 0 writes the checkpoints and the
-    log).
-
-    Args:
-        resume: continue from ``cfg.out/last.pt`` (its config must match, except epochs):
-            at the epoch and step it was saved at, with its RNG states.
-        progress: called after every step with (step in epoch, steps per epoch, losses).
-    """
-    return in_group(cfg.device, lambda ctx: _train(cfg, ctx, resume, progress))
+    """Train SymmetryNet (one process or a torchrun rank; ``resume`` from ``cfg.out/last.pt``;
+    see :func:`symmetrynet.engine.fit.run_training`); returns the last validation summary
+    (or {})."""
+    return run_training(
+        cfg, CHECKPOINT_KIND, train_config_from_dict, lambda: _datasets(cfg),
+        lambda ctx, resumed: SymmetryNetTask(cfg, ctx), resume, progress,
+    )  # fmt: skip
 
 
 class SymmetryNetTask:
@@ -234,9 +225,7 @@ class SymmetryNetTask:
         self.best = state["best_score"]
 
 
-def _train(cfg: TrainConfig, ctx: Context, resume: bool, progress) -> dict:
-    check_amp(cfg.amp, ctx.device)
-    torch.manual_seed(cfg.seed)
+def _datasets(cfg: TrainConfig) -> tuple[PoseDataset, PoseDataset | None]:
     sample = SampleConfig(
         num_points=cfg.train_points or cfg.predict.num_points,
         crop_size=cfg.predict.crop_size,
@@ -245,13 +234,7 @@ def _train(cfg: TrainConfig, ctx: Context, resume: bool, progress) -> dict:
     train_set, val_set = make_datasets(cfg.data, cfg.train_list, cfg.val_list, sample)
     if val_set is not None:  # validation sees what inference sees
         val_set.config.num_points = cfg.predict.num_points
-    state = None
-    if resume:
-        state = load_resume_state(
-            Path(cfg.out), CHECKPOINT_KIND, cfg, train_config_from_dict, ctx.device
-        )
-    task = SymmetryNetTask(cfg, ctx)
-    return fit(cfg, task, ctx, train_set, val_set, state, progress)
+    return train_set, val_set
 
 
 def _brief(summary: dict) -> dict:

@@ -35,6 +35,16 @@ def add_rgbd_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--depth-scale", type=float, default=1000.0, help="depth units per metre")
 
 
+def read_rgbd(args: argparse.Namespace):
+    """(rgb (H, W, 3) uint8, depth (H, W) metres, K (3, 3)) of the flags of
+    :func:`add_rgbd_arguments`; a ``YCBFormatError`` naming the file that cannot be read."""
+    from ycb_tools.reader import read_color, read_depth, read_intrinsics
+
+    rgb = read_color(args.rgb)
+    depth = read_depth(args.depth, args.depth_scale)
+    return rgb, depth, read_intrinsics(args.intrinsics)
+
+
 def check_output_file(path: Path | None, flag: str) -> None:
     """Refuse, before any work, an output file that cannot be written: ValueError naming
     ``flag`` unless ``path``'s folder exists and is writable and ``path`` is not a folder.

@@ -5,6 +5,7 @@ bar of a run, the config of a resumed run, and the ``--device`` type of inferenc
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 from collections.abc import Callable, Sequence
@@ -122,6 +123,29 @@ def config_from_arguments(
             node = node[part]
         node[leaf] = (not value) if flag.negate else value
     return from_dict(values)
+
+
+def train_command(
+    args: argparse.Namespace,
+    defaults: Any,
+    from_dict: Callable[[dict], Any],
+    flags: Sequence[Flag],
+    kind: str,
+    train: Callable[..., dict],
+    desc: Callable[[Any], str],
+    brief: Callable[[dict], dict],
+) -> int:
+    """A ``train`` subcommand: the config of ``--resume RUN`` (``kind``'s checkpoint) or of
+    the flags (:func:`config_from_arguments`), ``train`` with a progress bar, and one closing
+    line with ``brief(summary)`` (rank 0 only). ``desc(cfg)`` names the progress bar."""
+    if args.resume:
+        cfg = resumed_config(args.resume, kind, from_dict, args.epochs)
+    else:
+        cfg = config_from_arguments(args, defaults, from_dict, flags)
+    summary = train_with_progress(train, cfg, bool(args.resume), desc(cfg))
+    if is_main_process():
+        print(f"done: {cfg.out} (last.pt, best.pt); validation {json.dumps(brief(summary))}")
+    return 0
 
 
 def is_main_process() -> bool:

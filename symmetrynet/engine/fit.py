@@ -20,11 +20,24 @@ from torch import nn
 from torch.utils.data import DataLoader
 
 from symmetrynet.engine.checkpoint import checkpoint_contents, save_checkpoint
-from symmetrynet.engine.distributed import Context, all_finite, mean_over_ranks, sync_buffers, wrap
+from symmetrynet.engine.distributed import (
+    Context,
+    all_finite,
+    in_group,
+    mean_over_ranks,
+    sync_buffers,
+    wrap,
+)
 from symmetrynet.engine.loaders import epoch_loader, validation_loader
-from symmetrynet.engine.precision import grad_scaler
+from symmetrynet.engine.precision import check_amp, grad_scaler
 from symmetrynet.engine.runlog import append_log, trim_log
-from symmetrynet.engine.state import Position, resume_position, rng_state, set_rng_state
+from symmetrynet.engine.state import (
+    Position,
+    load_resume_state,
+    resume_position,
+    rng_state,
+    set_rng_state,
+)
 from ycb_tools.batch import Batch
 from ycb_tools.dataset import PoseDataset
 from ycb_tools.files import remove_stale_temporaries
@@ -297,3 +310,43 @@ def fit(
 
     run_epochs(cfg, train_set, task.model, ctx, position, step, end_epoch, save, progress)
     return summary
+
+
+def run_training(
+    cfg: Any,
+    kind: str,
+    from_dict: Callable[[dict], Any],
+    datasets: Callable[[], tuple[PoseDataset, PoseDataset | None]],
+    make_task: Callable[[Context, bool], Task],
+    resume: bool = False,
+    progress: Callable[[int, int, dict], None] | None = None,
+    derived: tuple[str, ...] = (),
+) -> dict:
+    """A whole run, as one process or as one of the processes of ``torchrun``
+    (DistributedDataParallel: each rank takes ``cfg.batch_size`` samples a step; rank 0 writes
+    the checkpoints and the log); returns the last validation summary (or {}).
+
+    Args:
+        cfg: the trainer's config (see :func:`fit`), seeding torch (``cfg.seed``) before the
+            task is built.
+        kind, from_dict: the checkpoint kind and the config's rebuilder.
+        datasets: () -> the training set and the validation set (or None).
+        make_task: (process context, resumed) -> the task; ``resumed`` says that its
+            weights will come from the checkpoint.
+        resume: continue from ``cfg.out/last.pt`` (its config must match, except the epochs
+            and ``derived``; see :func:`symmetrynet.engine.state.load_resume_state`): at the
+            epoch and step it was saved at, with the task's state and the RNG states.
+        progress: called after every step with (step in epoch, steps per epoch, losses).
+    """
+
+    def run(ctx: Context) -> dict:
+        check_amp(cfg.amp, ctx.device)
+        torch.manual_seed(cfg.seed)
+        train_set, val_set = datasets()
+        state = None
+        if resume:
+            state = load_resume_state(Path(cfg.out), kind, cfg, from_dict, ctx.device, derived)
+        task = make_task(ctx, state is not None)
+        return fit(cfg, task, ctx, train_set, val_set, state, progress)
+
+    return in_group(cfg.device, run)
