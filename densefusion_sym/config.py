@@ -61,6 +61,8 @@ class TrainConfig:
             (required), the starting weights in mode "joint" (optional).
         epochs, batch_size, lr: Adam, DenseFusion's lr 1e-4.
         num_points, num_model_points, crop_size: samples (1000 points, 500 model points).
+        min_points: objects with fewer valid depth pixels in the mask are neither sampled for
+            training nor estimated.
         refine_iterations: refiner iterations (2).
         symmetric_list: registry list of classes trained with ADD-S ("posecnn" or "bop").
         max_val_samples: validation objects per epoch (0 = all).
@@ -86,6 +88,7 @@ class TrainConfig:
     num_points: int = 1000
     num_model_points: int = 500
     crop_size: int = 160
+    min_points: int = 50
     refine_iterations: int = 2
     symmetric_list: str = registry.DEFAULT_SYMMETRIC_LIST
     max_val_samples: int = 200
@@ -98,14 +101,15 @@ class TrainConfig:
     symnet_loss: LossConfig = field(default_factory=LossConfig)
     symnet_predict: PredictConfig = field(default_factory=lambda: PredictConfig(refine=False))
     """How the pose estimator reports the symmetries it used (a by-product of the pose):
-    without the proposal refinement, which costs more than the pose itself."""
+    without the proposal refinement, which costs more than the pose itself. Its sample sizes
+    (num_points, crop_size, min_points) are the pose network's own: one sample feeds both."""
 
     def __post_init__(self) -> None:
         if self.sym not in SYM_MODES:
             raise ValueError(f"sym must be one of {SYM_MODES}, got {self.sym!r}")
         if self.sym == "frozen" and not self.symnet_checkpoint:
             raise ValueError("sym 'frozen' needs symnet_checkpoint (a symnet train checkpoint)")
-        for name in ("epochs", "batch_size", "num_points", "num_model_points"):
+        for name in ("epochs", "batch_size", "num_points", "num_model_points", "min_points"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.refine_iterations < 0:
@@ -114,6 +118,8 @@ class TrainConfig:
             raise ValueError(f"lr must be > 0 and finite, got {self.lr}")
         registry.symmetric_class_list(self.symmetric_list)
         check_run_options(self)
+        p = self.symnet_predict
+        p.num_points, p.crop_size, p.min_points = self.num_points, self.crop_size, self.min_points
 
     def to_dict(self) -> dict:
         return asdict(self)

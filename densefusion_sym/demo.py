@@ -127,6 +127,12 @@ def _stage_progress(progress: Progress | None, stage: str):
     return lambda step, total, losses: progress(stage, step, total, losses)
 
 
+def _count_progress(progress: Progress | None, stage: str) -> Callable[[int, int], None] | None:
+    if progress is None:
+        return None
+    return lambda done, total: progress(stage, done, total, {})
+
+
 def _symnet(cfg: DemoConfig, root: Path, train_list: Path, test_list: Path, progress) -> Path:
     out = Path(cfg.out) / "symnet"
     tc = SymTrainConfig(
@@ -227,7 +233,7 @@ def run_demo(cfg: DemoConfig, progress: Progress | None = None) -> dict:
         estimators[sym] = est = PoseEstimator.from_checkpoint(ckpt, device=_device(cfg))
         ev = evaluate_poses(
             est, root, test_list, max_frames=cfg.max_test_frames,
-            progress=(lambda d, n, s=sym: progress(f"eval {s}", d, n, {})) if progress else None,
+            progress=_count_progress(progress, f"eval {sym}"),
         )  # fmt: skip
         title = f"DenseFusion-sym ({sym}) on held-out frames"
         write_pose_report(
@@ -243,17 +249,20 @@ def run_demo(cfg: DemoConfig, progress: Progress | None = None) -> dict:
         names = names[: cfg.max_test_frames]
     standalone = SymmetryPredictor.from_checkpoint(symnet_ckpt, device=_device(cfg))
     joint_model = estimators["joint"].model.symnet
+    assert joint_model is not None  # mode "joint" holds a SymmetryNet
     after_joint = SymmetryPredictor(joint_model, standalone.config, device=_device(cfg))
     frames = [dataset.frame(n) for n in names]
     ev_alone = evaluate_symmetries(standalone, frames, baseline=True,
                                    class_names=dataset.class_names)  # fmt: skip
     ev_joint = evaluate_symmetries(after_joint, frames, class_names=dataset.class_names)
+    baseline = ev_alone.baseline_summary()
+    assert baseline is not None  # evaluated with baseline=True
     symmetry = {
         "SymmetryNet": ev_alone.summary(),
         "SymmetryNet after joint training": ev_joint.summary(),
-        "geometric baseline": ev_alone.baseline_summary(),
+        "geometric baseline": baseline,
     }
-    write_symmetry_report(report / "symmetry", ev_alone.summary(), ev_alone.baseline_summary())
+    write_symmetry_report(report / "symmetry", ev_alone.summary(), baseline)
     timings["symmetry_eval_s"] = time.perf_counter() - t
     overlays = _overlays(estimators["joint"], root, names[: cfg.overlays], report / "overlays")
     timings["total_s"] = time.perf_counter() - t0

@@ -60,13 +60,14 @@ class ObjectPose:
     def to_dict(self) -> dict:
         """The DESIGN JSON entry (``estimated: false`` and ``reason`` when not estimated)."""
         d = {"class_id": self.class_id, "name": self.name}
-        if not self.estimated:
+        R, t, q = self.R, self.t, self.quaternion_wxyz
+        if R is None or t is None or q is None:
             return {**d, "estimated": False, "reason": self.reason}
         return {
             **d,
-            "R": self.R.tolist(),
-            "t": self.t.tolist(),
-            "quaternion_wxyz": self.quaternion_wxyz.tolist(),
+            "R": R.tolist(),
+            "t": t.tolist(),
+            "quaternion_wxyz": q.tolist(),
             "confidence": self.confidence,
             "symmetries": [s.to_dict() for s in self.symmetries],
         }
@@ -130,7 +131,7 @@ class PoseEstimator:
                 raise ValueError(f"label must be (H, W) = {depth.shape}, got {label.shape}")
             masks = [(int(c), label == c) for c in np.unique(label) if c != 0]
         num_objects = self.model.posenet.config.num_objects
-        min_points = self.config.symnet_predict.min_points
+        min_points = self.config.min_points
         results: list[ObjectPose] = []
         observed = []
         for class_id, mask in masks:

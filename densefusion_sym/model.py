@@ -60,12 +60,12 @@ class DenseFusionSym(nn.Module):
         self.posenet = PoseNet(config)
         self.refiner = PoseRefineNet(config)
         self.symnet = symnet
-        if sym == "frozen":
+        if sym == "frozen" and symnet is not None:
             symnet.requires_grad_(False)
 
     def train(self, mode: bool = True) -> DenseFusionSym:
         super().train(mode)
-        if self.sym == "frozen":
+        if self.sym == "frozen" and self.symnet is not None:
             self.symnet.eval()
         return self
 
@@ -134,6 +134,6 @@ class DenseFusionSym(nn.Module):
     def estimator_parameters(self) -> list[nn.Parameter]:
         """What the estimator stage trains: PoseNet, and SymmetryNet in mode "joint"."""
         params = list(self.posenet.parameters())
-        if self.sym == "joint":
+        if self.sym == "joint" and self.symnet is not None:
             params += list(self.symnet.parameters())
         return params

@@ -18,6 +18,7 @@ Conventions: camera frame, metres; points (B, N, 3); class indices 0-based inter
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import torch
 from torch import nn
@@ -191,7 +192,7 @@ class PoseRefineNet(nn.Module):
         # estimate (the released code starts from random residual rotations).
         starts = ((self.rot_head, (1.0, 0.0, 0.0, 0.0)), (self.trans_head, (0.0, 0.0, 0.0)))
         for head, identity in starts:
-            last = head[-1]
+            last = cast(nn.Linear, head[-1])  # both heads end in the nn.Linear above
             nn.init.normal_(last.weight, std=1e-3)
             with torch.no_grad():
                 last.bias.copy_(torch.tensor(identity).repeat(k))

@@ -39,8 +39,7 @@ logger = logging.getLogger(__name__)
 def symmetric_mask(class_ids: torch.Tensor, list_name: str) -> torch.Tensor:
     """(B,) bool: which 1-based class ids are on the registry's symmetric list."""
     ids = registry.symmetric_class_list(list_name).class_ids
-    ids = torch.tensor(sorted(ids), device=class_ids.device)
-    return torch.isin(class_ids, ids)
+    return torch.isin(class_ids, torch.tensor(sorted(ids), device=class_ids.device))
 
 
 class Schedule:
@@ -271,6 +270,7 @@ class PoseTask:
 
 def _datasets(cfg: TrainConfig) -> tuple[PoseDataset, PoseDataset | None]:
     sample = SampleConfig(
-        num_points=cfg.num_points, num_model_points=cfg.num_model_points, crop_size=cfg.crop_size
-    )
+        num_points=cfg.num_points, num_model_points=cfg.num_model_points,
+        crop_size=cfg.crop_size, min_points=cfg.min_points,
+    )  # fmt: skip
     return make_datasets(cfg.data, cfg.train_list, cfg.val_list, sample)

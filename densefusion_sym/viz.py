@@ -16,8 +16,9 @@ AXIS_COLORS = ((230, 40, 40), (40, 220, 60), (40, 90, 230))
 
 def _color(class_id: int) -> tuple[int, int, int]:
     hue = (class_id * 37) % 180
-    hsv = np.uint8([[[hue, 200, 255]]])
-    return tuple(int(c) for c in cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)[0, 0])
+    hsv = np.array([[[hue, 200, 255]]], dtype=np.uint8)
+    r, g, b = cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)[0, 0]
+    return int(r), int(g), int(b)
 
 
 def draw_poses(
@@ -36,15 +37,17 @@ def draw_poses(
     for est in estimates:
         if not est.estimated:
             continue
+        R, t = est.R, est.t
+        assert R is not None and t is not None  # an estimated object has both
         pts = None if model_points is None else model_points.get(est.class_id)
         if pts is not None:
-            cam = pts @ est.R.T + est.t
+            cam = pts @ R.T + t
             cam = cam[cam[:, 2] > 1e-3]
             uv = np.round(project(cam, K)).astype(int)
             keep = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
             out[uv[keep, 1], uv[keep, 0]] = _color(est.class_id)
             continue
-        ends = np.vstack([est.t, est.t + 0.05 * est.R.T]) if est.t[2] > 1e-3 else None
+        ends = np.vstack([t, t + 0.05 * R.T]) if t[2] > 1e-3 else None
         if ends is None or np.any(ends[:, 2] <= 1e-3):
             continue
         uv = np.round(project(ends, K)).astype(int)

@@ -17,7 +17,7 @@ Conventions:
 
 from __future__ import annotations
 
-from collections.abc import Collection, Iterable, Sequence
+from collections.abc import Collection, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -314,7 +314,7 @@ def summarize(
     return summary
 
 
-def format_table(summary: dict[str, dict]) -> str:
+def format_table(summary: Mapping[str, Mapping]) -> str:
     """A Markdown table in the layout of DenseFusion's YCB-Video table.
 
     Rows: the classes in the summary's order (class-id order from :func:`summarize`), then

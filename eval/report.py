@@ -17,6 +17,7 @@ import json
 import logging
 from collections.abc import Collection, Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
@@ -30,6 +31,9 @@ from ycb_eval.pose_metrics import (
 )
 from ycb_tools import registry
 from ycb_tools.files import write_bytes_atomic
+
+if TYPE_CHECKING:
+    from matplotlib.colors import ListedColormap
 
 logger = logging.getLogger(__name__)
 
@@ -78,7 +82,9 @@ def _accuracy_png(
     ax = fig.add_subplot(1, 1, 1)
     from matplotlib import colormaps
 
-    colors = colormaps["tab20"].colors  # 20 colours; the 21st class repeats one, dashed
+    # tab20 is a ListedColormap of 20 RGB tuples; the 21st class repeats one, dashed
+    tab20 = cast("ListedColormap", colormaps["tab20"])
+    colors = cast(Sequence[tuple[float, float, float]], tab20.colors)
     for i, (name, d) in enumerate(distances_by_class.items()):
         x, y = accuracy_curve(d)
         ax.plot(

@@ -44,6 +44,7 @@ from ycb_eval.symmetry_metrics import (
     PAPER_THRESHOLD,
     Convention,
     MatchRecords,
+    _check_convention,
     add_matches,
     match,
     pr_curve,
@@ -129,7 +130,8 @@ def score_object(
         preds = [p for p in predicted if isinstance(p, cls)]
         gts = [g for g in ground_truth if isinstance(g, cls)]
         conf = [p.confidence for p in preds]
-        for convention, records in per_convention.items():
+        for name, records in per_convention.items():
+            convention = _check_convention(name)
             errors = symmetry_errors(preds, gts, points, convention)
             rec = records.setdefault(kind, MatchRecords.empty())
             add_matches(rec, conf, errors, DEFAULT_THRESHOLDS[convention], convention)
@@ -197,7 +199,7 @@ def convention_summary(
         the best F1), "num_gt", "num_predictions", "objects"}`` (no curve).
     """
     threshold = resolve_threshold(convention)
-    per_class = {}
+    per_class: dict[str, dict[str, Any]] = {}
     for name in sorted(set(by_class) | set(objects_per_class)):
         n = int(objects_per_class.get(name, 0))
         types = by_class.get(name, {})
@@ -220,7 +222,9 @@ def conventions_summary(
 ) -> dict[str, dict]:
     """:func:`convention_summary` of each convention of ``records`` (convention -> class name
     -> type -> records)."""
-    return {c: convention_summary(records[c], objects_per_class, c) for c in records}
+    return {
+        c: convention_summary(records[c], objects_per_class, _check_convention(c)) for c in records
+    }
 
 
 def symmetry_summary(records: Mapping[str, MatchRecords]) -> dict[str, dict]:

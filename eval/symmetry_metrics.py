@@ -30,7 +30,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, cast
 
 import numpy as np
 
@@ -67,9 +67,11 @@ CONVENTION_NOTES: dict[str, dict[str, str]] = {
 _KINDS = (("reflection", Reflection), ("rotation", Rotation))
 
 
-def _check_convention(convention: str) -> None:
+def _check_convention(convention: str) -> Convention:
+    """``convention`` as a :data:`Convention`; ValueError if it is not one of them."""
     if convention not in CONVENTIONS:
         raise ValueError(f"convention must be one of {CONVENTIONS}, got {convention!r}")
+    return cast(Convention, convention)
 
 
 def resolve_threshold(convention: str, threshold: float | None = None) -> float:
@@ -221,7 +223,7 @@ class PRCurve:
 
     def to_dict(self, curve: bool = True) -> dict:
         """The scalars, and the ``"curve"`` arrays unless ``curve`` is False."""
-        out = {
+        out: dict[str, float | dict[str, list[float]]] = {
             "ap": self.ap,
             "best_f1": self.best_f1,
             "precision": self.best_precision,

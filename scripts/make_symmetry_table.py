@@ -33,6 +33,7 @@ from scipy.optimize import minimize
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
+from symmetrynet.geometry import reflect_points_np
 from ycb_tools.meshes import read_points_xyz
 from ycb_tools.registry import CLASS_NAMES
 
@@ -83,17 +84,13 @@ def parse_reference(path: Path) -> dict[str, tuple[np.ndarray, list, list]]:
     return out
 
 
-def reflect(points: np.ndarray, point: np.ndarray, normal: np.ndarray) -> np.ndarray:
-    return points - 2.0 * ((points - point) @ normal)[:, None] * normal
-
-
 def rotate(points: np.ndarray, point: np.ndarray, axis: np.ndarray, deg: float) -> np.ndarray:
     R = Rotation.from_rotvec(np.deg2rad(deg) * axis).as_matrix()
     return (points - point) @ R.T + point
 
 
 def reflection_residual(tree: cKDTree, points, point, normal) -> float:
-    return float(tree.query(reflect(points, point, normal))[0].mean())
+    return float(tree.query(reflect_points_np(points, point, normal))[0].mean())
 
 
 def rotation_residual(tree: cKDTree, points, point, axis, angles=ROTATION_ANGLES_DEG) -> float:

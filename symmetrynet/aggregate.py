@@ -467,7 +467,9 @@ def _merge(found: list, embed, rho, eps: float) -> list:
     """Candidates sorted by confidence, each dropped when it is within ``eps`` (RMS dense error,
     normalised by the larger rho) of a kept, more confident one."""
     found = sorted(found, key=lambda s: -s.confidence)
-    kept, kept_e, kept_rho = [], [], []
+    kept: list = []
+    kept_e: list[np.ndarray] = []
+    kept_rho: list[float] = []
     for s in found:
         e, r = embed(s), rho(s)
         pairs = zip(kept_e, kept_rho, strict=True)

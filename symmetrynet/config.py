@@ -34,6 +34,11 @@ class TrainConfig:
         train_points: points per training sample (0 = ``predict.num_points``); the network
             takes any number, so training may use fewer points than inference.
         roll_deg: +-degrees of random rotation of the training clouds about the optical axis.
+        model, loss: the network and its training loss.
+        predict: the inference settings saved with the weights (what ``symnet predict``
+            uses). Its sample sizes (``num_points``, ``crop_size``) are also the training and
+            validation samples' (``train_points`` may give training fewer points): the network
+            sees at inference what it saw in training.
     """
 
     data: str = ""

@@ -71,16 +71,16 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from scipy.optimize import minimize
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 from scipy.spatial.distance import pdist
 
-from symmetrynet.geometry import Reflection, Rotation
+from symmetrynet.geometry import Reflection, Rotation, reflect_points_np
 
 logger = logging.getLogger(__name__)
 
@@ -309,10 +309,6 @@ class _Cloud:
         return d.reshape(moved.shape[:-1])
 
 
-def _reflect(pts: np.ndarray, p: np.ndarray, n: np.ndarray) -> np.ndarray:
-    return pts - 2.0 * ((pts - p) @ n)[:, None] * n
-
-
 def _rotate(pts: np.ndarray, p: np.ndarray, a: np.ndarray, angles: np.ndarray) -> np.ndarray:
     """(K, M, 3): pts (M, 3) rotated by each of angles (K,) about the axis (p, a)."""
     R = _rotation_matrices(a[None], np.asarray(angles, dtype=np.float64))[0]
@@ -337,7 +333,7 @@ class _Score:
         )
 
     def details(self, cloud: _Cloud) -> dict[str, Any]:
-        out = {
+        out: dict[str, Any] = {
             "spacing_ratio": self.residual / cloud.spacing,
             "tail_spacing_ratio": self.tail / cloud.spacing,
             "displacement_ratio": self.residual / max(self.displacement, 1e-12),
@@ -395,7 +391,7 @@ def _refine_plane(
         return p0 + x[2] * D * n0, n
 
     def f(x: np.ndarray) -> float:
-        return cost(_reflect(pts, *plane(x)))
+        return cost(reflect_points_np(pts, *plane(x)))
 
     step = math.radians(step_deg)
     return plane(_nelder_mead(f, 3, [step, step, step / 4], fev))
@@ -613,15 +609,15 @@ def _finish_plane(
     found: list[DetectedSymmetry],
 ) -> DetectedSymmetry | None:
     p, n = _refine_plane(cloud, p0, n0, cloud.screen, 4.0, 60)
-    if cloud.nn(_reflect(cloud.screen, p, n)).mean() > _SCREEN_MARGIN * cloud.threshold:
+    if cloud.nn(reflect_points_np(cloud.screen, p, n)).mean() > _SCREEN_MARGIN * cloud.threshold:
         return None
     p, n = _refine_plane(cloud, p, n, cloud.refine, 1.0, 60)
-    score = _score(cloud, _reflect(cloud.points, p, n)[None])
+    score = _score(cloud, reflect_points_np(cloud.points, p, n)[None])
     logger.debug("plane %s: residual %.5f", np.round(n, 3), score.residual)
     if not score.accepted(cloud, cfg) or _known(Reflection(p, n), found, _Tol.of(cfg, cloud)):
         return None
     p2, n2 = _refine_plane(cloud, p, n, cloud.polish, _POLISH_DEG, _POLISH_FEV)
-    score2 = _score(cloud, _reflect(cloud.points, p2, n2)[None])
+    score2 = _score(cloud, reflect_points_np(cloud.points, p2, n2)[None])
     if score2.residual < score.residual and score2.accepted(cloud, cfg):
         p, n, score = p2, n2, score2
     sym = Reflection(p, n).canonical()
@@ -789,7 +785,8 @@ def detect_symmetries(points: Any, config: DetectorConfig | None = None) -> list
 
     def near_found_axis(a: np.ndarray) -> bool:
         return any(
-            o.kind == "rotation" and _line_angle_deg(o.symmetry.axis, a) < cfg.dedup_angle_deg
+            isinstance(o.symmetry, Rotation)
+            and _line_angle_deg(o.symmetry.axis, a) < cfg.dedup_angle_deg
             for o in found
         )
 
@@ -801,7 +798,9 @@ def detect_symmetries(points: Any, config: DetectorConfig | None = None) -> list
         s = _finish_axis(cloud, cand, cfg, found)
         if s is not None and not _known(s.symmetry, found, tol):
             found.append(s)
-    continuous = [s.symmetry for s in found if s.kind == "rotation" and s.symmetry.order == 0]
+    continuous = [
+        s.symmetry for s in found if isinstance(s.symmetry, Rotation) and s.symmetry.order == 0
+    ]
 
     # 2. reflection planes; those through a continuous axis are implied
     refined = 0
@@ -810,7 +809,8 @@ def detect_symmetries(points: Any, config: DetectorConfig | None = None) -> list
             break
         through_axis = any(abs(float(n0 @ c.axis)) < 2.0 * tol.sin for c in continuous)
         seen = any(
-            o.kind == "reflection" and _line_angle_deg(o.symmetry.normal, n0) < cfg.dedup_angle_deg
+            isinstance(o.symmetry, Reflection)
+            and _line_angle_deg(o.symmetry.normal, n0) < cfg.dedup_angle_deg
             for o in found
         )
         if seen or (through_axis and not cfg.report_implied):
@@ -819,7 +819,7 @@ def detect_symmetries(points: Any, config: DetectorConfig | None = None) -> list
         s = _finish_plane(cloud, p0, n0, cfg, found)
         if s is not None and not _known(s.symmetry, found, tol):
             found.append(s)
-    planes = [s.symmetry for s in found if s.kind == "reflection"]
+    planes = [s.symmetry for s in found if isinstance(s.symmetry, Reflection)]
 
     # 3. discrete axes; order-2 ones on two perpendicular planes are implied (a discrete axis
     # perpendicular to a continuous one can only be such: skipped before refinement)
@@ -840,7 +840,9 @@ def detect_symmetries(points: Any, config: DetectorConfig | None = None) -> list
         if s is not None and not _known(s.symmetry, found, tol):
             found.append(s)
 
-    continuous = [s.symmetry for s in found if s.kind == "rotation" and s.symmetry.order == 0]
+    continuous = [
+        s.symmetry for s in found if isinstance(s.symmetry, Rotation) and s.symmetry.order == 0
+    ]
     out = []
     for s in found:
         sym = s.symmetry
@@ -935,7 +937,7 @@ def _refinement_cost(
 
 def refine_symmetries(
     points: Any,
-    symmetries: list[Reflection | Rotation],
+    symmetries: Sequence[Reflection | Rotation],
     cap: float = 0.01,
     step_deg: float = 2.0,
     evaluations: int = 80,
@@ -982,7 +984,7 @@ def refine_symmetries(
         if isinstance(sym, Reflection):
             p, n = _refine_plane(cloud, sym.point, sym.normal, cloud.refine, step_deg,
                                  evaluations, cost)  # fmt: skip
-            moved = _reflect(cloud.points, p, n)
+            moved = reflect_points_np(cloud.points, p, n)
             out.append(Reflection(p, n, _weighed(cost, moved, sym.confidence,
                                                  weigh_confidence, cap)))  # fmt: skip
         elif isinstance(sym, Rotation):
@@ -1028,7 +1030,7 @@ def _turn_support(
 
 def axes_from_planes(
     points: Any,
-    symmetries: list[Reflection | Rotation],
+    symmetries: Sequence[Reflection | Rotation],
     centre: Any,
     support: float = 0.45,
     weight: float = 0.25,
@@ -1065,7 +1067,9 @@ def axes_from_planes(
     tree = cKDTree(pts)
     proposals = [r for r in proposals if _turn_support(pts, tree, r, tolerance) > screen]
     out = []
-    for r in refine_symmetries(pts, proposals, sample=sample, **refine):
+    # refining keeps each symmetry's kind: the proposals are rotations, so are the results
+    refined = cast(list[Rotation], refine_symmetries(pts, proposals, sample=sample, **refine))
+    for r in refined:
         share = _turn_support(pts, tree, r, tolerance)
         if share > support:
             out.append(Rotation(r.point, r.axis, 0, weight * (r.confidence or 0.0) * share))

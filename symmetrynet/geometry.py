@@ -88,6 +88,18 @@ def reflect_points(
     return points - 2.0 * offset * n
 
 
+def reflect_points_np(
+    points: np.ndarray, plane_point: np.ndarray, normal: np.ndarray
+) -> np.ndarray:
+    """Reflect points (..., N, 3), metres, about one plane through plane_point (3,), metres,
+    with unit normal (3,): T(x) = x - 2 ((x - p) . n) n. Returns (..., N, 3), metres.
+
+    The numpy counterpart of :func:`reflect_points` for hot loops: nothing is checked and the
+    normal is used as given (not normalised), so pass a unit vector.
+    """
+    return points - 2.0 * ((points - plane_point) @ normal)[..., None] * normal
+
+
 def rotate_points(
     points: torch.Tensor,
     axis_point: torch.Tensor,
@@ -456,7 +468,10 @@ Symmetry = Reflection | Rotation
 
 def symmetry_from_dict(d: dict) -> Symmetry:
     """A Reflection or Rotation from its ``to_dict`` JSON form (dispatch on ``"type"``)."""
-    kinds = {"reflection": Reflection, "rotation": Rotation}
+    kinds: dict[str, type[Reflection] | type[Rotation]] = {
+        "reflection": Reflection,
+        "rotation": Rotation,
+    }
     if d.get("type") not in kinds:
         raise ValueError(f"type must be one of {sorted(kinds)}, got {d.get('type')!r}")
     return kinds[d["type"]].from_dict(d)

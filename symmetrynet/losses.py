@@ -16,6 +16,7 @@ Both add the per-point symmetry-centre regression, weighted by ``w_centre``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 import torch
@@ -142,6 +143,12 @@ def assign(benefit: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
     return out.to(benefit.device)
 
 
+_NO_MATCH_TARGETS = (
+    "the model predicts counterpart heat maps but the targets have no labels for them "
+    "(build_targets with matches=False)"
+)
+
+
 def _gather(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
     """x (B, K, ...) gathered at index (B, M) (clamped at 0) -> (B, M, ...)."""
     idx = index.clamp(min=0)
@@ -207,6 +214,8 @@ def symmetry_loss(
         parts["ref_reg"] = (reg.mean(1) * ref_w).sum(1).mean()
         ref_cp = distance_loss(pred.ref_counterpart - cp, config).mean(1)  # (B, Mr)
         if pred.ref_match is not None:
+            if targets.ref_match is None:
+                raise ValueError(_NO_MATCH_TARGETS)
             labels = _gather(targets.ref_match, ref_assigned).to(points.dtype)
             bce = F.binary_cross_entropy_with_logits(pred.ref_match, labels, reduction="none")
             ref_cp = ref_cp + bce.mean(dim=(2, 3))
@@ -225,13 +234,16 @@ def symmetry_loss(
             reduction="none",
         ).mean(1)  # (B, Ma)
         if pred.rot_match is not None:
+            if targets.rot_match is None:
+                raise ValueError(_NO_MATCH_TARGETS)
             labels = _gather(targets.rot_match, rot_assigned).to(points.dtype)
             bce = F.binary_cross_entropy_with_logits(pred.rot_match, labels, reduction="none")
             rot_cp = config.w_rot * (bce.mean(dim=(2, 3)) + order_ce)
         else:
             rot_cp = order_ce
         parts["rot_cp"] = (rot_cp * rot_w).sum(1).mean()
-    parts["total"] = sum(parts.values())
+    # parts holds "type" and "presence" at least, so the sum is a tensor, never the 0 start
+    parts["total"] = cast(torch.Tensor, sum(parts.values()))
     parts["ref_assigned"] = ref_assigned
     parts["rot_assigned"] = rot_assigned
     return parts

@@ -224,7 +224,7 @@ class SymmetryNet(nn.Module):
         rot_axis = F.normalize(parts["rot_axis"].reshape(b, n, ma, 3), dim=-1, eps=1e-8)
         ref_match = rot_match = None
         if cfg.counterparts and matches:
-            geo = (ref_cp, rot_foot, rot_axis)
+            geo: tuple[torch.Tensor, ...] = (ref_cp, rot_foot, rot_axis)
             if cfg.detach_match:
                 geo = tuple(g.detach() for g in geo)
             ref_match = self._reflection_match(points, geo[0], parts["ref_embed"])

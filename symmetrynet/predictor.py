@@ -14,6 +14,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -229,15 +230,15 @@ def postprocess(
     free = FreeSpace(depth, K, ver.margin, ver.window) if looks else None
     extra: list[Symmetry] = []
     if config.refine and found:
-        refine = {
+        refine: dict[str, Any] = {
             "cap": config.refine_cap,
             "weigh_confidence": config.refine_confidence,
             "free_space": free,
             "occluded": config.refine_occluded,
         }
         if config.plane_axes:
-            extra = axes_from_planes(
-                points, found, cand.centre, config.plane_axis_support, **refine
+            extra.extend(
+                axes_from_planes(points, found, cand.centre, config.plane_axis_support, **refine)
             )
         found = refine_symmetries(points, found, **refine)
     if config.aggregation.drop_implied:
@@ -308,7 +309,10 @@ class SymmetryPredictor:
         Raises:
             ValueError: bad inputs (named), or fewer valid depth points than ``min_points``.
         """
-        rgb, depth, mask, K = check_inputs(rgb, depth, mask, K)
+        if mask is None:
+            raise ValueError("mask is required: (H, W) bool, the object's pixels")
+        rgb, depth, checked, K = check_inputs(rgb, depth, mask, K)
+        mask = np.asarray(checked)
         cfg = self.config
         obs = observe_object(
             rgb, depth, K, mask, cfg.num_points, cfg.crop_size, np.random.default_rng(seed),

@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -77,17 +78,19 @@ def train_step(
     return engine_step(loss, model, optimizer, batch, ctx, scaler)
 
 
+def _np(x: torch.Tensor) -> np.ndarray:
+    return x.detach().double().cpu().numpy()
+
+
 def gt_symmetries(batch: Batch, b: int) -> list[Symmetry]:
     """The valid GT symmetries of sample ``b`` of a batch, typed."""
     out: list[Symmetry] = []
     for k in torch.nonzero(batch.ref_valid[b]).flatten().tolist():
-        out.append(Reflection(batch.ref_point[b, k].double(), batch.ref_normal[b, k].double()))
+        out.append(Reflection(_np(batch.ref_point[b, k]), _np(batch.ref_normal[b, k])))
     for k in torch.nonzero(batch.rot_valid[b]).flatten().tolist():
         out.append(
             Rotation(
-                batch.rot_point[b, k].double(),
-                batch.rot_axis[b, k].double(),
-                int(batch.rot_order[b, k]),
+                _np(batch.rot_point[b, k]), _np(batch.rot_axis[b, k]), int(batch.rot_order[b, k])
             )
         )
     return out
@@ -131,7 +134,7 @@ def validate(
             m.confidences += rec.confidences
             m.true_positive += rec.true_positive
             m.num_gt += rec.num_gt
-    summary = {kind: pr_curve(rec).to_dict() for kind, rec in merged.items()}
+    summary: dict[str, Any] = {kind: pr_curve(rec).to_dict() for kind, rec in merged.items()}
     scored = [summary[k]["best_f1"] for k, rec in merged.items() if rec.num_gt]
     summary["score"] = float(np.mean(scored)) if scored else 0.0
     summary["objects"] = total_seen

@@ -45,7 +45,7 @@ def read_rgbd(args: argparse.Namespace):
     return rgb, depth, read_intrinsics(args.intrinsics)
 
 
-def check_output_file(path: Path | None, flag: str) -> None:
+def check_output_file(path: str | Path | None, flag: str) -> None:
     """Refuse, before any work, an output file that cannot be written: ValueError naming
     ``flag`` unless ``path``'s folder exists and is writable and ``path`` is not a folder.
     None (the flag not given) passes."""
@@ -65,7 +65,7 @@ def check_output_file(path: Path | None, flag: str) -> None:
     raise ValueError(f"{flag} {path}: cannot write the file ({problem})")
 
 
-def check_output_folder(path: Path, flag: str) -> None:
+def check_output_folder(path: str | Path, flag: str) -> None:
     """Refuse, before any work, an output folder that cannot be created or written: ValueError
     naming ``flag`` unless ``path`` is a writable folder or its nearest existing ancestor is.
     Nothing is created (a failing command leaves no empty folder behind)."""

@@ -142,7 +142,9 @@ def observe_object(
     points = backproject(depth, K, rows, cols)
 
     h, w = depth.shape[:2]
-    rmin, rmax, cmin, cmax = crop_box(mask_box(mask), h, w)
+    box = mask_box(mask)
+    assert box is not None  # the mask holds the len(rows) >= min_points >= 1 valid pixels
+    rmin, rmax, cmin, cmax = crop_box(box, h, w)
     crop = rgb[rmin:rmax, cmin:cmax]
     if jitter:
         crop = jitter_colors(crop, rng)

@@ -16,6 +16,7 @@ import logging
 from collections.abc import Sequence
 from functools import cached_property
 from pathlib import Path
+from typing import overload
 
 import cv2
 import numpy as np
@@ -75,6 +76,10 @@ def read_list(path: str | Path) -> list[str]:
     return names
 
 
+@overload
+def read_png(path: Path, problems: None = None) -> np.ndarray: ...
+@overload
+def read_png(path: Path, problems: list[str]) -> np.ndarray | None: ...
 def read_png(path: Path, problems: list[str] | None = None) -> np.ndarray | None:
     """Decode a PNG exactly as stored (no colour conversion). Raises, or with ``problems`` given
     appends the problem and returns None."""
@@ -144,6 +149,7 @@ def read_color(path: str | Path) -> np.ndarray:
         YCBFormatError: missing, unreadable, grayscale, or not 8-bit with 3 or 4 channels.
     """
     path = Path(path)
+    image: np.ndarray | None
     if path.suffix.lower() == ".png":
         image = read_png(path)
     else:
@@ -455,6 +461,8 @@ def load_frame(
                 )
     if problems:
         return None, problems
+    # each read above that gave None added a problem
+    assert color is not None and depth_raw is not None and label is not None and meta is not None
 
     ids = meta["cls_indexes"]
     poses = {int(c): meta["poses"][:, :, k].copy() for k, c in enumerate(ids)}

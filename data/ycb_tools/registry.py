@@ -188,7 +188,7 @@ class SymmetryAnnotation:
 
 
 def _table(name: str) -> dict:
-    with resources.files("ycb_tools").joinpath("tables", name).open("r") as f:
+    with resources.files("ycb_tools").joinpath("tables").joinpath(name).open("r") as f:
         return json.load(f)
 
 

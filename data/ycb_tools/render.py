@@ -28,10 +28,14 @@ import logging
 import operator
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ycb_tools.camera import check_intrinsics
+
+if TYPE_CHECKING:
+    import moderngl
 
 logger = logging.getLogger(__name__)
 
@@ -204,11 +208,11 @@ def _check_colors(colors: np.ndarray, n_vertices: int) -> np.ndarray:
 
 @dataclass
 class _Mesh:
-    vertex_buffer: object  # positions and normals, interleaved
-    color_buffer: object  # colours alone, so that set_colors rewrites only them
-    index_buffer: object
-    shade_vao: object
-    cover_vao: object
+    vertex_buffer: moderngl.Buffer  # positions and normals, interleaved
+    color_buffer: moderngl.Buffer  # colours alone, so that set_colors rewrites only them
+    index_buffer: moderngl.Buffer
+    shade_vao: moderngl.VertexArray
+    cover_vao: moderngl.VertexArray
     corners: np.ndarray  # (8, 3) bounding box corners, object frame
     cull: bool  # draw front faces only
 
@@ -412,12 +416,12 @@ class Renderer:
         self,
         K: np.ndarray,
         items: Sequence[tuple[int, np.ndarray, int]],
-        light_dir: np.ndarray = (0, 0, -1),
+        light_dir: Sequence[float] | np.ndarray = (0, 0, -1),
         ambient: float = 0.35,
-        background: Sequence[float] = (0, 0, 0),
+        background: Sequence[float] | np.ndarray = (0, 0, 0),
         near: float = 0.05,
         far: float = 20.0,
-        light_color: Sequence[float] = (1, 1, 1),
+        light_color: Sequence[float] | np.ndarray = (1, 1, 1),
     ) -> RenderOutput:
         """Draw posed meshes in one pass.
 
@@ -466,12 +470,12 @@ class Renderer:
             depth = np.frombuffer(
                 self._fbo.read(components=1, attachment=1, dtype="f4"), np.float32
             )
-            label = np.frombuffer(self._fbo.read(components=1, attachment=2), np.uint8)
+            labels = np.frombuffer(self._fbo.read(components=1, attachment=2), np.uint8)
         # GL rows run bottom-up; the copies also make the arrays writable
         return RenderOutput(
             rgb=rgb.reshape(*size, 3)[::-1].copy(),
             depth=depth.reshape(size)[::-1].copy(),
-            label=label.reshape(size)[::-1].copy(),
+            label=labels.reshape(size)[::-1].copy(),
         )
 
     def _box(self, mesh: _Mesh, pose: np.ndarray, K: np.ndarray, near: float):

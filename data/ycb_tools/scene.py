@@ -95,11 +95,11 @@ def footprint(hull_vertices: np.ndarray, T_world_obj: np.ndarray) -> np.ndarray:
 def polygons_overlap(a: np.ndarray, b: np.ndarray, clearance: float = 0.0) -> bool:
     """Whether two convex polygons (P, 2), (Q, 2) come closer than ``clearance`` along every
     edge normal (separating-axis test; clearance > 0 keeps a gap)."""
-    axes = []
+    normals = []
     for poly in (a, b):
         edges = np.roll(poly, -1, axis=0) - poly
-        axes.append(np.stack([edges[:, 1], -edges[:, 0]], axis=1))
-    axes = np.concatenate(axes)
+        normals.append(np.stack([edges[:, 1], -edges[:, 0]], axis=1))
+    axes = np.concatenate(normals)
     axes /= np.linalg.norm(axes, axis=1, keepdims=True)
     pa, pb = a @ axes.T, b @ axes.T  # (P, A), (Q, A)
     gap = np.maximum(pb.min(0) - pa.max(0), pa.min(0) - pb.max(0))

@@ -27,6 +27,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any, cast
 
 import cv2
 import numpy as np
@@ -96,9 +97,12 @@ class SynthConfig:
     fixed_colours: bool = False
 
     def __post_init__(self) -> None:
-        self.objects_per_frame = tuple(int(v) for v in self.objects_per_frame)
-        self.distance = tuple(float(v) for v in self.distance)
-        self.elevation_deg = tuple(float(v) for v in self.elevation_deg)
+        # element-wise conversions of the declared pairs, so still pairs
+        self.objects_per_frame = cast(
+            tuple[int, int], tuple(int(v) for v in self.objects_per_frame)
+        )
+        self.distance = cast(tuple[float, float], tuple(float(v) for v in self.distance))
+        self.elevation_deg = cast(tuple[float, float], tuple(float(v) for v in self.elevation_deg))
         self.holdout_objects = tuple(self.holdout_objects)
         lo, hi = self.objects_per_frame
         checks = [
@@ -132,7 +136,10 @@ class SynthConfig:
 def class_color(class_id: int) -> np.ndarray:
     """A fixed, distinct base colour (3,) in [0, 1] for a class id."""
     hue = (class_id * 0.618034) % 1.0
-    hsv = np.uint8([[[int(hue * 180), 170 + (class_id * 37) % 70, 150 + (class_id * 53) % 100]]])
+    hsv = np.array(
+        [[[int(hue * 180), 170 + (class_id * 37) % 70, 150 + (class_id * 53) % 100]]],
+        dtype=np.uint8,
+    )
     return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)[0, 0] / 255.0
 
 
@@ -478,7 +485,10 @@ def render_frame(ctx: _Context, index: int) -> Frame:
             frame.camera_pose = T_cam_world[:3, :4].copy()
             frame.boxes = {}
             for c in poses_by_class:
-                r0, r1, c0, c1 = mask_box(out.label == c)
+                box = mask_box(out.label == c)
+                # each object shows at least min_visible_pixels (default 100) label pixels
+                assert box is not None
+                r0, r1, c0, c1 = box
                 frame.boxes[c] = (float(c0), float(r0), float(c1 - 1), float(r1 - 1))
         logger.debug("frame %d: %d objects after %d attempts", index, len(items), attempt + 1)
         return frame
@@ -497,8 +507,10 @@ def _init_worker(ctx: _Context) -> None:
 
 
 def _make_frame(index: int) -> int:
-    frame = render_frame(_WORKER, index)
-    write_frame(_WORKER.out, frame, _WORKER.class_names)
+    ctx = _WORKER
+    assert ctx is not None  # set by _init_worker before any frame is made
+    frame = render_frame(ctx, index)
+    write_frame(ctx.out, frame, ctx.class_names)
     return index
 
 
@@ -602,7 +614,7 @@ def synthesize(
         raise ValueError(f"holdout objects {unknown} are not among the meshes {sorted(meshes)}")
     if cfg.holdout_objects and len(cfg.holdout_objects) >= len(meshes):
         raise ValueError("holdout_objects leaves no object for the training frames")
-    record = {"config": asdict(cfg), "classes": sorted(meshes)}
+    record: dict[str, Any] = {"config": asdict(cfg), "classes": sorted(meshes)}
     _prepare_output(out, record)
 
     logger.info("computing stable poses of %d meshes", len(meshes))

@@ -218,10 +218,14 @@ class Task(Protocol):
         find_unused: DDP may find parameters without gradient (stages that train a part).
     """
 
-    kind: str
-    model: nn.Module
-    loss: nn.Module
-    find_unused: bool
+    @property
+    def kind(self) -> str: ...
+    @property
+    def model(self) -> nn.Module: ...
+    @property
+    def loss(self) -> nn.Module: ...
+    @property
+    def find_unused(self) -> bool: ...
 
     def optimizer(self) -> torch.optim.Optimizer:
         """The optimiser of the next step."""

@@ -28,7 +28,7 @@ def epoch_loader(
     of the world size); the last partial batch is dropped when there is more than one batch.
     """
     dataset.set_epoch(epoch, seed)
-    sampler = DistributedSampler(
+    sampler: DistributedSampler[int] = DistributedSampler(
         dataset, num_replicas=ctx.world_size, rank=ctx.rank, shuffle=True, seed=seed
     )
     sampler.set_epoch(epoch)

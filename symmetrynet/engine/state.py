@@ -8,6 +8,7 @@ import random
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import torch
@@ -92,7 +93,8 @@ def rng_state() -> dict:
     """The torch (CPU and CUDA), numpy and Python generators' states, in types that load
     with ``weights_only=True``."""
     # the legacy global generator: what any np.random.* call in user code draws from
-    name, keys, pos, has_gauss, cached = np.random.get_state()  # noqa: NPY002
+    legacy = cast(tuple[str, np.ndarray, int, int, float], np.random.get_state())  # noqa: NPY002
+    name, keys, pos, has_gauss, cached = legacy
     version, internal, gauss = random.getstate()
     return {
         "torch": torch.get_rng_state(),
