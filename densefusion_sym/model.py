@@ -99,9 +99,10 @@ class DenseFusionSym(nn.Module):
         class_index: torch.Tensor,
         pose: Pose,
     ) -> Pose:
-        """One refinement of ``pose`` (B): the cloud and the symmetry summary are carried into
-        the estimate's frame, the refiner predicts the residual, and the poses compose as
-        T_est @ T_r. The estimate and the PoseNet embedding enter detached (DenseFusion)."""
+        """One refinement of ``pose`` (R (B, 3, 3), t (B, 3)) of points (B, N, 3): the cloud
+        and the symmetry summary are carried into the estimate's frame, the refiner predicts
+        the residual, and the poses compose as T_est @ T_r. The estimate and the PoseNet
+        embedding enter detached (DenseFusion)."""
         pose = pose.detach()
         local = pose.inverse_apply(points)
         vector = None
@@ -124,7 +125,8 @@ class DenseFusionSym(nn.Module):
         iterations: int,
     ) -> tuple[Forward, Pose]:
         """Inference: the forward pass and its pose after ``iterations`` refinements, under
-        no_grad (the caller sets eval mode). Shapes as in :meth:`forward`; the pose (B)."""
+        no_grad (the caller sets eval mode). Shapes as in :meth:`forward`: img (B, 3, S, S),
+        points (B, N, 3), choose (B, N), class_index (B,); the pose R (B, 3, 3), t (B, 3)."""
         forward = self(img, points, choose, class_index)
         pose = forward.pose
         for _ in range(iterations):

@@ -56,7 +56,7 @@ class SymmetrySummary:
         )
 
     def vector(self) -> torch.Tensor:
-        """(B, S * (1 + 9 + 3 + R)) flat features, points in units of ``LENGTH_UNIT``."""
+        """(B, F) flat features, F = S x (1 + 9 + 3 + R); points in units of ``LENGTH_UNIT``."""
         b, s = self.confidence.shape
         parts = [
             self.confidence[..., None],

@@ -91,6 +91,8 @@ class PoseTrainingLoss(nn.Module):
         self.model, self.cfg, self.schedule = model, cfg, schedule
 
     def forward(self, batch: Batch) -> dict[str, torch.Tensor]:
+        """The stage's loss parts, each a scalar (shape ()) float32 tensor, of a batch of B
+        samples (points (B, N, 3)); ``"total"`` is the one to optimise."""
         model, cfg = self.model, self.cfg
         points, cls = batch.points, batch.class_id - 1
         symmetric = symmetric_mask(batch.class_id, cfg.symmetric_list)

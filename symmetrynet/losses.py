@@ -162,7 +162,8 @@ def symmetry_loss(
     config: LossConfig,
     normal_term: bool = True,
 ) -> dict[str, torch.Tensor]:
-    """The total loss and its parts (each a scalar tensor). ``"total"`` is differentiable.
+    """The total loss and its parts (each a scalar tensor, shape ()) of points (B, N, 3) and
+    the predictions and targets of those points. ``"total"`` is differentiable.
 
     L_i = L_type + L_presence + sum over assigned reflection slots of
     (d^2(O_i, O^_i) + w_ref [mean_j BCE(p_ij, p^_ij) + d^2(Q_i, Q^_i)]) + sum over assigned

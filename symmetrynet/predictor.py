@@ -138,9 +138,11 @@ def _np(x: torch.Tensor) -> np.ndarray:
 def candidates(
     points: torch.Tensor, pred: PointPredictions, anchor: str = "centre"
 ) -> list[Candidates]:
-    """Candidates of each sample: per point and slot a plane with the predicted normal and an
-    axis with the predicted direction, through the predicted centre (``anchor="centre"``) or
-    through P_i + foot (``"foot"``); confidence = slot presence x probability of the type."""
+    """Candidates of each of the B samples of points (B, N, 3) and their predictions (one
+    :class:`Candidates` per sample, arrays (N, M, ...)): per point and slot a plane with the
+    predicted normal and an axis with the predicted direction, through the predicted centre
+    (``anchor="centre"``) or through P_i + foot (``"foot"``); confidence = slot presence x
+    probability of the type."""
     if anchor not in ANCHORS:
         raise ValueError(f"anchor must be one of {ANCHORS}, got {anchor!r}")
     with torch.no_grad():
@@ -179,8 +181,8 @@ def _slot_anchor(anchors: np.ndarray, conf: np.ndarray) -> np.ndarray:
 
 
 def aggregate(points: np.ndarray, cand: Candidates, config: AggregationConfig) -> list[Symmetry]:
-    """Symmetries of one object (reflections then rotations), with confidences, by the
-    configured method (see :mod:`symmetrynet.aggregate`)."""
+    """Symmetries of one object of points (N, 3) metres (reflections then rotations), with
+    confidences, from its candidates, by the configured method (:mod:`symmetrynet.aggregate`)."""
     n = len(points)
     out: list[Symmetry] = []
     if config.method == "slot":

@@ -69,8 +69,8 @@ class Targets:
 
 
 def order_class(order: torch.Tensor, max_order: int) -> torch.Tensor:
-    """Order (0 = continuous, k >= 2) -> class (0 = continuous, k - 1); orders above
-    ``max_order`` are clamped to it."""
+    """Orders (any shape, e.g. (B, Ka); 0 = continuous, k >= 2) -> classes of the same shape
+    (0 = continuous, k - 1); orders above ``max_order`` are clamped to it."""
     return torch.where(order <= 0, 0, order.clamp(max=max_order) - 1)
 
 

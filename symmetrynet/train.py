@@ -44,6 +44,8 @@ class SymmetryNetLoss(nn.Module):
         self.model, self.cfg = model, cfg
 
     def forward(self, batch: Batch) -> dict[str, torch.Tensor]:
+        """The loss parts of :func:`symmetrynet.losses.symmetry_loss`, the scalar (shape ())
+        ones, of a batch of B samples (points (B, N, 3)); ``"total"`` is the one to optimise."""
         cfg = self.cfg
         points = batch.points
         with autocast(cfg.amp, points.device):

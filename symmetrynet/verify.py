@@ -77,8 +77,8 @@ class VerificationConfig:
 
 
 def symmetry_angles(rotation: Rotation) -> np.ndarray:
-    """The angles (radians) a rotation is checked at: 2 pi j / k, j = 1..k-1 for order k;
-    k pi / 8, k = 1..15 when continuous."""
+    """The angles (radians) a rotation is checked at, (k - 1,): 2 pi j / k, j = 1..k-1 for
+    order k; (15,): k pi / 8, k = 1..15 when continuous."""
     if rotation.order:
         return 2.0 * np.pi * np.arange(1, rotation.order) / rotation.order
     return np.asarray(COMPARISON_ANGLES[:-1])

@@ -71,3 +71,24 @@ def render_dataset():
         return root
 
     return make
+
+
+ROOT = Path(__file__).resolve().parents[1]
+LIBRARY = {
+    "ycb_tools": ROOT / "data" / "ycb_tools",
+    "ycb_eval": ROOT / "eval",
+    "symmetrynet": ROOT / "symmetrynet",
+    "densefusion_sym": ROOT / "densefusion_sym",
+}
+"""Import name -> folder of the four library packages."""
+
+
+@pytest.fixture(scope="session")
+def library_modules() -> dict[str, Path]:
+    """Dotted module name -> source file, for every module of the library packages."""
+    out = {}
+    for package, folder in LIBRARY.items():
+        for path in folder.rglob("*.py"):
+            parts = path.relative_to(folder).with_suffix("").parts
+            out[".".join((package, *parts)).removesuffix(".__init__")] = path
+    return out

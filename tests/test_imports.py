@@ -25,15 +25,10 @@ import ast
 import graphlib
 from pathlib import Path
 
+import pytest
 import tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = {
-    "ycb_tools": ROOT / "data" / "ycb_tools",
-    "ycb_eval": ROOT / "eval",
-    "symmetrynet": ROOT / "symmetrynet",
-    "densefusion_sym": ROOT / "densefusion_sym",
-}
 ENTRY_MODULES = {"ycb_tools.cli", "ycb_eval.cli", "symmetrynet.cli", "densefusion_sym.cli"}
 LAYERS = ("data", "geometry", "metrics", "engine", "symmetrynet", "densefusion_sym", "entry")
 
@@ -50,15 +45,6 @@ def layer(module: str) -> str:
     return {"ycb_tools": "data", "ycb_eval": "metrics"}.get(package, package)
 
 
-def _modules() -> dict[str, Path]:
-    out = {}
-    for package, folder in PACKAGES.items():
-        for path in folder.rglob("*.py"):
-            parts = path.relative_to(folder).with_suffix("").parts
-            out[".".join((package, *parts)).removesuffix(".__init__")] = path
-    return out
-
-
 def _lazy_nodes(tree: ast.Module) -> set[ast.AST]:
     """The nodes inside a module-level ``def __getattr__`` (lazy re-exports)."""
     lazy: set[ast.AST] = set()
@@ -68,9 +54,9 @@ def _lazy_nodes(tree: ast.Module) -> set[ast.AST]:
     return lazy
 
 
-def import_graph() -> dict[str, set[str]]:
-    """Module -> the library modules it imports (absolute imports, anywhere in the file)."""
-    modules = _modules()
+def import_graph(modules: dict[str, Path]) -> dict[str, set[str]]:
+    """Module -> the library modules it imports (absolute imports, anywhere in the file), of
+    ``modules`` (name -> source file, the ``library_modules`` fixture)."""
     graph: dict[str, set[str]] = {}
     for name, path in modules.items():
         tree = ast.parse(path.read_text(), str(path))
@@ -106,8 +92,12 @@ def upward_arrows(graph: dict[str, set[str]]) -> list[str]:
     return bad
 
 
-def test_the_graph_is_read():
-    graph = import_graph()
+@pytest.fixture(scope="module")
+def graph(library_modules) -> dict[str, set[str]]:
+    return import_graph(library_modules)
+
+
+def test_the_graph_is_read(graph):
     assert len(graph) > 50
     assert "symmetrynet.engine.checkpoint" in graph["symmetrynet.predictor"]
     assert "ycb_tools.camera" in graph["symmetrynet.verify"]
@@ -126,22 +116,22 @@ def test_the_layer_rule_catches_an_upward_import():
     assert not upward_arrows({"ycb_eval.cli": {"densefusion_sym.estimator"}})
 
 
-def test_no_import_goes_up_a_layer():
-    bad = upward_arrows(import_graph())
+def test_no_import_goes_up_a_layer(graph):
+    bad = upward_arrows(graph)
     assert not bad, "imports against the layers:\n" + "\n".join(bad)
 
 
-def test_no_module_circle():
+def test_no_module_circle(graph):
     try:
-        order = list(graphlib.TopologicalSorter(import_graph()).static_order())
+        order = list(graphlib.TopologicalSorter(graph).static_order())
     except graphlib.CycleError as e:
         raise AssertionError(f"import circle: {' -> '.join(e.args[1])}") from None
-    assert len(order) == len(import_graph())
+    assert len(order) == len(graph)
 
 
-def test_no_package_circle_below_the_entry_modules():
+def test_no_package_circle_below_the_entry_modules(graph):
     packages: dict[str, set[str]] = {}
-    for module, targets in import_graph().items():
+    for module, targets in graph.items():
         if layer(module) == "entry":
             continue
         # symmetrynet.geometry sits below ycb_eval: a layer of its own, not the package

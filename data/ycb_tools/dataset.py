@@ -89,8 +89,10 @@ def optical_axis_rotation(angle: float) -> np.ndarray:
 def padded_symmetries(
     annotation: SymmetryAnnotation, max_reflections: int, max_rotations: int
 ) -> dict[str, np.ndarray]:
-    """Fixed-size arrays of a (camera-frame) annotation; unused slots are zero and
-    ``*_valid`` False."""
+    """Fixed-size arrays of a (camera-frame) annotation: ``ref_point``, ``ref_normal``
+    (Kr, 3) and ``ref_valid`` (Kr,), ``rot_point``, ``rot_axis`` (Ka, 3), ``rot_order`` and
+    ``rot_valid`` (Ka,), Kr / Ka = ``max_reflections`` / ``max_rotations``; unused slots are
+    zero and ``*_valid`` False."""
     if annotation.num_reflections > max_reflections or annotation.num_rotations > max_rotations:
         raise ValueError(
             f"annotation has {annotation.num_reflections} reflections and "

@@ -79,7 +79,8 @@ def crop_box(mask_box: tuple[int, int, int, int], height: int, width: int) -> tu
 
 
 def jitter_colors(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Random brightness, contrast, saturation (factors in [0.8, 1.2]) and hue (+-0.05 turn)."""
+    """Random brightness, contrast, saturation (factors in [0.8, 1.2]) and hue (+-0.05 turn)
+    of an (H, W, 3) uint8 RGB image; returns (H, W, 3) uint8."""
     img = rgb.astype(np.float32)
     img *= rng.uniform(0.8, 1.2)
     gray = img @ np.array([0.299, 0.587, 0.114], dtype=np.float32)

@@ -81,8 +81,8 @@ def read_png(path: Path, problems: None = None) -> np.ndarray: ...
 @overload
 def read_png(path: Path, problems: list[str]) -> np.ndarray | None: ...
 def read_png(path: Path, problems: list[str] | None = None) -> np.ndarray | None:
-    """Decode a PNG exactly as stored (no colour conversion). Raises, or with ``problems`` given
-    appends the problem and returns None."""
+    """Decode a PNG exactly as stored (no colour conversion): (H, W) or (H, W, C), its own
+    dtype. Raises, or with ``problems`` given appends the problem and returns None."""
     problem = None
     try:
         data = path.read_bytes()

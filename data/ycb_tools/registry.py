@@ -175,7 +175,8 @@ class SymmetryAnnotation:
         return len(self.rotation_axes)
 
     def to_camera(self, R: np.ndarray, t: np.ndarray) -> SymmetryAnnotation:
-        """The same symmetries carried by the pose x_cam = R x + t into the camera frame."""
+        """The same symmetries carried by the pose x_cam = R x + t (R (3, 3), t (3,) metres)
+        into the camera frame."""
         R = np.asarray(R, dtype=np.float64)
         t = np.asarray(t, dtype=np.float64).reshape(3)
         return SymmetryAnnotation(

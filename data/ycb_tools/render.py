@@ -180,8 +180,9 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
 
 def is_closed_outward(vertices: np.ndarray, faces: np.ndarray) -> bool:
-    """Whether a mesh is closed, consistently wound, with positive volume (outward normals by
-    the right-hand rule): every directed edge occurs once and its reverse once."""
+    """Whether a mesh of vertices (V, 3) and faces (F, 3) is closed, consistently wound, with
+    positive volume (outward normals by the right-hand rule): every directed edge occurs once
+    and its reverse once."""
     n = len(vertices)
     edges = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2).astype(np.int64)
     codes = np.unique(edges[:, 0] * n + edges[:, 1])

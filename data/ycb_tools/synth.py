@@ -123,7 +123,7 @@ class SynthConfig:
 
     @property
     def K(self) -> np.ndarray:
-        """Intrinsics of the camera, scaled when the image size differs from 640x480."""
+        """Intrinsics (3, 3) of the camera, scaled when the image size differs from 640x480."""
         K = registry.CAMERAS[self.camera].K.copy()
         K[0] *= self.width / 640.0
         K[1] *= self.height / 480.0

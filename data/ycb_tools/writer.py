@@ -27,6 +27,8 @@ from ycb_tools.reader import normalize_frame_name
 
 
 def encode_png(image: np.ndarray, path: Path) -> bytes:
+    """The PNG bytes of an (H, W) or (H, W, 3) image (uint8 or uint16, as OpenCV stores it);
+    ``path`` names the file in the error."""
     ok, buf = cv2.imencode(".png", image)
     if not ok:
         raise YCBFormatError(path, f"OpenCV could not encode a {image.dtype} {image.shape} PNG")

@@ -157,7 +157,8 @@ def mean_over_ranks(values: dict[str, float], ctx: Context) -> dict[str, float]:
 
 
 def all_finite(value: torch.Tensor, ctx: Context) -> bool:
-    """Whether ``value`` is finite on every rank (so that all stop together)."""
+    """Whether every element of ``value`` (any shape, e.g. a loss of shape ()) is finite on
+    every rank (so that all stop together)."""
     ok = torch.isfinite(value.detach()).all().to(device=ctx.device, dtype=torch.float32)
     if ctx.distributed:
         dist.all_reduce(ok, op=dist.ReduceOp.MIN)

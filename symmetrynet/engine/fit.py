@@ -46,7 +46,7 @@ logger = logging.getLogger(__name__)
 
 
 def non_finite_message(loss: torch.Tensor) -> str:
-    """What a step says when some rank's loss is not finite."""
+    """What a step says when some rank's loss (a scalar, shape ()) is not finite."""
     value = float(loss.detach())
     return f"loss is {value}" if not math.isfinite(value) else "loss is not finite on another rank"
 
@@ -54,7 +54,8 @@ def non_finite_message(loss: torch.Tensor) -> str:
 def optimise(
     loss: torch.Tensor, optimizer: torch.optim.Optimizer, scaler: torch.amp.GradScaler | None
 ) -> None:
-    """Backward and one optimiser step (through ``scaler`` when given)."""
+    """Backward from ``loss`` (a scalar, shape ()) and one optimiser step (through ``scaler``
+    when given)."""
     optimizer.zero_grad(set_to_none=True)
     if scaler is None:
         loss.backward()
