@@ -87,13 +87,15 @@ def run_inference(
         return median_ms(fn, repeats, device, warmup)
 
     with torch.no_grad():
-        fwd = joint(img, cloud, choose, cls)
-        vector = fwd.summary.vector()
+        output = joint(img, cloud, choose, cls)
+        vector = output.summary.vector()
         result["posenet_forward_ms"] = ms(lambda: plain.posenet(img, cloud, choose, cls))
         result["posenet_forward_with_symmetry_ms"] = ms(
             lambda: joint.posenet(img, cloud, choose, cls, vector)
         )
-        result["refiner_iteration_ms"] = ms(lambda: joint.refine_step(cloud, fwd, cls, fwd.pose))
+        result["refiner_iteration_ms"] = ms(
+            lambda: joint.refine_step(cloud, output, cls, output.pose)
+        )
         result["symmetry_features_ms"] = ms(lambda: joint.symnet(img, cloud, choose, matches=False))
 
         def full(model, iterations):

@@ -6,7 +6,7 @@ import math
 from dataclasses import asdict, dataclass, field
 
 from densefusion_sym.model import SYM_MODES
-from densefusion_sym.network import PoseNetConfig
+from densefusion_sym.posenet import PoseNetConfig
 from symmetrynet.engine.checkpoint import dataclass_from_dict
 from symmetrynet.engine.options import check_run_options
 from symmetrynet.losses import LossConfig

@@ -161,14 +161,14 @@ class PoseEstimator:
         choose = torch.from_numpy(np.stack([o.choose for _, o in observed])).to(dev)
         cls = torch.tensor([r.class_id - 1 for r, _ in observed], device=dev)
         iterations = self.config.refine_iterations if refine else 0
-        fwd, pose = self.model.estimate(img, points, choose, cls, iterations)
+        output, pose = self.model.estimate(img, points, choose, cls, iterations)
         with torch.no_grad():
             quat = pose.quaternion()
-            conf = fwd.dense.confidence.max(dim=1).values
+            conf = output.dense.confidence.max(dim=1).values
         found: list[list[Symmetry]] = [[] for _ in observed]
         pcfg = self.config.symnet_predict
-        if fwd.symmetry is not None:
-            for b, cand in enumerate(candidates(points, fwd.symmetry, pcfg.aggregation.anchor)):
+        if output.symmetry is not None:
+            for b, cand in enumerate(candidates(points, output.symmetry, pcfg.aggregation.anchor)):
                 found[b] = postprocess(observed[b][1].points, cand, depth, K, pcfg)
         for b, (result, _) in enumerate(observed):
             result.R = pose.R[b].double().cpu().numpy()

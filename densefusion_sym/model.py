@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from densefusion_sym.network import PoseNet, PoseNetConfig, PoseOutput, PoseRefineNet
 from densefusion_sym.pose import Pose, quaternion_rotation, select
+from densefusion_sym.posenet import PoseNet, PoseNetConfig, PoseOutput, PoseRefineNet
 from densefusion_sym.symfeatures import SymmetrySummary, summarize
 from symmetrynet.model import PointPredictions, SymmetryNet
 
@@ -26,7 +26,7 @@ SYM_MODES = ("none", "frozen", "joint")
 
 
 @dataclass
-class Forward:
+class EstimatorOutput:
     """One forward pass of the estimator.
 
     Attributes:
@@ -76,7 +76,7 @@ class DenseFusionSym(nn.Module):
         choose: torch.Tensor,
         class_index: torch.Tensor,
         matches: bool = False,
-    ) -> Forward:
+    ) -> EstimatorOutput:
         """img (B, 3, S, S), points (B, N, 3), choose (B, N), class_index (B,) 0-based.
         ``matches``: also compute SymmetryNet's counterpart heat maps (its training loss)."""
         pred = summary = None
@@ -90,12 +90,12 @@ class DenseFusionSym(nn.Module):
         best = dense.confidence.argmax(dim=1)
         R = quaternion_rotation(select(dense.quaternion, best))
         pose = Pose(R, select(dense.translation, best))
-        return Forward(dense, pose, best, pred, summary)
+        return EstimatorOutput(dense, pose, best, pred, summary)
 
     def refine_step(
         self,
         points: torch.Tensor,
-        forward: Forward,
+        output: EstimatorOutput,
         class_index: torch.Tensor,
         pose: Pose,
     ) -> Pose:
@@ -106,13 +106,13 @@ class DenseFusionSym(nn.Module):
         pose = pose.detach()
         local = pose.inverse_apply(points)
         vector = None
-        if forward.summary is not None:
-            s = forward.summary
+        if output.summary is not None:
+            s = output.summary
             detached = SymmetrySummary(
                 s.confidence.detach(), s.outer.detach(), s.point.detach(), s.order.detach()
             )
             vector = detached.in_frame(pose.R).vector()
-        residual = self.refiner(local, forward.dense.embedding.detach(), class_index, vector)
+        residual = self.refiner(local, output.dense.embedding.detach(), class_index, vector)
         return pose.compose(residual)
 
     @torch.no_grad()
@@ -123,15 +123,15 @@ class DenseFusionSym(nn.Module):
         choose: torch.Tensor,
         class_index: torch.Tensor,
         iterations: int,
-    ) -> tuple[Forward, Pose]:
+    ) -> tuple[EstimatorOutput, Pose]:
         """Inference: the forward pass and its pose after ``iterations`` refinements, under
         no_grad (the caller sets eval mode). Shapes as in :meth:`forward`: img (B, 3, S, S),
         points (B, N, 3), choose (B, N), class_index (B,); the pose R (B, 3, 3), t (B, 3)."""
-        forward = self(img, points, choose, class_index)
-        pose = forward.pose
+        output = self(img, points, choose, class_index)
+        pose = output.pose
         for _ in range(iterations):
-            pose = self.refine_step(points, forward, class_index, pose)
-        return forward, pose
+            pose = self.refine_step(points, output, class_index, pose)
+        return output, pose
 
     def estimator_parameters(self) -> list[nn.Parameter]:
         """What the estimator stage trains: PoseNet, and SymmetryNet in mode "joint"."""

@@ -77,7 +77,7 @@ class Schedule:
             logger.info("refiner training starts at epoch %d", next_epoch)
 
 
-class PoseTrainingLoss(nn.Module):
+class DenseFusionSymWithLoss(nn.Module):
     """DenseFusion-sym's training losses as one module (what DistributedDataParallel wraps,
     with unused parameters allowed: one stage trains the estimator, the other the refiner):
     a batch in, the stage's loss parts out (scalars, float32; forwards under ``cfg.amp``).
@@ -100,10 +100,10 @@ class PoseTrainingLoss(nn.Module):
         parts: dict[str, torch.Tensor] = {}
         if not self.schedule.refining:
             with autocast(cfg.amp, device):
-                fwd = model(batch.img, points, batch.choose, cls, matches=True)
-            fwd = float32(fwd)
+                output = model(batch.img, points, batch.choose, cls, matches=True)
+            output = float32(output)
             pl = pose_loss(
-                fwd.dense.rotation(), fwd.dense.translation, fwd.dense.confidence,
+                output.dense.rotation(), output.dense.translation, output.dense.confidence,
                 batch.model_points, batch.target, symmetric, self.schedule.w,
             )  # fmt: skip
             total = parts["pose"] = pl.loss
@@ -113,17 +113,17 @@ class PoseTrainingLoss(nn.Module):
                     points, batch, m.max_order, loss_cfg.match_tolerance, m.counterparts,
                     m.match_points,
                 )  # fmt: skip
-                sym = symmetry_loss(points, fwd.symmetry, targets, loss_cfg, m.explicit_normals)
+                sym = symmetry_loss(points, output.symmetry, targets, loss_cfg, m.explicit_normals)
                 parts["sym"] = sym["total"]
                 total = total + cfg.schedule.sym_weight * sym["total"]
             parts["dis"] = pl.distance.detach().mean()
         else:
             with torch.no_grad(), autocast(cfg.amp, device):
-                fwd = model(batch.img, points, batch.choose, cls)
-            fwd = float32(fwd)
-            pose, total = fwd.pose, points.new_zeros(())
+                output = model(batch.img, points, batch.choose, cls)
+            output = float32(output)
+            pose, total = output.pose, points.new_zeros(())
             for _ in range(cfg.refine_iterations):
-                pose = model.refine_step(points, fwd, cls, pose)
+                pose = model.refine_step(points, output, cls, pose)
                 d = pose_distance(pose, batch.model_points, batch.target, symmetric)
                 total = total + d.mean()
             parts["refine"] = total.detach() / max(1, cfg.refine_iterations)
@@ -146,12 +146,12 @@ def train_step(
     refine stage, the refiner's. Returns the loss parts and the mean distance as floats.
 
     Args:
-        loss: the (possibly DistributedDataParallel-wrapped) :class:`PoseTrainingLoss` of
+        loss: the (possibly DistributedDataParallel-wrapped) :class:`DenseFusionSymWithLoss` of
             ``model``; built here when None.
         ctx: the process group (a non-finite loss on any rank stops every rank).
         scaler: fp16 loss scaling.
     """
-    loss = loss or PoseTrainingLoss(model, cfg, schedule)
+    loss = loss or DenseFusionSymWithLoss(model, cfg, schedule)
     optimizer = optimizers["refiner" if schedule.refining else "estimator"]
     return engine_step(loss, model, optimizer, batch, ctx, scaler)
 
@@ -162,10 +162,10 @@ def estimate_batch(
     """Estimator + ``iterations`` refinements under no_grad: R (B, 3, 3), t (B, 3) and the
     estimator's confidence (B,)."""
     model.eval()
-    fwd, pose = model.estimate(
+    output, pose = model.estimate(
         batch.img, batch.points, batch.choose, batch.class_id - 1, iterations
     )
-    return pose.R, pose.t, fwd.dense.confidence.max(dim=1).values
+    return pose.R, pose.t, output.dense.confidence.max(dim=1).values
 
 
 def validate(
@@ -239,7 +239,7 @@ class PoseTask:
         self.model = build_model(cfg, ctx.device, load_symnet=load_symnet)
         self.optimizers = _optimizers(self.model, cfg.lr)
         self.schedule = Schedule(cfg)
-        self.loss = PoseTrainingLoss(self.model, cfg, self.schedule)
+        self.loss = DenseFusionSymWithLoss(self.model, cfg, self.schedule)
         self.best = math.inf
 
     def optimizer(self) -> torch.optim.Optimizer:

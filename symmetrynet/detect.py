@@ -539,7 +539,11 @@ def _finish_axis(
     angles = _refinement_angles(cand.order, cfg)
     p, a = _refine_axis(cloud, cand.point, cand.axis, angles, cloud.refine, 1.0, 80)
     sym, score = _axis_score(cloud, p, a, cfg)
-    if sym is None or not score.accepted(cloud, cfg) or _known(sym, found, _Tol.of(cfg, cloud)):
+    if (
+        sym is None
+        or not score.accepted(cloud, cfg)
+        or _known(sym, found, _Tolerances.of(cfg, cloud))
+    ):
         return None
     if drop is not None and drop(sym):
         return None
@@ -614,7 +618,9 @@ def _finish_plane(
     p, n = _refine_plane(cloud, p, n, cloud.refine, 1.0, 60)
     score = _score(cloud, reflect_points_np(cloud.points, p, n)[None])
     logger.debug("plane %s: residual %.5f", np.round(n, 3), score.residual)
-    if not score.accepted(cloud, cfg) or _known(Reflection(p, n), found, _Tol.of(cfg, cloud)):
+    if not score.accepted(cloud, cfg) or _known(
+        Reflection(p, n), found, _Tolerances.of(cfg, cloud)
+    ):
         return None
     p2, n2 = _refine_plane(cloud, p, n, cloud.polish, _POLISH_DEG, _POLISH_FEV)
     score2 = _score(cloud, reflect_points_np(cloud.points, p2, n2)[None])
@@ -629,7 +635,7 @@ def _finish_plane(
 
 
 @dataclass(frozen=True)
-class _Tol:
+class _Tolerances:
     """Tolerances for "same", "contains" and "perpendicular". Positions are compared at the
     points nearest the cloud's centroid: the canonical points (feet of the origin) of a cloud
     in the camera frame lie far away, where a small angle makes a large offset."""
@@ -640,7 +646,7 @@ class _Tol:
     centre: np.ndarray
 
     @classmethod
-    def of(cls, cfg: DetectorConfig, cloud: _Cloud) -> _Tol:
+    def of(cls, cfg: DetectorConfig, cloud: _Cloud) -> _Tolerances:
         deg = cfg.dedup_angle_deg
         return cls(
             deg, math.sin(math.radians(deg)), cfg.dedup_offset * cloud.diameter, cloud.centroid
@@ -655,7 +661,7 @@ class _Tol:
         return self.centre - float((self.centre - plane.point) @ plane.normal) * plane.normal
 
 
-def _contains(plane: Reflection, p: np.ndarray, a: np.ndarray, tol: _Tol) -> bool:
+def _contains(plane: Reflection, p: np.ndarray, a: np.ndarray, tol: _Tolerances) -> bool:
     """Whether the plane contains the line (p, a)."""
     q = tol.on_line(p, a)
     return (
@@ -664,7 +670,7 @@ def _contains(plane: Reflection, p: np.ndarray, a: np.ndarray, tol: _Tol) -> boo
     )
 
 
-def _meet(p: np.ndarray, a: np.ndarray, q: np.ndarray, b: np.ndarray, tol: _Tol) -> bool:
+def _meet(p: np.ndarray, a: np.ndarray, q: np.ndarray, b: np.ndarray, tol: _Tolerances) -> bool:
     """Whether the lines (p, a) and (q, b) pass within the offset tolerance of each other
     near the centre."""
     return _line_distance(p, a, tol.on_line(q, b)) < tol.offset
@@ -675,7 +681,7 @@ def _order2_implied(
     a: np.ndarray,
     planes: list[Reflection],
     continuous: list[Rotation],
-    tol: _Tol,
+    tol: _Tolerances,
 ) -> bool:
     """Whether two perpendicular symmetry planes (found, or through a continuous axis) meet
     in the line (p, a)."""
@@ -691,7 +697,7 @@ def _order2_implied(
     )
 
 
-def _same(sa: Reflection | Rotation, sb: Reflection | Rotation, tol: _Tol) -> bool:
+def _same_symmetry(sa: Reflection | Rotation, sb: Reflection | Rotation, tol: _Tolerances) -> bool:
     """Whether two symmetries are one."""
     if isinstance(sa, Reflection) and isinstance(sb, Reflection):
         return (
@@ -705,9 +711,9 @@ def _same(sa: Reflection | Rotation, sb: Reflection | Rotation, tol: _Tol) -> bo
     return False
 
 
-def _known(sym: Reflection | Rotation, found: list[DetectedSymmetry], tol: _Tol) -> bool:
+def _known(sym: Reflection | Rotation, found: list[DetectedSymmetry], tol: _Tolerances) -> bool:
     """Whether sym is one of the found symmetries."""
-    return any(_same(o.symmetry, sym, tol) for o in found)
+    return any(_same_symmetry(o.symmetry, sym, tol) for o in found)
 
 
 def _flag(s: DetectedSymmetry, implied: bool) -> DetectedSymmetry:
@@ -780,7 +786,7 @@ def detect_symmetries(points: Any, config: DetectorConfig | None = None) -> list
     cloud.cap = 3.0 * cloud.threshold  # truncates distances while searching
     _, vecs = np.linalg.eigh(np.cov((cloud.points - cloud.centroid).T))
     directions = np.concatenate([vecs.T, _fibonacci_hemisphere(cfg.num_directions)])
-    tol = _Tol.of(cfg, cloud)
+    tol = _Tolerances.of(cfg, cloud)
     found: list[DetectedSymmetry] = []
 
     def near_found_axis(a: np.ndarray) -> bool:

@@ -35,7 +35,7 @@ from ycb_tools.dataset import PoseDataset, SampleConfig, make_datasets
 logger = logging.getLogger(__name__)
 
 
-class SymmetryNetLoss(nn.Module):
+class SymmetryNetWithLoss(nn.Module):
     """SymmetryNet and its multi-task loss as one module (what DistributedDataParallel wraps):
     a batch in, the loss parts out (scalars, float32; the forward under ``cfg.amp``)."""
 
@@ -71,12 +71,12 @@ def train_step(
     """One optimisation step on a batch; returns the loss parts as floats.
 
     Args:
-        loss: the (possibly DistributedDataParallel-wrapped) :class:`SymmetryNetLoss` of
+        loss: the (possibly DistributedDataParallel-wrapped) :class:`SymmetryNetWithLoss` of
             ``model``; built here when None.
         ctx: the process group (a non-finite loss on any rank stops every rank).
         scaler: fp16 loss scaling.
     """
-    loss = loss or SymmetryNetLoss(model, cfg)
+    loss = loss or SymmetryNetWithLoss(model, cfg)
     return engine_step(loss, model, optimizer, batch, ctx, scaler)
 
 
@@ -199,7 +199,7 @@ class SymmetryNetTask:
     def __init__(self, cfg: TrainConfig, ctx: Context):
         self.cfg, self.ctx = cfg, ctx
         self.model = SymmetryNet(cfg.model).to(ctx.device)
-        self.loss = SymmetryNetLoss(self.model, cfg)
+        self.loss = SymmetryNetWithLoss(self.model, cfg)
         self.adam = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
         step, gamma = (cfg.lr_step_epochs, cfg.lr_gamma) if cfg.lr_step_epochs else (1, 1.0)
         self.scheduler = torch.optim.lr_scheduler.StepLR(self.adam, step_size=step, gamma=gamma)

@@ -11,8 +11,8 @@ from pytorch_kinematics.transforms import Transform3d, random_rotations
 
 from densefusion_sym.loss import point_distances, pose_distance, pose_loss
 from densefusion_sym.model import DenseFusionSym
-from densefusion_sym.network import PoseNet, PoseNetConfig, PoseRefineNet
 from densefusion_sym.pose import Pose
+from densefusion_sym.posenet import PoseNet, PoseNetConfig, PoseRefineNet
 from densefusion_sym.symfeatures import summarize, summary_size
 from symmetrynet.model import ModelConfig, SymmetryNet
 
@@ -177,13 +177,13 @@ def test_refine_step_composes_the_refiner_output():
     img, points, choose = _inputs(2, 30)
     cls = torch.tensor([0, 1])
     with torch.no_grad():
-        fwd = model(img, points, choose, cls)
-        new = model.refine_step(points, fwd, cls, fwd.pose)
-        local = fwd.pose.inverse_apply(points)
-        sym = fwd.summary.in_frame(fwd.pose.R).vector()
-        residual = model.refiner(local, fwd.dense.embedding, cls, sym)
-    torch.testing.assert_close(new.R, fwd.pose.compose(residual).R)
-    torch.testing.assert_close(new.apply(points), fwd.pose.apply(residual.apply(points)))
+        output = model(img, points, choose, cls)
+        new = model.refine_step(points, output, cls, output.pose)
+        local = output.pose.inverse_apply(points)
+        sym = output.summary.in_frame(output.pose.R).vector()
+        residual = model.refiner(local, output.dense.embedding, cls, sym)
+    torch.testing.assert_close(new.R, output.pose.compose(residual).R)
+    torch.testing.assert_close(new.apply(points), output.pose.apply(residual.apply(points)))
 
 
 def test_summary_in_frame_matches_rotating_the_inputs():
@@ -214,8 +214,8 @@ def test_pose_loss_reaches_symmetrynet_in_joint_mode_only():
     target = model_pts + torch.tensor([0.0, 0.0, 0.8])
     for mode in ("joint", "frozen"):
         model = DenseFusionSym(cfg, mode, SymmetryNet(SMALL_SYM)).train()
-        fwd = model(img, points, choose, cls)
-        pl = pose_loss(fwd.dense.rotation(), fwd.dense.translation, fwd.dense.confidence,
+        output = model(img, points, choose, cls)
+        pl = pose_loss(output.dense.rotation(), output.dense.translation, output.dense.confidence,
                        model_pts, target, torch.tensor([False, True]), 0.015)  # fmt: skip
         pl.loss.backward()
         grads = [p.grad for p in model.symnet.parameters() if p.grad is not None]

@@ -14,13 +14,13 @@ import torch
 
 from densefusion_sym.build import build_model
 from densefusion_sym.config import TrainConfig as PoseTrainConfig
-from densefusion_sym.train import PoseTrainingLoss, Schedule, _optimizers
+from densefusion_sym.train import DenseFusionSymWithLoss, Schedule, _optimizers
 from densefusion_sym.train import train_step as pose_step
 from symmetrynet.config import TrainConfig as SymTrainConfig
 from symmetrynet.engine.distributed import mean_over_ranks, setup, sync_buffers, teardown, wrap
 from symmetrynet.engine.loaders import epoch_loader
 from symmetrynet.model import ModelConfig, SymmetryNet
-from symmetrynet.train import SymmetryNetLoss
+from symmetrynet.train import SymmetryNetWithLoss
 from symmetrynet.train import train_step as sym_step
 from ycb_tools.dataset import SampleConfig, make_datasets
 
@@ -35,7 +35,7 @@ def build(which: str, batch_size: int, ctx):
         cfg = SymTrainConfig(model=SMALL, batch_size=batch_size, lr=1e-3, device="cpu")
         model = SymmetryNet(SMALL)
         optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-        loss = wrap(SymmetryNetLoss(model, cfg), ctx)
+        loss = wrap(SymmetryNetWithLoss(model, cfg), ctx)
 
         def step(batch):
             return sym_step(model, optimizer, batch, cfg, loss, ctx)
@@ -44,7 +44,7 @@ def build(which: str, batch_size: int, ctx):
     cfg = PoseTrainConfig(sym="none", batch_size=batch_size, lr=1e-3, device="cpu")
     model = build_model(cfg, "cpu")
     optimizers, schedule = _optimizers(model, cfg.lr), Schedule(cfg)
-    loss = wrap(PoseTrainingLoss(model, cfg, schedule), ctx, find_unused=True)
+    loss = wrap(DenseFusionSymWithLoss(model, cfg, schedule), ctx, find_unused=True)
 
     def step(batch):
         return pose_step(model, optimizers, batch, cfg, schedule, loss, ctx)
