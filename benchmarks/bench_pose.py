@@ -19,7 +19,7 @@ import tempfile
 from pathlib import Path
 
 import torch
-from common import default_root, emit, fixed_batches, median_ms
+from common import default_root, emit, fixed_batches, median_ms, step_times
 
 from densefusion_sym.build import build_model
 from densefusion_sym.config import TrainConfig
@@ -168,17 +168,11 @@ def run_train(
                 "refiner": torch.optim.Adam(model.refiner.parameters(), lr=cfg.lr),
             }
             schedule = Schedule(cfg)
-            for b, batch in batches.items():
-                step_ms = median_ms(
-                    lambda batch=batch, cfg=cfg, model=model, opt=optimizers, s=schedule: (
-                        train_step(model, opt, batch, cfg, s)
-                    ),
-                    steps,
-                    device,
-                    warmup,
-                )
-                result[f"train_{sym}_batch{b}_step_ms"] = step_ms
-                result[f"train_{sym}_batch{b}_samples_per_s"] = 1000 * b / step_ms
+
+            def step(batch, cfg=cfg, model=model, opt=optimizers, s=schedule):
+                return train_step(model, opt, batch, cfg, s)
+
+            result.update(step_times(step, batches, steps, device, warmup, f"train_{sym}_"))
     result.update(steps=steps, device=device, torch_threads=torch.get_num_threads())
     return result
 

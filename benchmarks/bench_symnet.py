@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from common import default_root, emit, fixed_batches, median_ms, synchronize
+from common import default_root, emit, fixed_batches, step_times, synchronize
 
 from symmetrynet.aggregate import AggregationConfig
 from symmetrynet.config import TrainConfig
@@ -132,12 +132,9 @@ def run_train(
     model = SymmetryNet(cfg.model).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     result: dict = {"benchmark": "symmetrynet_train_step", "points": points, "crop": crop}
-    for b, batch in batches.items():
-        batch = batch.to(torch.device(device))
-        step_ms = median_ms(lambda batch=batch: train_step(model, optimizer, batch, cfg),
-                            steps, device, warmup)  # fmt: skip
-        result[f"train_batch{b}_step_ms"] = step_ms
-        result[f"train_batch{b}_samples_per_s"] = 1000 * b / step_ms
+    on_device = {b: batch.to(torch.device(device)) for b, batch in batches.items()}
+    step = lambda batch: train_step(model, optimizer, batch, cfg)  # noqa: E731
+    result.update(step_times(step, on_device, steps, device, warmup))
     result.update(steps=steps, device=device, torch_threads=torch.get_num_threads())
     return result
 

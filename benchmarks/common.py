@@ -66,6 +66,24 @@ def median_ms(
     return 1000.0 * median
 
 
+def step_times(
+    step: Callable[[object], object],
+    batches: dict,
+    steps: int,
+    device: str,
+    warmup: int,
+    prefix: str = "train_",
+) -> dict[str, float]:
+    """``{prefix}batch{b}_step_ms`` (:func:`median_ms` of ``step(batch)``) and
+    ``{prefix}batch{b}_samples_per_s`` for each batch size b of ``batches`` (b -> batch)."""
+    out = {}
+    for b, batch in batches.items():
+        ms = median_ms(lambda batch=batch: step(batch), steps, device, warmup)
+        out[f"{prefix}batch{b}_step_ms"] = ms
+        out[f"{prefix}batch{b}_samples_per_s"] = 1000 * b / ms
+    return out
+
+
 def _maxrss_mib(who: int) -> float:
     # ru_maxrss is in kilobytes on Linux, in bytes on macOS
     scale = 1.0 if sys.platform == "darwin" else 1024.0

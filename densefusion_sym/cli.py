@@ -171,28 +171,26 @@ def _demo(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     from densefusion_sym.config import TrainConfig
     from densefusion_sym.demo import DemoConfig
-    from symmetrynet.engine.clikit import add_training_arguments, device_type
+    from symmetrynet.engine.clikit import add_predict_arguments, add_train_command
     from symmetrynet.engine.device import DEVICE_NAMES
-    from ycb_tools.clikit import add_rgbd_arguments, new_parser
+    from ycb_tools.clikit import new_parser
 
     parser, sub = new_parser("dfsym", __doc__)
 
-    t = sub.add_parser("train", help="train DenseFusion-sym on a YCB-Video-format dataset")
-    add_training_arguments(t, TrainConfig(), train_flags())
-    t.set_defaults(run=_train)
+    help = "train DenseFusion-sym on a YCB-Video-format dataset"
+    add_train_command(sub, help, TrainConfig(), train_flags(), _train)
 
     p = sub.add_parser("predict", help="estimate the poses of the objects of one image")
     p.add_argument("--checkpoint", type=Path, required=True, help="best.pt or last.pt")
-    p.add_argument("--root", type=Path, help="YCB-Video root")
-    p.add_argument("--frame", help="frame, e.g. 0048/000001 (its label image gives the masks)")
-    add_rgbd_arguments(p)
+    add_predict_arguments(
+        p,
+        "frame, e.g. 0048/000001 (its label image gives the masks)",
+        "PNG with the projected model points",
+    )
     p.add_argument(
         "--label", type=Path, help="label PNG: class id per pixel, 0 = background (>= 1 object)"
     )
-    p.add_argument("--out", type=Path, help="JSON to write (default: print)")
-    p.add_argument("--viz", type=Path, help="PNG with the projected model points")
     p.add_argument("--no-refine", action="store_true", help="skip the refiner")
-    p.add_argument("--device", default="cpu", type=device_type, help="cpu, cuda or cuda:N")
     p.set_defaults(run=_predict)
 
     d = sub.add_parser(

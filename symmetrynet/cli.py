@@ -167,28 +167,22 @@ def _annotate(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from symmetrynet.config import TrainConfig
-    from symmetrynet.engine.clikit import add_training_arguments, device_type
-    from ycb_tools.clikit import add_rgbd_arguments, new_parser
+    from symmetrynet.engine.clikit import add_predict_arguments, add_train_command
+    from ycb_tools.clikit import new_parser
 
     parser, sub = new_parser("symnet", __doc__)
 
-    t = sub.add_parser("train", help="train SymmetryNet on a YCB-Video-format dataset")
-    add_training_arguments(t, TrainConfig(), train_flags())
-    t.set_defaults(run=_train)
+    help = "train SymmetryNet on a YCB-Video-format dataset"
+    add_train_command(sub, help, TrainConfig(), train_flags(), _train)
 
     p = sub.add_parser("predict", help="predict the symmetries of one object")
     p.add_argument(
         "--checkpoint", type=Path, help="best.pt or last.pt (default: the shipped weights)"
     )
-    p.add_argument("--root", type=Path, help="YCB-Video root")
-    p.add_argument("--frame", help="frame, e.g. 0048/000001")
+    add_predict_arguments(p, "frame, e.g. 0048/000001", "PNG with planes (red) and axes (green)")
     p.add_argument("--class-id", type=int, help="object of the frame (1-based)")
-    add_rgbd_arguments(p)
     p.add_argument("--mask", type=Path, help="mask PNG (non-zero = object)")
-    p.add_argument("--out", type=Path, help="JSON to write (default: print)")
-    p.add_argument("--viz", type=Path, help="PNG with planes (red) and axes (green)")
     p.add_argument("--no-verify", action="store_true", help="skip the visibility check")
-    p.add_argument("--device", default="cpu", type=device_type, help="cpu, cuda or cuda:N")
     p.set_defaults(run=_predict)
 
     e = sub.add_parser("export", help="write the weights and config of a run for inference")

@@ -95,6 +95,17 @@ def add_training_arguments(
         )
 
 
+def add_train_command(
+    sub: Any, help: str, defaults: Any, flags: Sequence[Flag], run: Callable
+) -> argparse.ArgumentParser:
+    """The ``train`` subcommand of ``sub`` (an argparse subparsers object) with
+    :func:`add_training_arguments`, running ``run(args)``."""
+    parser = sub.add_parser("train", help=help)
+    add_training_arguments(parser, defaults, flags)
+    parser.set_defaults(run=run)
+    return parser
+
+
 def config_from_arguments(
     args: argparse.Namespace,
     defaults: Any,
@@ -190,6 +201,20 @@ def resumed_config(run_folder: Path, kind: str, from_dict, epochs: int):
         cfg.epochs = epochs
         cfg.__post_init__()
     return cfg
+
+
+def add_predict_arguments(parser: argparse.ArgumentParser, frame_help: str, viz_help: str) -> None:
+    """The flags both ``predict`` subcommands take: the image as ``--root``/``--frame`` or
+    as raw files (:func:`ycb_tools.clikit.add_rgbd_arguments`), ``--out`` JSON, ``--viz`` PNG
+    and the ``--device``."""
+    from ycb_tools.clikit import add_rgbd_arguments
+
+    parser.add_argument("--root", type=Path, help="YCB-Video root")
+    parser.add_argument("--frame", help=frame_help)
+    add_rgbd_arguments(parser)
+    parser.add_argument("--out", type=Path, help="JSON to write (default: print)")
+    parser.add_argument("--viz", type=Path, help=viz_help)
+    parser.add_argument("--device", default="cpu", type=device_type, help="cpu, cuda or cuda:N")
 
 
 def device_type(value: str) -> str:
