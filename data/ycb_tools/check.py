@@ -9,7 +9,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ycb_tools.errors import YCBFormatError
-from ycb_tools.reader import YCBVideo, frame_exists, load_frame, read_points_xyz
+from ycb_tools.reader import (
+    YCBVideo,
+    frame_exists,
+    load_frame,
+    normalize_frame_name,
+    read_points_xyz,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -59,7 +65,8 @@ def check_dataset(
     for name in names:
         report.frames += 1
         if not frame_exists(dataset.root, name):
-            report.problems.append(f"{dataset.root / name}: frame{source} does not exist")
+            path = dataset.root / normalize_frame_name(name)
+            report.problems.append(f"{path}: frame{source} does not exist")
             continue
         frame, problems = load_frame(dataset.root, name, class_names)
         if frame is None:

@@ -1,5 +1,4 @@
-"""Known-answer tests of ycb_tools.camera: projection, back-projection (with and without skew),
-mask boxes, depth plausibility and the intrinsics check."""
+"""ycb_tools.camera: known answers of projection, back-projection, mask boxes and checks."""
 
 from __future__ import annotations
 
@@ -51,19 +50,51 @@ def test_mask_box_is_inclusive_exclusive():
     mask[3:6, 2:8] = True
     mask[4, 9] = True
     assert mask_box(mask) == (3, 6, 2, 10)
+
+
+def test_mask_box_of_an_empty_mask_is_none():
     assert mask_box(np.zeros((4, 4), dtype=bool)) is None
+
+
+def test_mask_box_of_one_corner_pixel():
     one = np.zeros((4, 4), dtype=bool)
     one[3, 0] = True
     assert mask_box(one) == (3, 4, 0, 1)
 
 
-def test_implausible_depth():
+def _depth_08() -> np.ndarray:
     depth = np.zeros((4, 4))
-    assert "0 everywhere" in implausible_depth(depth)
     depth[1:3, 1:3] = 0.8
-    assert implausible_depth(depth) is None
-    assert "implausible" in implausible_depth(depth * 1000)  # millimetres
-    assert "implausible" in implausible_depth(depth / 1000)
+    return depth
+
+
+def test_depth_0_everywhere_is_implausible():
+    assert implausible_depth(np.zeros((4, 4))) == "depth is 0 everywhere (no valid pixel)"
+
+
+def test_metres_are_plausible():
+    assert implausible_depth(_depth_08()) is None
+
+
+def test_millimetres_are_implausible():
+    problem = implausible_depth(_depth_08() * 1000)
+    assert problem == (
+        "median valid depth 800 m is implausible (expected 0.05 to 20 m): millimetres or raw "
+        "sensor units?"
+    )
+
+
+def test_kilometres_are_implausible():
+    assert "implausible" in implausible_depth(_depth_08() / 1000)
+    assert implausible_depth(_depth_08() / 1000).endswith("too small?")
+
+
+def test_depth_plausibility_inside_a_mask():
+    mask = np.zeros((4, 4), dtype=bool)
+    mask[0, 0] = True
+    assert implausible_depth(_depth_08(), mask) == (
+        "depth is 0 everywhere inside the mask (no valid pixel)"
+    )
 
 
 @pytest.mark.parametrize(
@@ -78,4 +109,14 @@ def test_implausible_depth():
 def test_check_intrinsics_names_the_problem(bad, message):
     with pytest.raises(ValueError, match=message):
         check_intrinsics(bad, "K")
-    assert check_intrinsics(K.tolist()).dtype == np.float64
+
+
+def test_check_intrinsics_returns_float64():
+    checked = check_intrinsics(K.tolist())
+    assert checked.dtype == np.float64
+    np.testing.assert_array_equal(checked, K)
+
+
+def test_check_intrinsics_names_the_argument():
+    with pytest.raises(ValueError, match=r"^intrinsics needs positive focal lengths"):
+        check_intrinsics(np.diag([0.0, 1.0, 1.0]), "intrinsics")

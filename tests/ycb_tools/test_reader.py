@@ -1,4 +1,4 @@
-"""YCBVideo reads the real sample frames, and refuses bad files with a clear YCBFormatError."""
+"""ycb_tools.reader: YCBVideo reads the sample frames and refuses bad files clearly."""
 
 from __future__ import annotations
 
@@ -11,59 +11,137 @@ import pytest
 import scipy.io
 
 from ycb_tools import YCBFormatError, registry
+from ycb_tools.frame import Frame
 from ycb_tools.reader import YCBVideo, normalize_frame_name, read_list, read_points_xyz
 
 REAL = "data/0000/000001"
 SYN = "data_syn/000000"
 
 
-def test_reads_real_frame(ycb_sample_root: Path):
-    frame = YCBVideo(ycb_sample_root).frame("0000/000001")
-    assert frame.name == REAL
-    assert frame.rgb.shape == (480, 640, 3) and frame.rgb.dtype == np.uint8
-    assert frame.depth.dtype == np.float32 and frame.label.dtype == np.uint8
-    assert frame.class_ids == (8, 14, 21)
-    np.testing.assert_allclose(frame.K, registry.CAMERAS["asus-uw"].K)
-    assert frame.depth_factor == 10000.0
+@pytest.fixture(scope="module")
+def real(ycb_sample_root: Path) -> Frame:
+    return YCBVideo(ycb_sample_root).frame("0000/000001")
+
+
+@pytest.fixture(scope="module")
+def synthetic(ycb_sample_root: Path) -> Frame:
+    return YCBVideo(ycb_sample_root).frame(SYN)
+
+
+def test_real_frame_name_is_normalised(real: Frame):
+    assert real.name == REAL
+
+
+def test_real_frame_arrays(real: Frame):
+    assert real.rgb.shape == (480, 640, 3) and real.rgb.dtype == np.uint8
+    assert real.depth.dtype == np.float32 and real.label.dtype == np.uint8
+
+
+def test_real_frame_classes(real: Frame):
+    assert real.class_ids == (8, 14, 21)
+
+
+def test_real_frame_intrinsics_and_depth_factor(real: Frame):
+    np.testing.assert_allclose(real.K, registry.CAMERAS["asus-uw"].K)
+    assert real.depth_factor == 10000.0
+
+
+def test_real_frame_depth_is_the_png_over_the_factor(real: Frame, ycb_sample_root: Path):
     raw = cv2.imread(str(ycb_sample_root / f"{REAL}-depth.png"), cv2.IMREAD_UNCHANGED)
-    np.testing.assert_array_equal(frame.depth, raw.astype(np.float32) / 10000.0)
-    assert 0.3 < np.median(frame.depth[frame.depth > 0]) < 2.0  # metres
+    np.testing.assert_array_equal(real.depth, raw.astype(np.float32) / 10000.0)
+    assert 0.3 < np.median(real.depth[real.depth > 0]) < 2.0  # metres
+
+
+def test_real_frame_colour_is_rgb(real: Frame, ycb_sample_root: Path):
     bgr = cv2.imread(str(ycb_sample_root / f"{REAL}-color.png"))
-    np.testing.assert_array_equal(frame.rgb, bgr[..., ::-1])
-    assert frame.camera_pose is not None and frame.camera_pose.shape == (3, 4)
-    assert frame.boxes[8] == (185.27, 131.89, 324.51, 322.94)
-    for c in frame.class_ids:
-        R = frame.R(c)
+    np.testing.assert_array_equal(real.rgb, bgr[..., ::-1])
+
+
+def test_real_frame_camera_pose_and_boxes(real: Frame):
+    assert real.camera_pose is not None and real.camera_pose.shape == (3, 4)
+    assert real.boxes[8] == (185.27, 131.89, 324.51, 322.94)
+
+
+def test_real_frame_poses_are_rotations_with_masks(real: Frame):
+    for c in real.class_ids:
+        R = real.R(c)
         np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-5)
-        assert frame.mask(c).sum() > 1000
+        assert real.mask(c).sum() > 1000
 
 
-def test_reads_synthetic_frame(ycb_sample_root: Path):
+def test_synthetic_frame_classes_from_float_cls_indexes(synthetic: Frame):
     """RGBA colour, float 1xK cls_indexes, no box file and no camera pose."""
-    frame = YCBVideo(ycb_sample_root).frame(SYN)
-    assert frame.rgb.shape == (480, 640, 3)
-    assert frame.class_ids == (20, 6, 2, 16, 8, 4)
-    assert all(isinstance(c, int) for c in frame.class_ids)
-    assert frame.boxes is None and frame.camera_pose is None
-    assert set(np.unique(frame.label)) <= {0, *frame.class_ids}
+    assert synthetic.rgb.shape == (480, 640, 3)
+    assert synthetic.class_ids == (20, 6, 2, 16, 8, 4)
+    assert all(isinstance(c, int) for c in synthetic.class_ids)
+
+
+def test_synthetic_frame_has_no_boxes_or_camera_pose(synthetic: Frame):
+    assert synthetic.boxes is None and synthetic.camera_pose is None
+
+
+def test_synthetic_frame_labels_are_its_classes(synthetic: Frame):
+    assert set(np.unique(synthetic.label)) <= {0, *synthetic.class_ids}
+
+
+def test_synthetic_rgba_colour_loses_its_alpha(synthetic: Frame, ycb_sample_root: Path):
     bgra = cv2.imread(str(ycb_sample_root / f"{SYN}-color.png"), cv2.IMREAD_UNCHANGED)
-    np.testing.assert_array_equal(frame.rgb, bgra[..., 2::-1])
+    np.testing.assert_array_equal(synthetic.rgb, bgra[..., 2::-1])
 
 
-def test_lists_and_names(ycb_sample_root: Path, densefusion_lists: Path):
-    assert normalize_frame_name("0048/000001") == "data/0048/000001"
-    assert normalize_frame_name("./data_syn/000123-meta.mat") == "data_syn/000123"
-    dataset = YCBVideo(ycb_sample_root)
-    assert dataset.frame_names() == [REAL, "data/0000/000002", SYN]
-    keyframes = dataset.image_set("keyframe")
+@pytest.mark.parametrize(
+    ("name", "normalised"),
+    [
+        ("0048/000001", "data/0048/000001"),
+        ("./data_syn/000123-meta.mat", "data_syn/000123"),
+        ("data/0000/000002", "data/0000/000002"),
+    ],
+)
+def test_normalize_frame_name(name: str, normalised: str):
+    assert normalize_frame_name(name) == normalised
+
+
+def test_frame_names_are_found_and_sorted(ycb_sample_root: Path):
+    assert YCBVideo(ycb_sample_root).frame_names() == [REAL, "data/0000/000002", SYN]
+
+
+def test_keyframe_image_set(ycb_sample_root: Path):
+    keyframes = YCBVideo(ycb_sample_root).image_set("keyframe")
     assert len(keyframes) == 2949 and keyframes[0] == "data/0048/000001"
+
+
+def test_densefusion_train_list(densefusion_lists: Path):
     train = read_list(densefusion_lists / "train_data_list.txt")
     # 16,189 real + 80,000 synthetic; `wc -l` says 96,188 because the last line has no newline
     assert len(train) == 96189 and train[-1] == "data_syn/079999"
     assert sum(n.startswith("data_syn/") for n in train) == 80000
-    assert dataset.class_names == registry.CLASS_NAMES
-    points = dataset.model_points(13)
+
+
+def test_class_names_default_to_the_registry(ycb_sample_root: Path):
+    assert YCBVideo(ycb_sample_root).class_names == registry.CLASS_NAMES
+
+
+def test_model_points_of_the_sample(ycb_sample_root: Path):
+    points = YCBVideo(ycb_sample_root).model_points(13)
     assert points.shape in ((2620, 3), (2621, 3))
+
+
+def test_read_list_skips_blank_lines_and_comments(tmp_path: Path):
+    (tmp_path / "list.txt").write_text("0000/000001\n\n# a comment\ndata_syn/000000\n")
+    assert read_list(tmp_path / "list.txt") == ["data/0000/000001", "data_syn/000000"]
+
+
+def test_class_names_from_classes_txt(tmp_path: Path):
+    (tmp_path / "image_sets").mkdir()
+    (tmp_path / "image_sets" / "classes.txt").write_text("box\n\ncan\n")
+    dataset = YCBVideo(tmp_path)
+    assert dataset.class_names == ("box", "can") and dataset.num_classes == 2
+
+
+def test_missing_frame_raises(ycb_sample_root: Path):
+    with pytest.raises(YCBFormatError, match="no such frame") as info:
+        YCBVideo(ycb_sample_root).frame("0000/000099")
+    assert info.value.path == str(ycb_sample_root / "data" / "0000" / "000099")
 
 
 @pytest.fixture
@@ -174,28 +252,49 @@ def test_bad_files_raise_clear_errors(copy_root, case: str):
     assert "000001" in message  # names the file
 
 
-def test_missing_root_and_list(tmp_path: Path):
+def test_missing_root(tmp_path: Path):
     with pytest.raises(YCBFormatError, match="not a folder"):
         YCBVideo(tmp_path / "nowhere")
+
+
+def test_missing_list(tmp_path: Path):
     with pytest.raises(YCBFormatError, match="cannot read list file"):
         read_list(tmp_path / "missing.txt")
+
+
+def test_empty_list(tmp_path: Path):
     (tmp_path / "empty.txt").write_text("\n# nothing\n")
     with pytest.raises(YCBFormatError, match="names no frames"):
         read_list(tmp_path / "empty.txt")
 
 
-def test_bad_model_points(tmp_path: Path):
+@pytest.fixture
+def bowl_points(tmp_path: Path) -> Path:
+    """Where the bowl's (class 13) points.xyz of a root at tmp_path goes (not written)."""
     (tmp_path / "models" / "024_bowl").mkdir(parents=True)
-    path = tmp_path / "models" / "024_bowl" / "points.xyz"
-    dataset = YCBVideo(tmp_path)
+    return tmp_path / "models" / "024_bowl" / "points.xyz"
+
+
+def test_missing_model_points(tmp_path: Path, bowl_points: Path):
     with pytest.raises(YCBFormatError, match=r"points.xyz: cannot read points file \(file is"):
-        dataset.model_points(13)
-    path.write_text("1 2\n3 4\n")
+        YCBVideo(tmp_path).model_points(13)
+
+
+def test_model_points_with_two_numbers(tmp_path: Path, bowl_points: Path):
+    bowl_points.write_text("1 2\n3 4\n")
     with pytest.raises(YCBFormatError, match="points.xyz"):
         YCBVideo(tmp_path).model_points(13)
-    path.write_text("10 20 30\n")
+
+
+def test_model_points_in_millimetres(tmp_path: Path, bowl_points: Path):
+    bowl_points.write_text("10 20 30\n")
     with pytest.raises(YCBFormatError, match="millimetres"):
         YCBVideo(tmp_path).model_points(13)
+
+
+def test_model_points_of_an_unknown_class(tmp_path: Path):
+    with pytest.raises(ValueError, match="class id 22 is outside 1..21"):
+        YCBVideo(tmp_path).model_points(22)
 
 
 @pytest.mark.parametrize(
@@ -217,10 +316,13 @@ def test_bad_points_files_raise(tmp_path, text, problem):
     assert err.value.path == str(path)
 
 
-def test_unreadable_points_files_raise(tmp_path):
+def test_missing_points_file_raises(tmp_path):
     with pytest.raises(YCBFormatError, match="cannot read") as err:
         read_points_xyz(tmp_path / "missing.xyz")
     assert "missing.xyz" in str(err.value)
+
+
+def test_binary_points_file_raises(tmp_path):
     binary = tmp_path / "binary.xyz"
     binary.write_bytes(b"\xff\xfe\x00\x81" * 10)
     with pytest.raises(YCBFormatError, match="binary.xyz"):

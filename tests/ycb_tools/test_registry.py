@@ -1,8 +1,4 @@
-"""The registry: class ids, cameras, symmetric lists and the symmetry table.
-
-The symmetry checks implement reflection and rotation here with plain numpy / scipy so that
-they do not depend on the project's geometry code.
-"""
+"""ycb_tools.registry: class ids, cameras, symmetric lists, STL translations, symmetries."""
 
 from __future__ import annotations
 
@@ -17,6 +13,8 @@ from scipy.spatial.transform import Rotation
 
 from ycb_tools import registry
 
+# The symmetry checks implement reflection and rotation here with plain numpy / scipy so that
+# they do not depend on the project's geometry code.
 NO_SYMMETRY = ("011_banana", "035_power_drill", "037_scissors")
 CONTINUOUS_ANGLES_DEG = (37.0, 60.0, 120.0, 180.0)
 TILT_DEG = 10.0
@@ -50,23 +48,35 @@ def test_bad_class_names_raise(bad):
         registry.symmetries(bad)
 
 
-def test_camera_intrinsics():
+def test_asus_uw_intrinsics():
     K = registry.CAMERAS["asus-uw"].K
     np.testing.assert_array_equal(
         K, [[1066.778, 0.0, 312.9869], [0.0, 1067.487, 241.3109], [0.0, 0.0, 1.0]]
     )
+
+
+def test_asus_cmu_intrinsics():
     K = registry.CAMERAS["asus-cmu"].K
     np.testing.assert_array_equal(
         K, [[1077.836, 0.0, 323.7872], [0.0, 1078.189, 279.6921], [0.0, 0.0, 1.0]]
     )
+
+
+def test_default_camera_is_asus_uw():
     assert registry.DEFAULT_CAMERA is registry.CAMERAS["asus-uw"]
-    assert registry.camera_for_video(0).name == "asus-uw"
-    assert registry.camera_for_video(59).name == "asus-uw"
-    assert registry.camera_for_video(60).name == "asus-cmu"
-    assert registry.camera_for_video(91).name == "asus-cmu"
-    for bad in (-1, 92):
-        with pytest.raises(ValueError):
-            registry.camera_for_video(bad)
+
+
+@pytest.mark.parametrize(
+    ("video", "camera"), [(0, "asus-uw"), (59, "asus-uw"), (60, "asus-cmu"), (91, "asus-cmu")]
+)
+def test_camera_for_video(video: int, camera: str):
+    assert registry.camera_for_video(video).name == camera
+
+
+@pytest.mark.parametrize("bad", [-1, 92])
+def test_camera_for_unknown_video_raises(bad: int):
+    with pytest.raises(ValueError):
+        registry.camera_for_video(bad)
 
 
 def test_camera_intrinsics_match_dataset_files(ycb_sample_root):
@@ -78,7 +88,7 @@ def test_camera_intrinsics_match_dataset_files(ycb_sample_root):
         assert (camera.width, camera.height) == (model["width"], model["height"])
 
 
-def test_symmetric_lists():
+def test_posecnn_symmetric_list():
     posecnn = registry.symmetric_class_list("posecnn")
     assert posecnn.class_ids == (13, 16, 19, 20, 21)
     assert posecnn.names == (
@@ -88,36 +98,94 @@ def test_symmetric_lists():
         "052_extra_large_clamp",
         "061_foam_brick",
     )
+
+
+def test_bop_symmetric_list():
     bop = registry.symmetric_class_list("bop")
     assert bop.class_ids == (1, 13, 14, 16, 18, 19, 20, 21)
     assert "025_mug" in bop.names and "040_large_marker" in bop.names
+
+
+def test_symmetric_list_membership_and_index_base():
+    posecnn, bop = registry.symmetric_class_list("posecnn"), registry.symmetric_class_list("bop")
     assert 13 in posecnn and 12 not in posecnn
     assert posecnn.index_base == bop.index_base == 1
-    assert registry.symmetric_class_list() is posecnn
+
+
+def test_default_symmetric_list_is_posecnn():
+    assert registry.symmetric_class_list() is registry.symmetric_class_list("posecnn")
+
+
+def test_unknown_symmetric_list_raises():
     with pytest.raises(ValueError, match="unknown symmetric-class list"):
         registry.symmetric_class_list("densefusion")
+
+
+# ---------------------------------------------------------------- STL translations
+
+
+def test_registry_translations_match_reference(shared_data):
+    path = shared_data / "mesh_alignment" / "stl_to_ycbv_translation.json"
+    if not path.exists():
+        pytest.skip(f"{path} not found")
+    reference = json.loads(path.read_text())["objects"]
+    for i, name in enumerate(registry.CLASS_NAMES, start=1):
+        t = registry.stl_to_model_translation(name)
+        np.testing.assert_array_equal(registry.stl_to_model_translation(i), t)
+        ref = np.asarray(reference[name]["t_stl_to_ycbv_m"])
+        assert np.linalg.norm(t - ref) < 1e-3, f"{name}: {np.linalg.norm(t - ref) * 1e3} mm"
+
+
+def test_translation_of_an_object_outside_ycb_video_raises():
+    with pytest.raises(ValueError, match="no STL translation for '012_strawberry'"):
+        registry.stl_to_model_translation("012_strawberry")
+
+
+def test_translation_of_class_id_22_raises():
+    with pytest.raises(ValueError):
+        registry.stl_to_model_translation(22)
+
+
+def test_translation_is_a_copy():
+    t = registry.stl_to_model_translation("024_bowl")
+    t[:] = 0.0
+    assert np.abs(registry.stl_to_model_translation("024_bowl")).max() > 0
+
+
+def test_packaged_translation_table_is_complete():
+    path = resources.files("ycb_tools") / "tables" / "stl_to_ycbv_translation.json"
+    table = json.loads(path.read_text())
+    assert set(table["objects"]) == set(registry.CLASS_NAMES)
+    for entry in table["objects"].values():
+        assert len(entry["t_m"]) == 3
+        assert 0.0 <= entry["median_mm"] <= entry["p95_mm"] < 1.0
 
 
 # ---------------------------------------------------------------- the symmetry table
 
 
-def test_symmetry_table_is_complete_and_well_formed():
-    for i, name in enumerate(registry.CLASS_NAMES, start=1):
-        s = registry.symmetries(name)
-        assert registry.symmetries(i) is s
-        assert s.reflection_points.shape == s.reflection_normals.shape == (s.num_reflections, 3)
-        assert s.rotation_points.shape == s.rotation_axes.shape == (s.num_rotations, 3)
-        assert s.rotation_orders.shape == (s.num_rotations,)
-        assert s.num_reflections <= registry.MAX_REFLECTIONS
-        assert s.num_rotations <= registry.MAX_ROTATIONS
-        for v in (*s.reflection_normals, *s.rotation_axes):
-            assert np.linalg.norm(v) == pytest.approx(1.0, abs=1e-12)
-        for order in s.rotation_orders:
-            assert order == 0 or order >= 2
-        if name in NO_SYMMETRY:
-            assert s.num_reflections == s.num_rotations == 0
-        else:
-            assert s.num_reflections + s.num_rotations > 0
+@pytest.mark.parametrize(("class_id", "name"), list(enumerate(registry.CLASS_NAMES, start=1)))
+def test_symmetry_table_entry_is_well_formed(class_id: int, name: str):
+    s = registry.symmetries(name)
+    assert registry.symmetries(class_id) is s
+    assert s.reflection_points.shape == s.reflection_normals.shape == (s.num_reflections, 3)
+    assert s.rotation_points.shape == s.rotation_axes.shape == (s.num_rotations, 3)
+    assert s.rotation_orders.shape == (s.num_rotations,)
+    assert s.num_reflections <= registry.MAX_REFLECTIONS
+    assert s.num_rotations <= registry.MAX_ROTATIONS
+    for v in (*s.reflection_normals, *s.rotation_axes):
+        assert np.linalg.norm(v) == pytest.approx(1.0, abs=1e-12)
+    for order in s.rotation_orders:
+        assert order == 0 or order >= 2
+
+
+@pytest.mark.parametrize("name", registry.CLASS_NAMES)
+def test_symmetry_table_has_symmetries_unless_none_expected(name: str):
+    s = registry.symmetries(name)
+    if name in NO_SYMMETRY:
+        assert s.num_reflections == s.num_rotations == 0
+    else:
+        assert s.num_reflections + s.num_rotations > 0
 
 
 def test_rotation_symmetries_are_the_continuous_axes():

@@ -1,6 +1,4 @@
-"""The off-screen renderer against independent references: trimesh ray casting for depth and
-first hits, projected triangles (cv2) for the label silhouette, analytic Lambert shading of a
-sphere, and single-pixel triangles for the pixel convention."""
+"""ycb_tools.render: the off-screen renderer against independent references."""
 
 from __future__ import annotations
 
@@ -24,6 +22,9 @@ from ycb_tools.render import (
 )
 from ycb_tools.reprojection import ray_depth, silhouette
 
+# References: trimesh ray casting for depth and first hits, projected triangles (cv2) for the
+# label silhouette, analytic Lambert shading of a sphere, and single-pixel triangles for the
+# pixel convention.
 W, H = 640, 480
 K = registry.DEFAULT_CAMERA.K
 BACK, FRONT = 1, 2  # mesh keys, also the labels
@@ -126,25 +127,41 @@ def test_front_label_matches_silhouette(scene: Scene):
     assert iou > 0.98
 
 
-def test_background_is_empty(renderer, scene: Scene):
-    out = renderer.render(K, scene.items, light_dir=LIGHT, background=(0.2, 0.4, 0.6))
-    empty = out.label == 0
+@pytest.fixture(scope="module")
+def on_blue(renderer, scene: Scene) -> RenderOutput:
+    """The scene rendered again on a (0.2, 0.4, 0.6) background."""
+    return renderer.render(K, scene.items, light_dir=LIGHT, background=(0.2, 0.4, 0.6))
+
+
+def test_background_has_no_depth(on_blue: RenderOutput):
+    empty = on_blue.label == 0
     assert empty.any()
-    np.testing.assert_array_equal(out.depth == 0, empty)
-    assert (out.depth[~empty] > 0.5).all()
-    np.testing.assert_array_equal(out.rgb[empty], np.tile([51, 102, 153], (empty.sum(), 1)))
-    # the background colour changes nothing else
-    np.testing.assert_array_equal(out.label, scene.out.label)
-    np.testing.assert_array_equal(out.rgb[~empty], scene.out.rgb[~empty])
+    np.testing.assert_array_equal(on_blue.depth == 0, empty)
+    assert (on_blue.depth[~empty] > 0.5).all()
 
 
-def test_visible_alone(renderer, scene: Scene):
+def test_background_has_the_background_colour(on_blue: RenderOutput):
+    empty = on_blue.label == 0
+    np.testing.assert_array_equal(on_blue.rgb[empty], np.tile([51, 102, 153], (empty.sum(), 1)))
+
+
+def test_background_colour_changes_nothing_else(on_blue: RenderOutput, scene: Scene):
+    np.testing.assert_array_equal(on_blue.label, scene.out.label)
+    empty = on_blue.label == 0
+    np.testing.assert_array_equal(on_blue.rgb[~empty], scene.out.rgb[~empty])
+
+
+def test_visible_alone_counts_hidden_pixels_too(renderer, scene: Scene):
     alone = renderer.visible_alone(K, scene.items)
     assert alone.dtype == np.int64 and alone.shape == (2,)
     visible = {k: int((scene.out.label == k).sum()) for k in (BACK, FRONT)}
     assert alone[0] > visible[BACK] + 1000  # the mustard bottle hides part of the box
     assert abs(alone[1] - visible[FRONT]) <= 3
-    # labels play no part, an item labelled 0 counts as well
+
+
+def test_visible_alone_ignores_labels(renderer, scene: Scene):
+    """Labels play no part, an item labelled 0 counts as well."""
+    alone = renderer.visible_alone(K, scene.items)
     zero = renderer.visible_alone(K, [(FRONT, SCENE[FRONT][1], 0)])
     assert zero[0] == alone[1]
 
@@ -159,25 +176,39 @@ def test_visible_alone_off_screen_and_cut_by_near_plane(renderer):
     assert counts[2] == (out.label > 0).sum() > 0
 
 
-def test_culling_leaves_images_unchanged(renderer, scene: Scene):
-    """The closed cracker box is drawn with back faces culled; drawing them too changes nothing
-    (the mustard bottle mesh is open, hence never culled)."""
+def test_closed_outward_meshes_are_culled():
+    """The closed cracker box is drawn with back faces culled; the mustard bottle mesh is
+    open, hence never culled."""
     mesh = load_model_mesh(SCENE[BACK][0])
     assert is_closed_outward(mesh.vertices, mesh.faces)
     front = load_model_mesh(SCENE[FRONT][0])
     assert not is_closed_outward(front.vertices, front.faces)
+
+
+@pytest.fixture(scope="module")
+def unculled(renderer) -> int:
+    """The key of the cracker box added again with back faces drawn (culling off)."""
+    mesh = load_model_mesh(SCENE[BACK][0])
     key = 99
     renderer.add_mesh(key, mesh.vertices, mesh.faces, np.full((len(mesh.vertices), 3), 0.5), False)
-    items = [(key, SCENE[BACK][1], BACK), scene.items[1]]
+    return key
+
+
+def test_culling_leaves_images_unchanged(renderer, scene: Scene, unculled: int):
+    """Drawing the back faces of the closed box too changes nothing."""
+    items = [(unculled, SCENE[BACK][1], BACK), scene.items[1]]
     out = renderer.render(K, items, light_dir=LIGHT)
     np.testing.assert_array_equal(out.label, scene.out.label)
     np.testing.assert_allclose(out.depth, scene.out.depth, atol=1e-6, rtol=0)
     np.testing.assert_array_equal(
         renderer.visible_alone(K, items), renderer.visible_alone(K, scene.items)
     )
-    # a mirroring pose turns the winding around
+
+
+def test_culling_follows_a_mirroring_pose(renderer, unculled: int):
+    """A mirroring pose turns the winding around."""
     mirrored = np.diag([-1.0, 1, 1, 1]) @ SCENE[BACK][1]
-    culled, drawn = (renderer.render(K, [(k, mirrored, 1)]) for k in (BACK, key))
+    culled, drawn = (renderer.render(K, [(k, mirrored, 1)]) for k in (BACK, unculled))
     assert (drawn.label == 1).sum() > 10_000
     np.testing.assert_array_equal(culled.label, drawn.label)
     np.testing.assert_allclose(culled.depth, drawn.depth, atol=1e-6, rtol=0)
@@ -189,36 +220,46 @@ def _sphere(renderer, key: int, color, center, radius):
     return _pose([0.4, 0.1, 0.0], center)
 
 
-def test_lambert_shading_of_a_sphere(renderer):
-    color, center, radius, ambient = (
-        np.array([0.8, 0.6, 0.4]),
-        np.array([0.05, -0.03, 0.7]),
-        0.1,
-        0.2,
-    )
-    light = np.array([0.2, -0.3, -1.0])
-    light /= np.linalg.norm(light)
-    pose = _sphere(renderer, 10, color, center, radius)
-    out = renderer.render(K, [(10, pose, 7)], light_dir=light, ambient=ambient)
+SPHERE_COLOR = np.array([0.8, 0.6, 0.4])
+SPHERE_CENTER = np.array([0.05, -0.03, 0.7])
+SPHERE_LIGHT = np.array([0.2, -0.3, -1.0]) / np.linalg.norm([0.2, -0.3, -1.0])
+
+
+@pytest.fixture(scope="module")
+def lit_sphere(renderer) -> dict:
+    """A 10 cm sphere lit with ambient 0.2: its interior pixels, their rendered rgb and the
+    analytic outward normal of each pixel's first hit; and its pose."""
+    pose = _sphere(renderer, 10, SPHERE_COLOR, SPHERE_CENTER, 0.1)
+    out = renderer.render(K, [(10, pose, 7)], light_dir=SPHERE_LIGHT, ambient=0.2)
     rows, cols = np.nonzero(cv2.erode((out.label == 7).astype(np.uint8), np.ones((3, 3))))
     # analytic: first hit of each pixel's ray with the sphere, its outward normal
     d = np.stack([(cols - K[0, 2]) / K[0, 0], (rows - K[1, 2]) / K[1, 1], np.ones(len(rows))], 1)
-    a, b, c = (d * d).sum(1), -2 * d @ center, center @ center - radius**2
+    center = SPHERE_CENTER
+    a, b, c = (d * d).sum(1), -2 * d @ center, center @ center - 0.1**2
     s = (-b - np.sqrt(b * b - 4 * a * c)) / (2 * a)
-    normal = (d * s[:, None] - center) / radius
-    expected = color * (ambient + (1 - ambient) * np.clip(normal @ light, 0, None))[:, None]
-    err = np.abs(out.rgb[rows, cols] / 255.0 - expected)
+    normal = (d * s[:, None] - center) / 0.1
+    return {"pose": pose, "rgb": out.rgb[rows, cols], "normal": normal}
+
+
+def test_lambert_shading_of_a_sphere(lit_sphere: dict):
+    ambient = 0.2
+    shade = ambient + (1 - ambient) * np.clip(lit_sphere["normal"] @ SPHERE_LIGHT, 0, None)
+    expected = SPHERE_COLOR * shade[:, None]
+    err = np.abs(lit_sphere["rgb"] / 255.0 - expected)
     assert np.percentile(err, 99) < 3 / 255 and err.max() < 6 / 255
-    # facing the light (which is on the camera side) is brighter than grazing
-    facing = normal @ light
-    assert (
-        out.rgb[rows, cols].sum(1)[facing > 0.95].min()
-        > out.rgb[rows, cols].sum(1)[facing < 0.3].max()
-    )
-    # full ambient: the vertex colour itself
-    flat = renderer.render(K, [(10, pose, 7)], light_dir=light, ambient=1.0)
+
+
+def test_facing_the_light_is_brighter_than_grazing(lit_sphere: dict):
+    """The light is on the camera side."""
+    facing = lit_sphere["normal"] @ SPHERE_LIGHT
+    brightness = lit_sphere["rgb"].sum(1)
+    assert brightness[facing > 0.95].min() > brightness[facing < 0.3].max()
+
+
+def test_full_ambient_is_the_vertex_colour(renderer, lit_sphere: dict):
+    flat = renderer.render(K, [(10, lit_sphere["pose"], 7)], light_dir=SPHERE_LIGHT, ambient=1.0)
     lit = flat.label == 7
-    assert np.abs(flat.rgb[lit].astype(int) - np.round(color * 255)).max() <= 1
+    assert np.abs(flat.rgb[lit].astype(int) - np.round(SPHERE_COLOR * 255)).max() <= 1
 
 
 def test_two_sided_shading(renderer):
@@ -307,8 +348,10 @@ def test_mesh_can_be_replaced(renderer, scene: Scene):
     assert small < 2000
 
 
-def test_set_colors_recolours_in_place(renderer):
-    """set_colors gives the image of add_mesh with the new colours, geometry untouched."""
+@pytest.fixture(scope="module")
+def recoloured(renderer) -> dict:
+    """The mustard bottle added in gray (key 31), rendered, recoloured with set_colors to
+    random colours and rendered again; the same colours through add_mesh (key 32)."""
     mesh = load_model_mesh(SCENE[FRONT][0])
     n = len(mesh.vertices)
     pose = SCENE[FRONT][1]
@@ -316,40 +359,84 @@ def test_set_colors_recolours_in_place(renderer):
     before = renderer.render(K, [(31, pose, 5)], light_dir=LIGHT)
     new = np.random.default_rng(1).uniform(0, 1, (n, 3))
     renderer.set_colors(31, new)
-    recoloured = renderer.render(K, [(31, pose, 5)], light_dir=LIGHT)
+    after = renderer.render(K, [(31, pose, 5)], light_dir=LIGHT)
     renderer.add_mesh(32, mesh.vertices, mesh.faces, new)
     reference = renderer.render(K, [(32, pose, 5)], light_dir=LIGHT)
-    np.testing.assert_array_equal(recoloured.rgb, reference.rgb)
-    np.testing.assert_array_equal(recoloured.depth, before.depth)
-    np.testing.assert_array_equal(recoloured.label, before.label)
+    return {"before": before, "after": after, "reference": reference, "new": new, "n": n}
+
+
+def test_set_colors_gives_the_image_of_add_mesh(recoloured: dict):
+    np.testing.assert_array_equal(recoloured["after"].rgb, recoloured["reference"].rgb)
+
+
+def test_set_colors_leaves_the_geometry(recoloured: dict):
+    before, after = recoloured["before"], recoloured["after"]
+    np.testing.assert_array_equal(after.depth, before.depth)
+    np.testing.assert_array_equal(after.label, before.label)
+
+
+def test_set_colors_changes_the_colours(recoloured: dict):
+    before, after = recoloured["before"], recoloured["after"]
     assert (before.label == 5).sum() > 10_000
-    assert (recoloured.rgb != before.rgb).any(axis=-1).mean() > 0.5 * (before.label == 5).mean()
-    # full ambient: the new colour itself
-    renderer.set_colors(31, np.tile([0.2, 0.7, 0.9], (n, 1)))
+    assert (after.rgb != before.rgb).any(axis=-1).mean() > 0.5 * (before.label == 5).mean()
+
+
+def test_set_colors_full_ambient_is_the_new_colour(renderer, recoloured: dict):
+    pose = SCENE[FRONT][1]
+    renderer.set_colors(31, np.tile([0.2, 0.7, 0.9], (recoloured["n"], 1)))
     flat = renderer.render(K, [(31, pose, 5)], ambient=1.0)
     assert np.abs(flat.rgb[flat.label == 5].astype(int) - [51, 178, 230]).max() <= 1
-    assert renderer.visible_alone(K, [(31, pose, 5)])[0] == (before.label == 5).sum()
-    with pytest.raises(ValueError, match="unknown mesh key"):
-        renderer.set_colors(12345, new)
-    with pytest.raises(ValueError, match=r"colors must be \(V, 3\)"):
-        renderer.set_colors(31, new[:-1])
-    with pytest.raises(ValueError, match=r"RGB in \[0, 1\]"):
-        renderer.set_colors(31, new + 1.0)
 
 
-def test_light_color_scales_all_light(renderer):
-    color = np.array([0.8, 0.6, 0.4])
-    pose = _sphere(renderer, 13, color, [0, 0, 0.7], 0.1)
-    tint = np.array([1.0, 0.5, 0.25])
+def test_set_colors_leaves_visible_alone(renderer, recoloured: dict):
+    pose = SCENE[FRONT][1]
+    assert renderer.visible_alone(K, [(31, pose, 5)])[0] == (recoloured["before"].label == 5).sum()
+
+
+@pytest.mark.parametrize(
+    ("key", "colours", "message"),
+    [
+        (12345, lambda new: new, "unknown mesh key"),
+        (31, lambda new: new[:-1], r"colors must be \(V, 3\)"),
+        (31, lambda new: new + 1.0, r"RGB in \[0, 1\]"),
+    ],
+    ids=["unknown key", "too few colours", "outside 0-1"],
+)
+def test_set_colors_refuses_bad_input(renderer, recoloured: dict, key, colours, message):
+    with pytest.raises(ValueError, match=message):
+        renderer.set_colors(key, colours(recoloured["new"]))
+
+
+@pytest.fixture(scope="module")
+def tinted(renderer) -> dict:
+    """A sphere at full ambient under white and under (1, 0.5, 0.25) light; its pose."""
+    pose = _sphere(renderer, 13, SPHERE_COLOR, [0, 0, 0.7], 0.1)
     white = renderer.render(K, [(13, pose, 7)], ambient=1.0)
+    tint = np.array([1.0, 0.5, 0.25])
     tinted = renderer.render(K, [(13, pose, 7)], ambient=1.0, light_color=tint)
-    lit = tinted.label == 7
+    return {"pose": pose, "white": white, "tinted": tinted, "tint": tint}
+
+
+def test_white_light_gives_the_vertex_colour(tinted: dict):
+    lit = tinted["tinted"].label == 7
     assert lit.sum() > 10_000
-    assert np.abs(white.rgb[lit].astype(int) - np.round(color * 255)).max() <= 1
-    assert np.abs(tinted.rgb[lit].astype(int) - np.round(color * tint * 255)).max() <= 1
-    assert (tinted.rgb[~lit] == 0).all()  # the background is not lit
+    assert np.abs(tinted["white"].rgb[lit].astype(int) - np.round(SPHERE_COLOR * 255)).max() <= 1
+
+
+def test_light_color_scales_all_light(tinted: dict):
+    lit = tinted["tinted"].label == 7
+    expected = np.round(SPHERE_COLOR * tinted["tint"] * 255)
+    assert np.abs(tinted["tinted"].rgb[lit].astype(int) - expected).max() <= 1
+
+
+def test_light_color_leaves_the_background_black(tinted: dict):
+    lit = tinted["tinted"].label == 7
+    assert (tinted["tinted"].rgb[~lit] == 0).all()  # the background is not lit
+
+
+def test_light_color_above_1_is_refused(renderer, tinted: dict):
     with pytest.raises(ValueError, match="light_color"):
-        renderer.render(K, [(13, pose, 7)], light_color=(1.0, 1.5, 1.0))
+        renderer.render(K, [(13, tinted["pose"], 7)], light_color=(1.0, 1.5, 1.0))
 
 
 def test_two_renderers_side_by_side(renderer, scene: Scene):
@@ -368,33 +455,58 @@ def test_two_renderers_side_by_side(renderer, scene: Scene):
         other.render(K, [])
 
 
-def test_bad_input(renderer, scene: Scene):
-    with pytest.raises(ValueError, match="K"):
-        renderer.render(K[:2], scene.items)
-    with pytest.raises(ValueError, match="K"):
-        renderer.visible_alone(np.eye(4), scene.items)
-    with pytest.raises(ValueError, match="key"):
-        renderer.render(K, [(12345, np.eye(4), 1)])
-    with pytest.raises(ValueError, match="key"):
-        renderer.visible_alone(K, [(12345, np.eye(4), 1)])
-    with pytest.raises(ValueError, match="pose"):
-        renderer.render(K, [(BACK, np.eye(3), 1)])
-    with pytest.raises(ValueError, match="label"):
-        renderer.render(K, [(BACK, np.eye(4), 256)])
-    triangle = np.eye(3)
-    with pytest.raises(ValueError, match="faces"):
-        renderer.add_mesh(40, triangle, np.array([[0, 1, 3]]), np.ones((3, 3)))
-    with pytest.raises(ValueError, match="faces"):
-        renderer.add_mesh(40, triangle, np.array([[0, -1, 2]]), np.ones((3, 3)))
-    with pytest.raises(ValueError, match="vertices"):
-        renderer.add_mesh(40, triangle[:, :2], np.array([[0, 1, 2]]), np.ones((3, 3)))
-    with pytest.raises(ValueError, match="colors"):
-        renderer.add_mesh(40, triangle, np.array([[0, 1, 2]]), np.full((3, 3), 2.0))
-    with pytest.raises(ValueError, match="light_dir"):
-        renderer.render(K, scene.items, light_dir=(0, 0, 0))
+_TRIANGLE = np.eye(3)
 
 
-def test_unavailable_says_what_to_install(monkeypatch):
+@pytest.mark.parametrize(
+    ("call", "message"),
+    [
+        (lambda r, items: r.render(K[:2], items), "K"),
+        (lambda r, items: r.visible_alone(np.eye(4), items), "K"),
+        (lambda r, items: r.render(K, [(12345, np.eye(4), 1)]), "key"),
+        (lambda r, items: r.visible_alone(K, [(12345, np.eye(4), 1)]), "key"),
+        (lambda r, items: r.render(K, [(BACK, np.eye(3), 1)]), "pose"),
+        (lambda r, items: r.render(K, [(BACK, np.eye(4), 256)]), "label"),
+        (
+            lambda r, items: r.add_mesh(40, _TRIANGLE, np.array([[0, 1, 3]]), np.ones((3, 3))),
+            "faces",
+        ),
+        (
+            lambda r, items: r.add_mesh(40, _TRIANGLE, np.array([[0, -1, 2]]), np.ones((3, 3))),
+            "faces",
+        ),
+        (
+            lambda r, items: r.add_mesh(
+                40, _TRIANGLE[:, :2], np.array([[0, 1, 2]]), np.ones((3, 3))
+            ),
+            "vertices",
+        ),
+        (
+            lambda r, items: r.add_mesh(40, _TRIANGLE, np.array([[0, 1, 2]]), np.full((3, 3), 2.0)),
+            "colors",
+        ),
+        (lambda r, items: r.render(K, items, light_dir=(0, 0, 0)), "light_dir"),
+    ],
+    ids=[
+        "render 2x3 K",
+        "visible_alone 4x4 K",
+        "render unknown key",
+        "visible_alone unknown key",
+        "3x3 pose",
+        "label 256",
+        "face index too high",
+        "negative face index",
+        "2d vertices",
+        "colours above 1",
+        "zero light_dir",
+    ],
+)
+def test_bad_input(renderer, scene: Scene, call, message: str):
+    with pytest.raises(ValueError, match=message):
+        call(renderer, scene.items)
+
+
+def test_missing_egl_says_what_to_install(monkeypatch):
     moderngl = pytest.importorskip("moderngl")
 
     def no_egl(**kwargs):
@@ -403,6 +515,9 @@ def test_unavailable_says_what_to_install(monkeypatch):
     monkeypatch.setattr(moderngl, "create_standalone_context", no_egl)
     with pytest.raises(RendererUnavailable, match="apt-get install libegl1 libegl-mesa0"):
         Renderer(8, 8)
+
+
+def test_missing_moderngl_says_what_to_install(monkeypatch):
     monkeypatch.setitem(sys.modules, "moderngl", None)  # import now fails
     with pytest.raises(RendererUnavailable, match="pip install moderngl"):
         Renderer(8, 8)

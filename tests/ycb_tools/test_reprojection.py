@@ -1,4 +1,4 @@
-"""The GT pose and K of each frame explain its label mask and depth (real and written frames)."""
+"""ycb_tools.reprojection: the GT pose and K of each frame explain its label mask and depth."""
 
 from __future__ import annotations
 
@@ -6,12 +6,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import trimesh
 
 from ycb_tools import registry
+from ycb_tools.camera import mask_box
 from ycb_tools.meshes import load_model_mesh
 from ycb_tools.reader import YCBVideo
-from ycb_tools.reprojection import agreement
-from ycb_tools.writer import write_frame
+from ycb_tools.reprojection import Agreement, agreement, ray_depth, silhouette
 
 NAMES = ["data/0000/000001", "data/0000/000002", "data_syn/000000"]
 MIN_INSIDE = 0.95
@@ -20,12 +21,8 @@ MIN_MASK_PIXELS = 500  # objects hidden almost entirely say little about the pos
 
 
 @pytest.fixture(scope="module")
-def roots(ycb_sample_root: Path, tmp_path_factory) -> dict[str, Path]:
-    written = tmp_path_factory.mktemp("written")
-    source = YCBVideo(ycb_sample_root)
-    for name in NAMES:
-        write_frame(written, source.frame(name))
-    return {"real files": ycb_sample_root, "written by the project": written}
+def roots(ycb_sample_root: Path, written_root: Path) -> dict[str, Path]:
+    return {"real files": ycb_sample_root, "written by the project": written_root}
 
 
 # every object of a real frame and of the synthetic frame (its soup can shows 45 pixels)
@@ -44,16 +41,37 @@ def test_gt_pose_explains_mask_and_depth(roots, which: str, name: str, class_id:
     assert result.depth_median_abs < MAX_MEDIAN_DEPTH
 
 
-def test_wrong_pose_is_detected(ycb_sample_root: Path):
+def _moved(ycb_sample_root: Path, shift) -> Agreement:
+    """The mug (class 14) of frame 000001 checked with its GT pose moved by ``shift``."""
+    frame = YCBVideo(ycb_sample_root).frame(NAMES[0])
+    frame.poses[14] = frame.poses[14].copy()
+    frame.poses[14][:, 3] += np.asarray(shift)
+    return agreement(frame, 14, load_model_mesh("025_mug"), max_depth_pixels=400)
+
+
+def test_pose_2_cm_aside_is_detected(ycb_sample_root: Path):
     """The same check fails for a pose 2 cm off, so the passing cases mean something."""
-    frame = YCBVideo(ycb_sample_root).frame(NAMES[0])
-    mesh = load_model_mesh("025_mug")
-    frame.poses[14] = frame.poses[14].copy()
-    frame.poses[14][:, 3] += np.array([0.02, 0.0, 0.0])
-    shifted = agreement(frame, 14, mesh, max_depth_pixels=400)
-    assert shifted.inside_fraction < MIN_INSIDE
-    frame = YCBVideo(ycb_sample_root).frame(NAMES[0])
-    frame.poses[14] = frame.poses[14].copy()
-    frame.poses[14][2, 3] += 0.02
-    deeper = agreement(frame, 14, mesh, max_depth_pixels=400)
-    assert deeper.depth_median_abs > MAX_MEDIAN_DEPTH
+    assert _moved(ycb_sample_root, [0.02, 0.0, 0.0]).inside_fraction < MIN_INSIDE
+
+
+def test_pose_2_cm_deeper_is_detected(ycb_sample_root: Path):
+    assert _moved(ycb_sample_root, [0.0, 0.0, 0.02]).depth_median_abs > MAX_MEDIAN_DEPTH
+
+
+# a 20 cm square 2 m in front of a camera with f = 100 px, principal point (10, 10): it spans
+# u, v = 100 * (+-0.1) / 2 + 10 = 5 to 15
+SMALL_K = np.array([[100.0, 0.0, 10.0], [0.0, 100.0, 10.0], [0.0, 0.0, 1.0]])
+SQUARE = np.array([[-0.1, -0.1, 2.0], [0.1, -0.1, 2.0], [0.1, 0.1, 2.0], [-0.1, 0.1, 2.0]])
+SQUARE_FACES = np.array([[0, 1, 2], [0, 2, 3]])
+
+
+def test_silhouette_of_a_square_known_answer():
+    mask = silhouette(SQUARE, SQUARE_FACES, SMALL_K, (21, 21))
+    assert mask.dtype == bool and mask.shape == (21, 21)
+    assert mask_box(mask) == (5, 16, 5, 16) and mask.sum() == 11 * 11
+
+
+def test_ray_depth_of_a_square_known_answer():
+    mesh = trimesh.Trimesh(SQUARE, SQUARE_FACES, process=False)
+    z = ray_depth(mesh, np.array([10, 0, 10, 3]), np.array([10, 0, 14, 12]), SMALL_K)
+    np.testing.assert_array_equal(z, [2.0, np.nan, 2.0, np.nan])  # NaN: the ray misses
