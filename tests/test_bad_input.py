@@ -823,7 +823,7 @@ EXPECTED_CHECKPOINT_PROBLEM = {
     "weights of another config": "the weights do not fit the model configuration",
     "no config": "incomplete checkpoint (no 'config' entry)",
 }
-# covered by the unit tests (tests/densefusion_sym/test_train.py, tests/symmetrynet/...)
+# covered by the unit tests (tests/densefusion_sym/test_estimator.py, tests/symmetrynet/...)
 CHECKPOINT_COVERED = {
     ("PoseEstimator.from_checkpoint", "other model"),
     ("PoseEstimator.from_checkpoint", "truncated"),

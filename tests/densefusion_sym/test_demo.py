@@ -1,49 +1,131 @@
-"""``dfsym demo`` end to end on a tiny budget: data, three trainings, evaluation, report."""
+"""densefusion_sym.demo: one tiny run_demo (data, trainings, report), summary_table, DemoConfig."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
+from types import SimpleNamespace
 
+import cv2
 import pytest
 
-from densefusion_sym.cli import main
-from densefusion_sym.demo import DemoConfig, run_demo
+from densefusion_sym.demo import DemoConfig, run_demo, summary_table
+
+SYMMETRY_ROWS = ("SymmetryNet", "SymmetryNet after joint training", "geometric baseline")
 
 
-def test_demo_writes_the_report(tmp_path: Path, render_dataset):
-    root = render_dataset(
-        tmp_path / "data", ("003_cracker_box", "024_bowl", "061_foam_brick"), 6, 4
-    )
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory, render_dataset):
+    """One demo run on a rendered root of three objects (6 frames), one epoch each."""
+    base = tmp_path_factory.mktemp("demo")
+    root = render_dataset(base / "data", ("003_cracker_box", "024_bowl", "061_foam_brick"), 6, 4)
     cfg = DemoConfig(
-        out=str(tmp_path / "run"), root=str(root), symnet_epochs=1, pose_epochs=1, points=64,
+        out=str(base / "run"), root=str(root), symnet_epochs=1, pose_epochs=1, points=64,
         model_points=100, batch_size=4, max_test_frames=2, overlays=1,
     )  # fmt: skip
     result = run_demo(cfg)
-    report = tmp_path / "run" / "report"
+    report = base / "run" / "report"
     metrics = json.loads((report / "metrics.json").read_text())
-    assert set(metrics["pose"]) == {"joint", "none"}
-    for summary in metrics["pose"].values():
+    return SimpleNamespace(root=root, cfg=cfg, result=result, report=report, metrics=metrics)
+
+
+def test_pose_metrics_of_both_models(demo):
+    pose = demo.metrics["pose"]
+    assert set(pose) == {"joint", "none"}
+    for summary in pose.values():
         assert {"ALL", "MEAN"} <= set(summary)
         assert all(0 <= summary["ALL"][k] <= 100 for k in ("add_s_auc", "add_or_s_auc"))
-    n_test = sum(1 for _ in (root / "image_sets" / "test.txt").read_text().split())
-    assert metrics["data"]["test_frames"] == min(2, n_test)
-    assert set(metrics["symmetry"]) == {
-        "SymmetryNet", "SymmetryNet after joint training", "geometric baseline",
-    }  # fmt: skip
+    assert pose["joint"]["ALL"]["n"] == pose["none"]["ALL"]["n"] > 0
+
+
+def test_test_frames_are_capped_by_max_test_frames(demo):
+    n_test = sum(1 for _ in (demo.root / "image_sets" / "test.txt").read_text().split())
+    assert demo.metrics["data"]["test_frames"] == min(2, n_test)
+    assert demo.metrics["data"]["root"] == str(demo.root)
+
+
+def test_symmetry_rows_of_the_three_predictors(demo):
+    symmetry = demo.metrics["symmetry"]
+    assert set(symmetry) == set(SYMMETRY_ROWS)
+    for entry in symmetry.values():
+        assert set(entry) == {"reflection", "rotation"}
+        for kind in entry.values():
+            assert set(kind) == {"ap", "best_f1", "precision", "recall"}
+            assert 0.0 <= kind["ap"] <= 1.0
+
+
+def test_report_folder_files(demo):
     for name in ("report.md", "pose_joint/metrics.json", "pose_none/accuracy_add_s.png",
                  "symmetry/pr_reflection.png", "symmetry/symmetry.json"):  # fmt: skip
-        assert (report / name).is_file(), name
-    assert len(metrics["overlays"]) == 1
-    assert Path(metrics["overlays"][0]).read_bytes().startswith(b"\x89PNG")
-    md = (report / "report.md").read_text()
+        assert (demo.report / name).is_file(), name
+    joint = json.loads((demo.report / "pose_joint" / "metrics.json").read_text())
+    assert joint == demo.metrics["pose"]["joint"]
+
+
+def test_one_overlay_of_the_first_test_frame(demo):
+    overlays = demo.metrics["overlays"]
+    assert len(overlays) == 1
+    assert Path(overlays[0]).read_bytes().startswith(b"\x89PNG")
+    first = (demo.root / "image_sets" / "test.txt").read_text().split()[0]
+    from ycb_tools.reader import YCBVideo
+
+    frame = YCBVideo(demo.root).frame(first)
+    assert Path(overlays[0]).name == frame.name.replace("/", "_") + ".png"
+    assert cv2.imread(overlays[0]).shape == frame.rgb.shape
+
+
+def test_report_md_holds_both_tables(demo):
+    md = (demo.report / "report.md").read_text()
+    assert md.startswith("# densefusion-sym demo\n")
     assert "joint: ADD-S AUC" in md and "none: ADD-S AUC" in md and "| ALL |" in md
-    assert "geometric baseline" in result["table"]
+    assert demo.result["table"] in md
 
 
-def test_demo_bad_input(tmp_path: Path, capsys):
-    assert main(["demo", "--root", str(tmp_path / "missing"), "--out", str(tmp_path)]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "list file not found" in err[0]
+def test_result_is_metrics_json_plus_the_table(demo):
+    assert "geometric baseline" in demo.result["table"]
+    assert {k: v for k, v in demo.result.items() if k != "table"} == demo.metrics
+    assert demo.metrics["config"]["pose_epochs"] == 1
+    assert demo.metrics["timings_s"]["total_s"] > 0
+
+
+def test_summary_table_known_answer():
+    entry = {"add_s_auc": 90.0, "add_or_s_auc": 80.0, "add_s_lt_2cm": 70.0, "n": 2}
+    pose = {"a": {"024_bowl": entry, "ALL": entry, "MEAN": entry}}
+    sym = {"reflection": {"ap": 0.5, "best_f1": 0.25}, "rotation": {"ap": 1.0, "best_f1": 0.0}}
+    table = summary_table(pose, {"p": sym})
+    lines = table.splitlines()
+    assert lines[0] == "| object | a: ADD-S AUC | a: ADD(-S) AUC | a: <2cm | n |"
+    assert lines[2] == "| 024_bowl | 90.0 | 80.0 | 70.0 | 2 |"
+    assert lines[3].startswith("| ALL |") and lines[4].startswith("| MEAN |")
+    assert "| p | 50.0 | 25.0 | 100.0 | 0.0 |" in lines
+
+
+def test_summary_table_marks_a_class_one_model_lacks():
+    entry = {"add_s_auc": 1.0, "add_or_s_auc": 2.0, "add_s_lt_2cm": 3.0, "n": 1}
+    pose = {"a": {"x": entry, "ALL": entry, "MEAN": entry}, "b": {"ALL": entry, "MEAN": entry}}
+    empty = {"reflection": {"ap": 0.0, "best_f1": 0.0}, "rotation": {"ap": 0.0, "best_f1": 0.0}}
+    assert "| x | 1.0 | 2.0 | 3.0 | - | - | - | 1 |" in summary_table(pose, {"p": empty})
+
+
+def test_demo_config_validation():
     with pytest.raises(ValueError, match="pose_epochs"):
         DemoConfig(pose_epochs=0)
+    with pytest.raises(ValueError, match="overlays must be >= 0, got -1"):
+        DemoConfig(overlays=-1)
+    with pytest.raises(ValueError, match="pose_lr must be > 0"):
+        DemoConfig(pose_lr=0.0)
+
+
+def test_quick_config_and_its_overrides():
+    q = DemoConfig.quick(seed=3)
+    assert (q.frames, q.symnet_epochs, q.pose_epochs, q.points, q.max_test_frames) == (
+        24, 1, 1, 128, 6,
+    )  # fmt: skip
+    assert q.seed == 3 and DemoConfig.quick(points=64).points == 64
+
+
+def test_a_root_without_list_files_is_refused_before_any_work(tmp_path):
+    cfg = DemoConfig(out=str(tmp_path / "run"), root=str(tmp_path / "missing"))
+    with pytest.raises(ValueError, match="list file not found"):
+        run_demo(cfg)
+    assert not (tmp_path / "run").exists()

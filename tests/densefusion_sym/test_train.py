@@ -1,67 +1,33 @@
-"""DenseFusion-sym training, PoseEstimator and ``dfsym`` on a tiny rendered set and the real
-sample frames."""
+"""densefusion_sym.train: training steps per mode, the schedule, a run resumed for the refiner."""
 
 from __future__ import annotations
 
 import json
-from pathlib import Path
+import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 import torch
-from torch.utils.data import DataLoader
 
-from densefusion_sym.build import build_model
-from densefusion_sym.cli import main
+from densefusion_sym.build import CHECKPOINT_KIND, build_model
 from densefusion_sym.config import TrainConfig
-from densefusion_sym.estimator import PoseEstimator
-from densefusion_sym.evaluate import evaluate_poses
-from densefusion_sym.train import Schedule, train, train_step
-from symmetrynet.config import TrainConfig as SymTrainConfig
-from symmetrynet.engine.checkpoint import CheckpointError, save_checkpoint
-from symmetrynet.model import ModelConfig, SymmetryNet
-from symmetrynet.predictor import CHECKPOINT_KIND as SYMNET_KIND
-from ycb_tools.batch import collate
-from ycb_tools.dataset import PoseDataset, SampleConfig
-from ycb_tools.reader import YCBVideo
+from densefusion_sym.train import Schedule, symmetric_mask, train_step
+from symmetrynet.engine.checkpoint import load_checkpoint
+from ycb_tools import registry
 
-SMALL_SYM = ModelConfig(color_channels=16, global_dim=32, embed_dim=4)
+STEPS = 8
+"""Optimisation steps of each stage on the fixed batch."""
 
 
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory, render_dataset):
-    """A small rendered dataset, a SymmetryNet checkpoint and one batch."""
-    base = tmp_path_factory.mktemp("dfsym")
-    names = ("003_cracker_box", "024_bowl", "025_mug", "061_foam_brick")
-    root = render_dataset(base / "data", names, 5, 3)
-    symnet = SymmetryNet(SMALL_SYM)
-    sym_cfg = SymTrainConfig(model=SMALL_SYM)
-    ckpt = save_checkpoint(
-        base / "symnet.pt", SYMNET_KIND, {"config": sym_cfg.to_dict(), "model": symnet.state_dict()}
-    )
-    sample = SampleConfig(num_points=64, num_model_points=100, crop_size=64)
-    ds = PoseDataset([(root, root / "image_sets" / "train.txt")], sample)
-    torch.manual_seed(0)
-    batch = next(iter(DataLoader(ds, batch_size=4, shuffle=True, collate_fn=collate)))
-    return root, ckpt, batch
-
-
-def _cfg(root: Path, out: Path, sym: str, ckpt: Path | None = None, **kw) -> TrainConfig:
-    values = dict(
-        data=str(root), train_list=str(root / "image_sets/train.txt"),
-        val_list=str(root / "image_sets/test.txt"), out=str(out), sym=sym,
-        symnet_checkpoint=str(ckpt or ""), epochs=1, batch_size=4, lr=1e-3, num_points=64,
-        num_model_points=100, crop_size=64, max_val_samples=6, device="cpu",
-    )  # fmt: skip
-    cfg = TrainConfig(**{**values, **kw})
-    cfg.symnet_model = SMALL_SYM
-    return cfg
-
-
-@pytest.mark.parametrize("sym", ["none", "frozen", "joint"])
-def test_a_few_steps_of_each_mode_lower_the_loss(tiny, tmp_path: Path, sym: str):
+@pytest.fixture(scope="module", params=["none", "frozen", "joint"])
+def steps(request, tiny, tmp_path_factory, train_cfg):
+    """STEPS estimator steps, then STEPS refiner steps, of one mode on the tiny batch: the loss
+    parts of every step and whether the refiner stage left PoseNet's weights alone."""
+    sym = request.param
     root, ckpt, batch = tiny
-    cfg = _cfg(root, tmp_path, sym, ckpt if sym == "frozen" else None)
+    out = tmp_path_factory.mktemp(f"steps_{sym}")
+    cfg = train_cfg(root, out, sym, ckpt if sym == "frozen" else None)
     torch.manual_seed(0)
     model = build_model(cfg, "cpu")
     opt = {
@@ -69,98 +35,137 @@ def test_a_few_steps_of_each_mode_lower_the_loss(tiny, tmp_path: Path, sym: str)
         "refiner": torch.optim.Adam(model.refiner.parameters(), lr=1e-3),
     }
     schedule = Schedule(cfg)
-    first = train_step(model, opt, batch, cfg, schedule)
-    for _ in range(7):
-        last = train_step(model, opt, batch, cfg, schedule)
-    assert last["pose"] < 0.8 * first["pose"]
-    if sym == "joint":
-        assert "sym" in first and last["sym"] < first["sym"]
-    # the refiner stage trains the refiner alone and lowers its distance
+    estimator = [train_step(model, opt, batch, cfg, schedule) for _ in range(STEPS)]
+    # the refiner stage trains the refiner alone
     schedule.refining = True
     before = [p.detach().clone() for p in model.posenet.parameters()]
-    first = train_step(model, opt, batch, cfg, schedule)
-    for _ in range(7):
-        last = train_step(model, opt, batch, cfg, schedule)
+    refiner = [train_step(model, opt, batch, cfg, schedule) for _ in range(STEPS)]
+    unchanged = all(
+        torch.equal(a, b) for a, b in zip(before, model.posenet.parameters(), strict=True)
+    )
+    return SimpleNamespace(
+        sym=sym, cfg=cfg, estimator=estimator, refiner=refiner, posenet_unchanged=unchanged
+    )
+
+
+def test_a_few_steps_of_each_mode_lower_the_loss(steps):
+    first, last = steps.estimator[0], steps.estimator[-1]
+    assert last["pose"] < 0.8 * first["pose"]
+
+
+@pytest.mark.parametrize("steps", ["joint"], indirect=True)
+def test_joint_steps_lower_the_symmetry_loss(steps):
+    first, last = steps.estimator[0], steps.estimator[-1]
+    assert "sym" in first and last["sym"] < first["sym"]
+
+
+def test_estimator_step_parts_and_total(steps):
+    """The estimator stage reports pose, dis and total (and sym in mode "joint"), with
+    total = pose + sym_weight x sym."""
+    for parts in steps.estimator:
+        want = {"pose", "dis", "total"} | ({"sym"} if steps.sym == "joint" else set())
+        assert set(parts) == want
+        sym = parts.get("sym", 0.0) * steps.cfg.schedule.sym_weight
+        assert parts["total"] == pytest.approx(parts["pose"] + sym, rel=1e-5)
+        assert parts["dis"] > 0
+
+
+def test_refiner_steps_lower_the_refine_distance(steps):
+    first, last = steps.refiner[0], steps.refiner[-1]
+    assert set(first) == {"refine", "dis", "total"}
     assert last["refine"] < first["refine"]
-    assert all(torch.equal(a, b) for a, b in zip(before, model.posenet.parameters(), strict=True))
 
 
-def test_train_resume_and_predict_on_real_frames(tiny, tmp_path: Path, ycb_sample_root):
-    root, ckpt, _ = tiny
-    run = tmp_path / "run"
-    cfg = _cfg(root, run, "joint", ckpt)
-    cfg.schedule.refine_start_epoch = 1
-    summary = train(cfg)
+def test_refiner_steps_leave_posenet_unchanged(steps):
+    assert steps.posenet_unchanged
+
+
+# --------------------------------------------------------------------------------------------
+# The schedule and the symmetric list
+
+
+def _schedule_cfg(**schedule) -> TrainConfig:
+    cfg = TrainConfig(sym="none", lr=1e-3, device="cpu")
+    for k, v in schedule.items():
+        setattr(cfg.schedule, k, v)
+    return cfg
+
+
+def test_schedule_decays_lr_and_w_once_under_the_decay_margin():
+    cfg = _schedule_cfg()
+    opt = torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))], lr=cfg.lr)
+    schedule = Schedule(cfg)
+    schedule.update(cfg, 0.020, 1, [opt])  # over the decay margin 0.016
+    assert schedule.state() == {"lr": 1e-3, "w": 0.015, "decayed": False, "refining": False}
+    schedule.update(cfg, 0.015, 2, [opt])  # under it, over the refine margin 0.013
+    assert schedule.lr == pytest.approx(3e-4) and schedule.w == pytest.approx(0.0045)
+    assert schedule.decayed and not schedule.refining
+    assert opt.param_groups[0]["lr"] == pytest.approx(3e-4)
+    schedule.update(cfg, 0.010, 3, [opt])  # no second decay; the refiner starts
+    assert schedule.lr == pytest.approx(3e-4) and schedule.refining
+
+
+def test_schedule_refines_from_refine_start_epoch():
+    cfg = _schedule_cfg(refine_start_epoch=2)
+    schedule = Schedule(cfg)
+    schedule.update(cfg, 1.0, 1, [])
+    assert not schedule.refining
+    schedule.update(cfg, 1.0, 2, [])
+    assert schedule.refining and not schedule.decayed
+
+
+def test_schedule_without_refine_iterations_never_refines():
+    cfg = _schedule_cfg(refine_start_epoch=0)
+    cfg.refine_iterations = 0
+    schedule = Schedule(cfg)
+    schedule.update(cfg, 0.001, 1, [])
+    assert schedule.decayed and not schedule.refining
+
+
+def test_schedule_state_round_trip():
+    cfg = _schedule_cfg()
+    a, b = Schedule(cfg), Schedule(cfg)
+    a.lr, a.w, a.decayed, a.refining = 2e-4, 0.005, True, True
+    b.load(a.state())
+    assert b.state() == {"lr": 2e-4, "w": 0.005, "decayed": True, "refining": True}
+
+
+def test_symmetric_mask_per_list():
+    ids = torch.tensor([1, 13, 14, 21, 5])
+    assert symmetric_mask(ids, "posecnn").tolist() == [False, True, False, True, False]
+    assert symmetric_mask(ids, "bop").tolist() == [True, True, True, True, False]
+
+
+# --------------------------------------------------------------------------------------------
+# A run, resumed (the trained_run fixture: one epoch, then a second in the refiner stage)
+
+
+def test_first_epoch_validates_objects_with_a_finite_distance(trained_run):
+    summary = trained_run.first
     assert summary["objects"] > 0 and np.isfinite(summary["distance"])
-    cfg.epochs = 2
-    train(cfg, resume=True)
-    log = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
+    names = ("003_cracker_box", "024_bowl", "025_mug", "061_foam_brick")  # the tiny set's
+    assert set(summary["per_class"]) <= {str(registry.class_id(n)) for n in names}
+    assert all(np.isfinite(v) and v > 0 for v in summary["per_class"].values())
+
+
+def test_resume_logs_the_second_epoch_in_the_refiner_stage(trained_run):
+    log = [json.loads(line) for line in (trained_run.out / "log.jsonl").read_text().splitlines()]
     assert [r["epoch"] for r in log] == [0, 1] and [r["stage"] for r in log] == [
         "estimator", "refiner",
     ]  # fmt: skip
-
-    estimator = PoseEstimator.from_checkpoint(run / "last.pt")
-    ev = evaluate_poses(estimator, root, root / "image_sets/test.txt")
-    test_frames = YCBVideo(root)
-    n_gt = sum(len(test_frames.frame(f).class_ids) for f in ev.estimates)
-    assert len(ev.records) == n_gt == ev.summary["ALL"]["n"]
-    assert all(0 <= ev.summary["ALL"][k] <= 100 for k in ("add_auc", "add_s_auc", "add_s_lt_2cm"))
-    assert all(r.add_s <= r.add + 1e-12 for r in ev.records)
-    frame = YCBVideo(ycb_sample_root).frame("0000/000001")  # a real frame
-    found = estimator.estimate(frame.rgb, frame.depth, frame.label, frame.K)
-    assert [o.class_id for o in found] == sorted(frame.class_ids)
-    for o in found:
-        assert o.estimated and np.allclose(o.R @ o.R.T, np.eye(3), atol=1e-5)
-        assert 0 < o.confidence < 1 and o.quaternion_wxyz[0] >= 0
-    # an object too small to sample is reported, not a crash
-    one_pixel = np.zeros_like(frame.label, dtype=bool)
-    one_pixel[240, 320] = True
-    small = estimator.estimate(frame.rgb, frame.depth, None, frame.K, masks=[(5, one_pixel)])
-    assert not small[0].estimated and "fewer than" in small[0].reason
-
-    for name in ("0000/000001", "0000/000002"):
-        out, viz = tmp_path / "est.json", tmp_path / "est.png"
-        argv = ["predict", "--checkpoint", str(run / "best.pt"), "--root", str(ycb_sample_root)]
-        assert main([*argv, "--frame", name, "--out", str(out), "--viz", str(viz)]) == 0
-        objects = json.loads(out.read_text())["objects"]
-        assert objects and all(len(o["R"]) == 3 and len(o["t"]) == 3 for o in objects)
-        assert all(o["name"] and isinstance(o["symmetries"], list) for o in objects)
-        assert viz.read_bytes().startswith(b"\x89PNG")
+    assert "pose" in log[0]["train"] and "refine" in log[1]["train"]
 
 
-def test_bad_inputs(tiny, tmp_path: Path, ycb_sample_root, capsys):
-    root, ckpt, _ = tiny
-    # a SymmetryNet checkpoint is not a pose model
-    with pytest.raises(CheckpointError, match="symmetrynet"):
-        PoseEstimator.from_checkpoint(ckpt)
-    broken = tmp_path / "broken.pt"
-    broken.write_bytes(ckpt.read_bytes()[:100])
-    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
-        PoseEstimator.from_checkpoint(broken)
-    argv = ["predict", "--checkpoint", str(ckpt), "--root", str(ycb_sample_root)]
-    assert main([*argv, "--frame", "0000/000001"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "symmetrynet" in err[0]
-    # frozen without a SymmetryNet, and out-of-range values
-    with pytest.raises(ValueError, match="symnet_checkpoint"):
-        _cfg(root, tmp_path, "frozen")
-    with pytest.raises(ValueError, match="batch_size"):
-        _cfg(root, tmp_path, "none", batch_size=0)
-    assert main(["train", "--data", str(root), "--out", str(tmp_path / "x")]) == 2
-    assert "--train-list" in capsys.readouterr().err
+def test_resumed_epoch_validates_the_same_objects(trained_run):
+    assert trained_run.resumed["objects"] == trained_run.first["objects"]
+    assert np.isfinite(trained_run.resumed["distance"])
 
-    cfg = _cfg(root, tmp_path / "run", "none")
-    estimator = PoseEstimator(build_model(cfg), cfg)
-    frame = YCBVideo(ycb_sample_root).frame("0000/000001")
-    nan_depth = frame.depth.copy()
-    nan_depth[0, 0] = np.nan
-    with pytest.raises(ValueError, match="NaN"):
-        estimator.estimate(frame.rgb, nan_depth, frame.label, frame.K)
-    with pytest.raises(ValueError, match="millimetres"):
-        estimator.estimate(frame.rgb, frame.depth * 1000, frame.label, frame.K)
-    with pytest.raises(ValueError, match="label"):
-        estimator.estimate(frame.rgb, frame.depth, frame.label[:10], frame.K)
-    with pytest.raises(ValueError, match="K"):
-        estimator.estimate(frame.rgb, frame.depth, frame.label, np.zeros((3, 3)))
-    with pytest.raises(ValueError, match="class id 30"):
-        estimator.estimate(frame.rgb, frame.depth, None, frame.K, masks=[(30, frame.label > 0)])
+
+def test_last_checkpoint_holds_the_schedule_and_best_distance(trained_run):
+    state = load_checkpoint(trained_run.out / "last.pt", CHECKPOINT_KIND)
+    assert state["epoch"] == 1 and state["config"]["epochs"] == 2
+    assert state["schedule"]["refining"] is True
+    best = min(trained_run.first["distance"], trained_run.resumed["distance"])
+    assert math.isclose(state["best_distance"], best, rel_tol=1e-9)
+    best_state = load_checkpoint(trained_run.out / "best.pt", CHECKPOINT_KIND)
+    assert math.isclose(best_state["val"]["distance"], best, rel_tol=1e-9)

@@ -1,4 +1,4 @@
-"""BOP19 export: the ycbv model translation, the pose conversion, ids and the CSV."""
+"""ycb_eval.bop: the ycbv model translation, the pose conversion, ids and the BOP19 CSV."""
 
 from __future__ import annotations
 

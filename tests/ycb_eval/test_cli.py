@@ -1,11 +1,14 @@
-"""``ycb-eval pose`` and ``ycb-eval symmetry`` end to end on the real sample frames: results
-folders with known answers, tiny untrained checkpoints, and bad inputs."""
+"""ycb_eval.cli: ``ycb-eval pose`` / ``symmetry`` on real frames, known answers, bad inputs."""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 from pathlib import Path
+from types import SimpleNamespace
 
+import cv2
 import numpy as np
 import pytest
 import torch
@@ -88,7 +91,7 @@ def _pose(setup, out: Path, *extra: str) -> dict:
     return json.loads((out / "metrics.json").read_text())
 
 
-def test_perfect_results_score_100_and_a_missed_object_its_share(setup, tmp_path, capsys):
+def test_perfect_results_score_100(setup, tmp_path, capsys):
     dataset = setup[0]
     metrics = _pose(
         setup, tmp_path / "r", "--results", str(_write_results(tmp_path / "p", dataset))
@@ -101,6 +104,10 @@ def test_perfect_results_score_100_and_a_missed_object_its_share(setup, tmp_path
     printed = capsys.readouterr().out
     assert "| ALL | 100.0 | 100.0 | 100.0 | 12 |" in printed
 
+
+def test_a_missed_object_costs_its_share(setup, tmp_path):
+    dataset = setup[0]
+    n = sum(len(dataset.frame(f).class_ids) for f in FRAMES)
     mug = registry.class_id("025_mug")
     drop = {("0000/000001", mug)}
     results = _write_results(tmp_path / "q", dataset, drop=drop)
@@ -161,24 +168,56 @@ def test_symmetric_lists_choose_add_s_for_their_classes(setup, tmp_path):
     assert bop["ALL"]["add_or_s_auc"] == pytest.approx(auc(pooled["bop"]))
 
 
-def test_pose_checkpoint_end_to_end_with_bop_export_and_a_mask_folder(setup, tmp_path, capsys):
-    dataset, _, dfsym, _ = setup
-    csv = tmp_path / "bop" / "results.csv"
-    gt = _pose(
-        setup,
-        tmp_path / "gt",
-        "--checkpoint",
-        str(dfsym),
-        "--max-frames",
-        "1",
-        "--export-bop",
-        str(csv),
-        "--no-refine",
-    )
+def _run(argv: list[str]) -> tuple[int, str]:
+    """``ycb-eval`` with its stdout captured: (exit code, what it printed)."""
+    buffer = io.StringIO()
+    with contextlib.redirect_stdout(buffer):
+        code = main(argv)
+    return code, buffer.getvalue()
+
+
+@pytest.fixture(scope="module")
+def checkpoint_runs(setup, tmp_path_factory):
+    """``ycb-eval pose --checkpoint`` of the tiny untrained model on the first frame, with the
+    GT masks and a BOP export, and with a mask folder whose label has no mug."""
+    dataset, list_file, dfsym, _ = setup
+    base = tmp_path_factory.mktemp("pose_checkpoint")
+    argv = ["pose", "--root", str(dataset.root), "--list", str(list_file), "--checkpoint",
+            str(dfsym), "--max-frames", "1", "--no-refine"]  # fmt: skip
+    csv = base / "bop" / "results.csv"
+    gt_code, printed = _run([*argv, "--out", str(base / "gt"), "--export-bop", str(csv)])
+    # a segmentation folder without the mug: the mug is missed, the others are unchanged
+    masks = base / "masks"
+    label = read_mask(dataset.root / "data/0000/000001-label.png").copy()
+    label[label == registry.class_id("025_mug")] = 0
+    (masks / "data/0000").mkdir(parents=True)
+    path = masks / "data/0000/000001-label.png"
+    write_bytes_atomic(path, encode_png(label, path))
+    seg_code, _ = _run([*argv, "--out", str(base / "seg"), "--masks", str(masks)])
+    return SimpleNamespace(
+        codes=(gt_code, seg_code), printed=printed, csv=csv, gt_dir=base / "gt",
+        gt=json.loads((base / "gt" / "metrics.json").read_text()),
+        seg=json.loads((base / "seg" / "metrics.json").read_text()),
+    )  # fmt: skip
+
+
+def test_pose_checkpoint_runs_exit_0(checkpoint_runs):
+    assert checkpoint_runs.codes == (0, 0)
+
+
+def test_pose_checkpoint_writes_the_report_files(checkpoint_runs):
+    out = checkpoint_runs.gt_dir
     for name in ("metrics.json", "report.md", "accuracy_add_s.png", "accuracy_add_or_s.png"):
-        assert (tmp_path / "gt" / name).is_file()
+        assert (out / name).is_file()
     for name in ("accuracy_add_s.png", "accuracy_add_or_s.png"):
-        assert (tmp_path / "gt" / name).read_bytes()[:8] == PNG
+        assert (out / name).read_bytes()[:8] == PNG
+        h, w = cv2.imread(str(out / name)).shape[:2]
+        assert w >= 400 and h >= 300
+    assert json.loads((out / "metrics.json").read_text()) == checkpoint_runs.gt
+
+
+def test_pose_checkpoint_scores_the_objects_of_the_first_frame(checkpoint_runs):
+    gt = checkpoint_runs.gt
     assert gt["ALL"]["n"] == 3 and set(gt) == {
         "009_gelatin_box",
         "025_mug",
@@ -187,87 +226,115 @@ def test_pose_checkpoint_end_to_end_with_bop_export_and_a_mask_folder(setup, tmp
         "MEAN",
     }
     assert all(0.0 <= gt["ALL"][k] <= 100.0 for k in KEYS)
-    lines = csv.read_text().splitlines()
+
+
+def test_pose_checkpoint_bop_export(checkpoint_runs):
+    lines = checkpoint_runs.csv.read_text().splitlines()
     assert lines[0] == "scene_id,im_id,obj_id,score,R,t,time" and len(lines) == 1 + 3
     rows = [line.split(",") for line in lines[1:]]
     assert sorted(int(r[2]) for r in rows) == [8, 14, 21]
     assert all(r[0] == "0" and r[1] == "1" and float(r[6]) > 0 for r in rows)
     assert len({r[6] for r in rows}) == 1  # one time per image
-    assert "| ALL |" in capsys.readouterr().out
 
-    # a segmentation folder without the mug: the mug is missed, the others are unchanged
-    masks = tmp_path / "masks"
-    label = read_mask(dataset.root / "data/0000/000001-label.png").copy()
-    label[label == registry.class_id("025_mug")] = 0
-    (masks / "data/0000").mkdir(parents=True)
-    path = masks / "data/0000/000001-label.png"
-    write_bytes_atomic(path, encode_png(label, path))
-    seg = _pose(
-        setup,
-        tmp_path / "seg",
-        "--checkpoint",
-        str(dfsym),
-        "--max-frames",
-        "1",
-        "--masks",
-        str(masks),
-        "--no-refine",
-    )
+
+def test_pose_checkpoint_prints_the_table_and_the_export(checkpoint_runs):
+    printed = checkpoint_runs.printed
+    assert "| ALL |" in printed
+    assert f"BOP19 CSV: {checkpoint_runs.csv} (3 estimates)" in printed
+
+
+def test_a_mask_folder_without_the_mug_misses_it(checkpoint_runs):
+    seg = checkpoint_runs.seg
     assert seg["025_mug"]["n"] == 1 and all(seg["025_mug"][k] == 0.0 for k in KEYS)
+
+
+def test_a_mask_folder_leaves_the_other_objects_unchanged(checkpoint_runs):
+    gt, seg = checkpoint_runs.gt, checkpoint_runs.seg
     for name in ("009_gelatin_box", "061_foam_brick"):
         assert all(seg[name][k] == pytest.approx(gt[name][k], abs=1e-6) for k in KEYS)
 
 
-def test_symmetry_end_to_end_with_the_geometric_baseline(setup, tmp_path, capsys):
+@pytest.fixture(scope="module")
+def symmetry_run(setup, tmp_path_factory):
+    """``ycb-eval symmetry`` with the geometric baseline and the released threshold on a copy
+    of real frame 0000/000001 whose mug keeps only 10 labelled pixels; then the same report
+    folder again with ``--max-objects 1`` and neither option."""
     dataset, _, _, symnet = setup
-    # a copy of real frame 0000/000001 whose mug keeps only 10 labelled pixels
+    base = tmp_path_factory.mktemp("symmetry")
     frame = dataset.frame("0000/000001")
     mug = registry.class_id("025_mug")
     rows, cols = np.nonzero(frame.label == mug)
     frame.label[rows[10:], cols[10:]] = 0
-    root = tmp_path / "root"
+    root = base / "root"
     write_frame(root, frame)
-    list_file = tmp_path / "one.txt"
+    list_file = base / "one.txt"
     list_file.write_text("0000/000001\n")
-    out = tmp_path / "sym"
-    argv = [
-        "symmetry",
-        "--root",
-        str(root),
-        "--list",
-        str(list_file),
-        "--checkpoint",
-        str(symnet),
-        "--out",
-        str(out),
-        "--baseline",
-        "geometric",
-        "--threshold",
-        "released",
-    ]
-    assert main(argv) == 0
-    data = json.loads((out / "symmetry.json").read_text())
+    out = base / "sym"
+    argv = ["symmetry", "--root", str(root), "--list", str(list_file), "--checkpoint",
+            str(symnet), "--out", str(out)]  # fmt: skip
+    code, printed = _run([*argv, "--baseline", "geometric", "--threshold", "released"])
+    run = SimpleNamespace(
+        code=code, printed=printed, out=out,
+        data=json.loads((out / "symmetry.json").read_text()),
+        metrics=json.loads((out / "metrics.json").read_text()),
+        md=(out / "report.md").read_text(),
+        pngs={name: (out / name).read_bytes() for name in ("pr_reflection.png", "pr_rotation.png")},
+    )  # fmt: skip
+    run.capped_code, _ = _run([*argv, "--max-objects", "1"])
+    run.capped = json.loads((out / "symmetry.json").read_text())
+    return run
+
+
+def test_symmetry_exits_0(symmetry_run):
+    assert symmetry_run.code == 0 and symmetry_run.capped_code == 0
+
+
+def test_symmetry_skips_an_object_with_too_few_pixels(symmetry_run):
+    data = symmetry_run.data
     assert data["objects"] == 2 and data["skipped"] == 1
-    assert data["skipped_objects"][0]["class_id"] == mug
+    assert data["skipped_objects"][0]["class_id"] == registry.class_id("025_mug")
     assert "fewer than 50" in data["skipped_objects"][0]["reason"]
-    assert data["error_threshold"] == pytest.approx(np.tan(np.deg2rad(15)))
+
+
+def test_symmetry_headline_uses_the_released_threshold(symmetry_run):
+    assert symmetry_run.data["error_threshold"] == pytest.approx(np.tan(np.deg2rad(15)))
+
+
+def test_symmetry_counts_the_gt_symmetries(symmetry_run):
     # GT: 009_gelatin_box three planes, 061_foam_brick two
+    data = symmetry_run.data
     assert data["reflection"]["num_gt"] == 3 + 2 and data["rotation"]["num_gt"] == 0
+
+
+def test_symmetry_entries_of_the_predictor_and_the_baseline(symmetry_run):
+    data = symmetry_run.data
     for who in (data, data["baseline"]):
         for kind in ("reflection", "rotation"):
             e = who[kind]
             assert {"ap", "best_f1", "precision", "recall", "threshold", "curve"} <= set(e)
             assert 0.0 <= e["ap"] <= 1.0
     assert data["baseline"]["name"] == "geometric"
-    for name in ("pr_reflection.png", "pr_rotation.png"):
-        assert (out / name).read_bytes()[:8] == PNG
-    printed = capsys.readouterr().out
+
+
+def test_symmetry_pr_plots(symmetry_run):
+    for name, png in symmetry_run.pngs.items():
+        assert png[:8] == PNG, name
+        image = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
+        assert image.shape[0] >= 300 and image.shape[1] >= 400, name
+
+
+def test_symmetry_prints_counts_and_both_conventions(symmetry_run):
+    printed = symmetry_run.printed
     assert "reflection geometric AP" in printed and "2 objects, 1 skipped" in printed
     assert "released convention" in printed
 
-    # metrics.json: the same data, with both conventions pooled and per class
-    metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics == data
+
+def test_symmetry_metrics_json_is_symmetry_json(symmetry_run):
+    assert symmetry_run.metrics == symmetry_run.data
+
+
+def test_symmetry_metrics_hold_both_conventions_pooled(symmetry_run):
+    metrics = symmetry_run.metrics
     for who in (metrics, metrics["baseline"]):
         conventions = who["conventions"]
         assert set(conventions) == {"paper", "released"}
@@ -277,20 +344,29 @@ def test_symmetry_end_to_end_with_the_geometric_baseline(setup, tmp_path, capsys
             assert c["reflection"]["num_gt"] == 5 and c["rotation"]["num_gt"] == 0
             for kind in ("reflection", "rotation"):
                 assert {"ap", "best_f1", "precision", "recall", "curve"} <= set(c[kind])
+
+
+def test_symmetry_metrics_hold_each_class(symmetry_run):
+    metrics = symmetry_run.metrics
+    for who in (metrics, metrics["baseline"]):
+        for c in who["conventions"].values():
             assert sorted(c["per_class"]) == ["009_gelatin_box", "061_foam_brick"]
             for name, n_gt in (("009_gelatin_box", 3), ("061_foam_brick", 2)):
                 e = c["per_class"][name]
                 assert e["objects"] == 1 and e["reflection"]["objects"] == 1
                 assert e["reflection"]["num_gt"] == n_gt and e["rotation"]["num_gt"] == 0
                 assert {"ap", "best_f1", "precision", "recall"} <= set(e["reflection"])
-    md = (out / "report.md").read_text()
+
+
+def test_symmetry_report_md(symmetry_run):
+    md = symmetry_run.md
     assert md.startswith("# YCB-Video symmetry evaluation\n")
     assert "## Convention: paper" in md and "## Convention: released" in md
     assert "Per class, geometric (released)" in md and "| 061_foam_brick | 1 | 2 |" in md
 
-    assert main([*argv[:-4], "--max-objects", "1"]) == 0
-    data = json.loads((out / "symmetry.json").read_text())
-    assert data["objects"] == 1 and "baseline" not in data
+
+def test_symmetry_max_objects_caps_the_objects_and_no_baseline_is_scored(symmetry_run):
+    assert symmetry_run.capped["objects"] == 1 and "baseline" not in symmetry_run.capped
 
 
 def _fails(argv: list[str], capsys, match: str) -> None:
@@ -348,8 +424,8 @@ def test_pose_bad_inputs_exit_2_with_one_line(setup, tmp_path, capsys, case):
     assert not (out / "metrics.json").exists()
 
 
-def test_bad_result_files_and_symmetry_inputs_exit_2(setup, tmp_path, capsys):
-    dataset, list_file, dfsym, symnet = setup
+def test_a_malformed_result_file_exits_2(setup, tmp_path, capsys):
+    dataset, list_file, _, _ = setup
     results = _write_results(tmp_path / "res", dataset)
     (results / "data/0000/000002.json").write_text('{"objects": [{"class_id": 8, "R": [1, 2]}]}')
     out = tmp_path / "out"
@@ -357,13 +433,22 @@ def test_bad_result_files_and_symmetry_inputs_exit_2(setup, tmp_path, capsys):
     _fails([*pose, "--results", str(results)], capsys, "000002.json: objects[0]")
     assert not (out / "metrics.json").exists()
 
+
+@pytest.mark.parametrize("case", ["pose checkpoint", "missing checkpoint", "absent frame"])
+def test_symmetry_bad_inputs_exit_2_with_one_line(setup, tmp_path, capsys, case):
+    dataset, list_file, dfsym, symnet = setup
+    out = tmp_path / "out"
     sym = ["symmetry", "--root", str(dataset.root), "--list", str(list_file), "--out", str(out)]
-    _fails([*sym, "--checkpoint", str(dfsym)], capsys, "holds a 'densefusion_sym' model")
-    _fails([*sym, "--checkpoint", str(tmp_path / "none.pt")], capsys, "checkpoint file not found")
-    bad = tmp_path / "bad.txt"
-    bad.write_text("data_syn/999999\n")
-    sym[4] = str(bad)
-    _fails([*sym, "--checkpoint", str(symnet)], capsys, "data_syn/999999 is not in")
+    if case == "pose checkpoint":
+        argv, match = [*sym, "--checkpoint", str(dfsym)], "holds a 'densefusion_sym' model"
+    elif case == "missing checkpoint":
+        argv, match = [*sym, "--checkpoint", str(tmp_path / "none.pt")], "checkpoint file not found"
+    else:
+        bad = tmp_path / "bad.txt"
+        bad.write_text("data_syn/999999\n")
+        sym[4] = str(bad)
+        argv, match = [*sym, "--checkpoint", str(symnet)], "data_syn/999999 is not in"
+    _fails(argv, capsys, match)
     assert not (out / "symmetry.json").exists()
 
 

@@ -1,5 +1,4 @@
-"""Pose metrics: ADD / ADD-S against slow obvious versions, the VOCap AUC on known answers,
-symmetric objects, and the per-class / pooled summary."""
+"""ycb_eval.pose_metrics: ADD / ADD-S, the VOCap AUC, symmetric objects, the summary."""
 
 from __future__ import annotations
 

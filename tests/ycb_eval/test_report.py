@@ -1,4 +1,4 @@
-"""Report folders: metrics.json / report.md / accuracy plots and symmetry.json / PR plots."""
+"""ycb_eval.report: metrics.json / report.md / accuracy plots, symmetry.json / PR plots."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Symmetry PR scoring: matching, the summary per type, class and convention."""
+"""ycb_eval.symmetry_eval: matching, the summary per type, class and convention."""
 
 from __future__ import annotations
 

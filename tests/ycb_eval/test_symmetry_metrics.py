@@ -1,5 +1,4 @@
-"""Symmetry PR: matching by dense error (paper and released conventions), precision/recall over
-confidence, AP and best F1."""
+"""ycb_eval.symmetry_metrics: dense-error matching (both conventions), PR, AP, best F1."""
 
 from __future__ import annotations
 

@@ -1,0 +1,171 @@
+"""densefusion_sym.estimator: PoseEstimator from a checkpoint, on a real frame, and its checks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation as ScipyRotation
+
+from densefusion_sym.build import build_model
+from densefusion_sym.config import TrainConfig
+from densefusion_sym.estimator import ObjectPose, PoseEstimator
+from symmetrynet.engine.checkpoint import CheckpointError
+from symmetrynet.geometry import Reflection
+from ycb_tools import registry
+
+
+@pytest.fixture(scope="module")
+def real_estimates(ycb_sample_root, trained_estimator):
+    """The trained run's estimates of the real frame 0000/000001 (GT label masks)."""
+    from ycb_tools.reader import YCBVideo
+
+    frame = YCBVideo(ycb_sample_root).frame("0000/000001")
+    return frame, trained_estimator.estimate(frame.rgb, frame.depth, frame.label, frame.K)
+
+
+@pytest.fixture(scope="module")
+def untrained() -> PoseEstimator:
+    """A plain-DenseFusion estimator with random weights (64 points, 64 px crops)."""
+    cfg = TrainConfig(sym="none", num_points=64, crop_size=64, device="cpu")
+    return PoseEstimator(build_model(cfg), cfg)
+
+
+# --------------------------------------------------------------------------------------------
+# Checkpoints
+
+
+def test_a_symmetrynet_checkpoint_is_not_a_pose_model(symnet_checkpoint):
+    with pytest.raises(CheckpointError, match="symmetrynet"):
+        PoseEstimator.from_checkpoint(symnet_checkpoint)
+
+
+def test_a_truncated_checkpoint_is_refused(symnet_checkpoint, tmp_path):
+    broken = tmp_path / "broken.pt"
+    broken.write_bytes(symnet_checkpoint.read_bytes()[:100])
+    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+        PoseEstimator.from_checkpoint(broken)
+
+
+def test_from_checkpoint_restores_the_run_configuration(trained_estimator):
+    cfg = trained_estimator.config
+    assert (cfg.sym, cfg.num_points, cfg.crop_size, cfg.epochs) == ("joint", 64, 64, 2)
+    assert trained_estimator.model.symnet is not None and not trained_estimator.model.training
+    assert trained_estimator.model.posenet.config.sym_input == 92
+
+
+# --------------------------------------------------------------------------------------------
+# A real frame
+
+
+def test_estimates_every_labelled_object_of_a_real_frame(real_estimates):
+    frame, found = real_estimates
+    assert [o.class_id for o in found] == sorted(frame.class_ids)
+    assert [o.name for o in found] == [registry.class_name(c) for c in sorted(frame.class_ids)]
+    assert all(o.estimated and o.reason == "" for o in found)
+
+
+def test_estimated_rotations_are_proper_rotations(real_estimates):
+    for o in real_estimates[1]:
+        assert o.R.shape == (3, 3) and o.t.shape == (3,)
+        assert np.allclose(o.R @ o.R.T, np.eye(3), atol=1e-5)
+        assert np.linalg.det(o.R) == pytest.approx(1.0, abs=1e-5)
+
+
+def test_confidences_are_in_the_open_unit_interval(real_estimates):
+    assert all(0 < o.confidence < 1 for o in real_estimates[1])
+
+
+def test_quaternions_are_standardised_and_match_the_rotations(real_estimates):
+    for o in real_estimates[1]:
+        assert o.quaternion_wxyz[0] >= 0
+        x, y, z, w = ScipyRotation.from_matrix(o.R).as_quat()
+        want = np.array([w, x, y, z]) * (1 if w >= 0 else -1)
+        np.testing.assert_allclose(o.quaternion_wxyz, want, atol=1e-5)
+
+
+def test_an_object_too_small_to_sample_is_reported(sample_frame, trained_estimator):
+    frame = sample_frame
+    one_pixel = np.zeros_like(frame.label, dtype=bool)
+    one_pixel[240, 320] = True
+    small = trained_estimator.estimate(
+        frame.rgb, frame.depth, None, frame.K, masks=[(5, one_pixel)]
+    )
+    valid = int(frame.depth[240, 320] > 0)
+    assert len(small) == 1 and small[0].class_id == 5 and not small[0].estimated
+    assert "fewer than" in small[0].reason
+    assert small[0].reason == f"{valid} valid depth points in the mask, fewer than 50"
+
+
+def test_results_follow_the_order_of_the_masks(untrained, sample_frame):
+    frame = sample_frame
+    ids = sorted(frame.class_ids, reverse=True)[:2]
+    found = untrained.estimate(frame.rgb, frame.depth, None, frame.K,
+                               masks=[(c, frame.label == c) for c in ids])  # fmt: skip
+    assert [o.class_id for o in found] == ids and all(o.estimated for o in found)
+
+
+def test_the_same_seed_gives_the_same_estimate(untrained, sample_frame):
+    frame = sample_frame
+    a = untrained.estimate(frame.rgb, frame.depth, frame.label, frame.K, seed=3)
+    b = untrained.estimate(frame.rgb, frame.depth, frame.label, frame.K, seed=3)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x.R, y.R)
+        np.testing.assert_array_equal(x.t, y.t)
+
+
+# --------------------------------------------------------------------------------------------
+# Bad inputs
+
+
+def _bad_input(case: str, frame):
+    """(args, kwargs, match) of estimate() for one bad input."""
+    rgb, depth, label, K = frame.rgb, frame.depth, frame.label, frame.K
+    if case == "nan depth":
+        nan_depth = depth.copy()
+        nan_depth[0, 0] = np.nan
+        return (rgb, nan_depth, label, K), {}, "NaN"
+    if case == "millimetres":
+        return (rgb, depth * 1000, label, K), {}, "millimetres"
+    if case == "label shape":
+        return (rgb, depth, label[:10], K), {}, "label"
+    if case == "K":
+        return (rgb, depth, label, np.zeros((3, 3))), {}, "K"
+    if case == "class id":
+        return (rgb, depth, None, K), {"masks": [(30, label > 0)]}, "class id 30"
+    if case == "mask shape":
+        return (rgb, depth, None, K), {"masks": [(1, label[:10] > 0)]}, "mask of class 1 must be"
+    return (rgb, depth, None, K), {}, "give a label image or a list"
+
+
+@pytest.mark.parametrize(
+    "case", ["nan depth", "millimetres", "label shape", "K", "class id", "mask shape", "no masks"]
+)
+def test_bad_inputs_are_refused_by_name(untrained, sample_frame, case):
+    args, kwargs, match = _bad_input(case, sample_frame)
+    with pytest.raises(ValueError, match=match):
+        untrained.estimate(*args, **kwargs)
+
+
+# --------------------------------------------------------------------------------------------
+# ObjectPose
+
+
+def test_object_pose_to_dict_of_an_estimate():
+    sym = Reflection(point=np.array([0.0, 0.0, 0.5]), normal=np.array([1.0, 0.0, 0.0]))
+    o = ObjectPose(13, "024_bowl", np.eye(3), np.array([0.0, 0.1, 0.8]),
+                   np.array([1.0, 0, 0, 0]), 0.25, [sym])  # fmt: skip
+    d = o.to_dict()
+    assert d["class_id"] == 13 and d["name"] == "024_bowl" and d["confidence"] == 0.25
+    assert d["R"] == np.eye(3).tolist() and d["t"] == [0.0, 0.1, 0.8]
+    assert d["quaternion_wxyz"] == [1.0, 0.0, 0.0, 0.0]
+    assert d["symmetries"] == [sym.to_dict()]
+    assert "estimated" not in d and "reason" not in d
+
+
+def test_object_pose_to_dict_of_a_missed_object():
+    o = ObjectPose(5, "006_mustard_bottle", reason="0 valid depth points")
+    assert not o.estimated
+    assert o.to_dict() == {
+        "class_id": 5, "name": "006_mustard_bottle", "estimated": False,
+        "reason": "0 valid depth points",
+    }  # fmt: skip

@@ -1,0 +1,91 @@
+"""densefusion_sym.posenet: PoseNet and PoseRefineNet (shapes, per-sample heads, checks)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from densefusion_sym.posenet import PoseNet, PoseNetConfig, PoseRefineNet
+from densefusion_sym.symfeatures import summary_size
+
+SYM_INPUT = summary_size(3, 1, 10)
+
+
+@pytest.mark.parametrize("b", [1, 4])
+@pytest.mark.parametrize("sym_input", [0, SYM_INPUT])
+def test_output_shapes(b: int, sym_input: int, device: str, net_inputs):
+    cfg = PoseNetConfig(num_objects=5, sym_input=sym_input)
+    net, ref = PoseNet(cfg).to(device), PoseRefineNet(cfg).to(device)
+    img, points, choose = (x.to(device) for x in net_inputs(b, 50))
+    cls = torch.arange(b, device=device) % 5
+    sym = torch.rand(b, sym_input, device=device) if sym_input else None
+    out = net(img, points, choose, cls, sym)
+    assert out.quaternion.shape == (b, 50, 4) and out.translation.shape == (b, 50, 3)
+    assert out.confidence.shape == (b, 50) and out.embedding.shape == (b, 50, 32)
+    torch.testing.assert_close(out.quaternion.norm(dim=-1), torch.ones(b, 50, device=device))
+    assert ((out.confidence > 0) & (out.confidence < 1)).all()
+    residual = ref(points, out.embedding, cls, sym)
+    assert residual.R.shape == (b, 3, 3) and residual.t.shape == (b, 3)
+    eye = torch.eye(3, device=device).expand(b, 3, 3)
+    torch.testing.assert_close(residual.R @ residual.R.transpose(1, 2), eye, atol=1e-5, rtol=0)
+
+
+def test_per_sample_head_selection_equals_single_samples(net_inputs):
+    torch.manual_seed(0)
+    cfg = PoseNetConfig(num_objects=4, sym_input=SYM_INPUT)
+    net, ref = PoseNet(cfg).eval(), PoseRefineNet(cfg).eval()
+    img, points, choose = net_inputs(4, 40)
+    cls = torch.tensor([3, 0, 2, 1])
+    sym = torch.rand(4, SYM_INPUT)
+    with torch.no_grad():
+        batched = net(img, points, choose, cls, sym)
+        batched_r = ref(points, batched.embedding, cls, sym)
+        for i in range(4):
+            sl = slice(i, i + 1)
+            single = net(img[sl], points[sl], choose[sl], cls[sl], sym[sl])
+            torch.testing.assert_close(batched.quaternion[sl], single.quaternion, atol=1e-5, rtol=0)
+            torch.testing.assert_close(
+                batched.translation[sl], single.translation, atol=1e-6, rtol=0
+            )
+            torch.testing.assert_close(batched.confidence[sl], single.confidence, atol=1e-6, rtol=0)
+            single_r = ref(points[sl], single.embedding, cls[sl], sym[sl])
+            torch.testing.assert_close(batched_r.R[sl], single_r.R, atol=1e-5, rtol=0)
+        # another class gives another output group
+        other = net(img[:1], points[:1], choose[:1], torch.tensor([1]), sym[:1])
+        assert not torch.allclose(other.quaternion, batched.quaternion[:1])
+
+
+def test_class_index_out_of_range_is_refused(net_inputs):
+    net = PoseNet(PoseNetConfig(num_objects=3))
+    img, points, choose = net_inputs(2, 10)
+    with pytest.raises(ValueError, match="class_index"):
+        net(img, points, choose, torch.tensor([0, 3]))
+
+
+def test_a_missing_symmetry_vector_is_refused(net_inputs):
+    img, points, choose = net_inputs(2, 10)
+    with pytest.raises(ValueError, match=r"symmetry must be \(2, 8\), got None"):
+        PoseNet(PoseNetConfig(num_objects=3, sym_input=8))(
+            img, points, choose, torch.tensor([0, 1])
+        )
+
+
+def test_a_fresh_refiner_is_near_the_identity(net_inputs):
+    """The refiner's last layers start at the identity residual (bias (1, 0, 0, 0), zero
+    translation, weights of std 1e-3), so an untrained refiner barely moves an estimate."""
+    torch.manual_seed(0)
+    ref = PoseRefineNet(PoseNetConfig(num_objects=3)).eval()
+    _, points, _ = net_inputs(2, 20)
+    with torch.no_grad():
+        residual = ref(points, torch.randn(2, 20, 32), torch.tensor([0, 2]))
+    torch.testing.assert_close(residual.R, torch.eye(3).expand(2, 3, 3), atol=0.05, rtol=0)
+    assert float(residual.t.abs().max()) < 0.05
+
+
+def test_config_sym_dim_and_validation():
+    assert PoseNetConfig(sym_input=0).sym_dim == 0
+    assert PoseNetConfig(sym_input=SYM_INPUT, sym_feature=64).sym_dim == 64
+    with pytest.raises(ValueError, match="num_objects must be >= 1, got 0"):
+        PoseNetConfig(num_objects=0)
+    with pytest.raises(ValueError, match="sym_input must be >= 0"):
+        PoseNetConfig(sym_input=-1)
