@@ -1,6 +1,6 @@
-"""A few training steps under torchrun, for tests/test_distributed.py: each rank writes its
-weights and the losses of its steps (the first one also reduced over the ranks) to
-``OUT/rank{R}.pt``.
+"""A few training steps under torchrun, for tests/symmetrynet/engine/test_distributed.py: each
+rank writes its weights and the losses of its steps (the first one also reduced over the
+ranks) to ``OUT/rank{R}.pt``.
 
 Usage: torchrun --nproc_per_node K tests/workers/ddp_train.py {symnet,dfsym} DATA OUT STEPS BATCH
 """

@@ -1,0 +1,288 @@
+"""symmetrynet.engine.fit: steps, epochs, the non-finite-loss stop, killed runs resumed."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+import torch
+
+from densefusion_sym.train import train as train_pose
+from symmetrynet import train as symnet_train
+from symmetrynet.cli import main as symnet_main
+from symmetrynet.engine.checkpoint import load_checkpoint
+from symmetrynet.engine.distributed import Context
+from symmetrynet.engine.fit import non_finite_message, run_epoch, train_step
+from symmetrynet.engine.state import Position
+from symmetrynet.predictor import CHECKPOINT_KIND as SYMNET_KIND
+
+PROJECT = Path(__file__).resolve().parents[3]
+
+
+# -------------------------------------------------------------------------- steps, epochs
+
+
+@pytest.mark.parametrize(
+    ("value", "message"),
+    [(math.nan, "loss is nan"), (math.inf, "loss is inf"), (-math.inf, "loss is -inf"),
+     (1.5, "loss is not finite on another rank")],
+)  # fmt: skip
+def test_the_non_finite_message_names_the_value(value: float, message: str):
+    assert non_finite_message(torch.tensor(value)) == message
+
+
+class _Square(torch.nn.Module):
+    """loss(batch) = {"total": (w - batch)^2 * scale, "w": w}, for a weight w of shape ()."""
+
+    def __init__(self, scale: float = 1.0):
+        super().__init__()
+        self.w = torch.nn.Parameter(torch.tensor(1.0))
+        self.scale = scale
+
+    def forward(self, batch: torch.Tensor) -> dict:
+        return {"total": (self.w - batch) ** 2 * self.scale, "w": self.w.detach().clone()}
+
+
+def test_a_step_optimises_the_total_and_returns_the_parts_as_floats():
+    model = _Square()
+    optimizer = torch.optim.SGD(model.parameters(), lr=0.25)
+    parts = train_step(model, model, optimizer, torch.tensor(3.0))
+    assert parts == {"total": 4.0, "w": 1.0}
+    assert model.training
+    assert model.w.item() == pytest.approx(1.0 - 0.25 * 2 * (1.0 - 3.0))  # 2.0
+
+
+def test_a_non_finite_step_raises_and_steps_nothing():
+    model = _Square(scale=math.nan)
+    optimizer = torch.optim.SGD(model.parameters(), lr=0.25)
+    with pytest.raises(FloatingPointError, match="^loss is nan$"):
+        train_step(model, model, optimizer, torch.tensor(3.0))
+    assert model.w.item() == 1.0 and model.w.grad is None
+
+
+def test_an_epoch_returns_the_mean_losses_and_checkpoints_every_n_steps(tmp_path: Path):
+    seen, saved = [], []
+    position = Position()
+
+    def step(batch: int) -> dict:
+        seen.append(batch)
+        return {"total": float(batch)}
+
+    def checkpoint() -> None:
+        saved.append((position.step, dict(position.totals)))
+
+    means = run_epoch([1, 2, 3, 4, 5], 5, step, position, Context(), tmp_path,
+                      checkpoint=checkpoint, every=2)  # fmt: skip
+    assert seen == [1, 2, 3, 4, 5] and means == {"total": 3.0}
+    assert saved == [(2, {"total": 3.0}), (4, {"total": 10.0})]  # none at the epoch's end
+    assert (position.step, position.global_step, position.totals) == (5, 5, {"total": 15.0})
+
+
+def test_a_resumed_epoch_goes_on_from_the_saved_totals(tmp_path: Path):
+    position = Position(epoch=1, step=3, global_step=8, totals={"total": 6.0})
+    means = run_epoch([4.0, 5.0], 5, lambda b: {"total": b}, position, Context(), tmp_path)
+    assert means == {"total": 3.0}  # (6 + 4 + 5) / 5
+    assert (position.step, position.global_step) == (5, 10)
+
+
+def test_an_epoch_stops_at_a_non_finite_loss_naming_the_step(tmp_path: Path):
+    def step(batch: int) -> dict:
+        if batch == 2:
+            raise FloatingPointError("loss is nan")
+        return {"total": 1.0}
+
+    position = Position(epoch=2, global_step=10)
+    message = (
+        f"epoch 2 step 1 (global step 11): loss is nan; stopped, the last good checkpoint is "
+        f"{tmp_path / 'last.pt'}"
+    )
+    with pytest.raises(FloatingPointError) as raised:
+        run_epoch([1, 2, 3], 3, step, position, Context(), tmp_path)
+    assert str(raised.value) == message
+
+
+# ------------------------------------------------------------------ the non-finite-loss stop
+
+
+@pytest.fixture(scope="module")
+def nan_run(train_args, tmp_path_factory) -> SimpleNamespace:
+    """``symnet train --epochs 2 --checkpoint-every 1`` whose 4th loss is NaN: the exit
+    code, stderr and the run folder."""
+    calls = {"n": 0}
+    real = symnet_train.symmetry_loss
+
+    def failing(*args, **kwargs):
+        parts = real(*args, **kwargs)
+        calls["n"] += 1
+        if calls["n"] == 4:
+            parts["total"] = parts["total"] * float("nan")
+        return parts
+
+    run = tmp_path_factory.mktemp("nan") / "run"
+    err = io.StringIO()
+    with pytest.MonkeyPatch.context() as monkeypatch, contextlib.redirect_stderr(err):
+        monkeypatch.setattr(symnet_train, "symmetry_loss", failing)
+        code = symnet_main(train_args(run, "--epochs", "2", "--checkpoint-every", "1"))
+    return SimpleNamespace(code=code, err=err.getvalue(), run=run)
+
+
+def test_a_non_finite_loss_exits_2(nan_run):
+    assert nan_run.code == 2
+
+
+def test_a_non_finite_loss_says_which_step_and_the_last_good_checkpoint(nan_run):
+    errors = [line for line in nan_run.err.splitlines() if "error:" in line]  # not the bar
+    assert len(errors) == 1 and "Traceback" not in nan_run.err
+    assert errors[0].startswith("symnet train: error: epoch 0 step 3 (global step 3): loss is nan")
+    assert errors[0].endswith(f"the last good checkpoint is {nan_run.run / 'last.pt'}")
+
+
+def test_a_non_finite_loss_keeps_the_last_good_checkpoint(nan_run):
+    state = load_checkpoint(nan_run.run / "last.pt", SYMNET_KIND)
+    assert state["position"]["global_step"] == 3
+    assert all(torch.isfinite(v).all() for v in state["model"].values() if v.is_floating_point())
+
+
+def test_nothing_is_saved_after_a_non_finite_loss(nan_run):
+    assert sorted(p.name for p in nan_run.run.iterdir()) == ["last.pt"]
+
+
+# ------------------------------------------------------------------- a SIGKILLed run resumed
+
+
+def _checkpoint_position(path: Path) -> dict | None:
+    try:
+        return load_checkpoint(path, SYMNET_KIND)["position"]
+    except (ValueError, OSError):
+        return None
+
+
+@pytest.fixture(scope="module")
+def killed(train_args, subprocess_env, tmp_path_factory) -> SimpleNamespace:
+    """4 epochs of ``symnet train --checkpoint-every 1`` run through (``full``), and run again
+    (``killed``), SIGKILLed after its 3rd step's checkpoint (``at_kill``: its position then)
+    and resumed; ``total_steps``: the full run's."""
+    base = tmp_path_factory.mktemp("killed")
+    args = ["--epochs", "4", "--checkpoint-every", "1"]
+    symnet = [sys.executable, "-m", "symmetrynet.cli"]
+    run = dict(env=subprocess_env, cwd=PROJECT, capture_output=True, text=True, timeout=240)
+    full = subprocess.run(symnet + train_args(base / "full", *args), **run)
+    assert full.returncode == 0, full.stderr[-2000:]
+    total_steps = _checkpoint_position(base / "full" / "last.pt")["global_step"]
+
+    folder = base / "killed"
+    proc = subprocess.Popen(
+        symnet + train_args(folder, *args),
+        env=subprocess_env, cwd=PROJECT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    deadline = time.monotonic() + 240
+    while proc.poll() is None and time.monotonic() < deadline:
+        position = _checkpoint_position(folder / "last.pt")
+        if position and position["global_step"] >= 3:
+            proc.send_signal(signal.SIGKILL)
+            break
+        time.sleep(0.05)
+    assert proc.wait(timeout=60) == -signal.SIGKILL, "the run ended before it was killed"
+    # last.pt is whole even when the kill came during a write (its temporary file is then
+    # left beside it, and the resumed run removes it)
+    at_kill = _checkpoint_position(folder / "last.pt")
+    resumed = subprocess.run(symnet + ["train", "--resume", str(folder)], **run)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    return SimpleNamespace(
+        full=base / "full", killed=folder, at_kill=at_kill, total_steps=total_steps
+    )
+
+
+def test_the_run_was_killed_between_its_first_and_last_step(killed):
+    assert 3 <= killed.at_kill["global_step"] < killed.total_steps
+
+
+def test_the_resumed_run_leaves_only_its_files(killed):
+    assert sorted(p.name for p in killed.killed.iterdir()) == ["best.pt", "last.pt", "log.jsonl"]
+
+
+def test_the_resumed_weights_are_bit_identical_to_the_uninterrupted_ones(killed):
+    a = load_checkpoint(killed.full / "last.pt", SYMNET_KIND)
+    b = load_checkpoint(killed.killed / "last.pt", SYMNET_KIND)
+    assert a["model"].keys() == b["model"].keys()
+    assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
+
+
+def test_the_resumed_optimiser_state_is_the_uninterrupted_ones(killed):
+    a = load_checkpoint(killed.full / "last.pt", SYMNET_KIND)
+    b = load_checkpoint(killed.killed / "last.pt", SYMNET_KIND)
+    states = (a["optimizer"]["state"].values(), b["optimizer"]["state"].values())
+    for sa, sb in zip(*states, strict=True):
+        assert all(torch.equal(sa[k], sb[k]) for k in sa)
+
+
+def test_the_resumed_position_is_the_uninterrupted_ones(killed):
+    a = load_checkpoint(killed.full / "last.pt", SYMNET_KIND)
+    b = load_checkpoint(killed.killed / "last.pt", SYMNET_KIND)
+    assert a["position"] == b["position"]
+    assert b["position"]["global_step"] == killed.total_steps
+
+
+def test_the_resumed_log_is_the_uninterrupted_ones(killed, read_log):
+    la, lb = read_log(killed.full), read_log(killed.killed)
+    assert [r["epoch"] for r in lb] == [0, 1, 2, 3]
+    for ra, rb in zip(la, lb, strict=True):
+        assert rb["train"] == pytest.approx(ra["train"], rel=1e-9)
+        assert rb["val"] == ra["val"]
+
+
+# ------------------------------------------- an interrupted pose run resumed mid-epoch
+
+
+class _Interrupt(Exception):
+    pass
+
+
+def _stop_in_epoch_1(step: int, total: int, losses: dict) -> None:
+    if step == 3 and "refine" in losses:  # epoch 1, the refiner's first epoch
+        raise _Interrupt
+
+
+@pytest.fixture(scope="module")
+def interrupted_pose(pose_config, tmp_path_factory) -> SimpleNamespace:
+    """The pose network's 2 epochs (the refiner from epoch 1) run through (``full``), and run
+    again (``cut``), interrupted at step 3 of epoch 1 (``at_cut``: its checkpoint's position
+    and schedule then) and resumed."""
+    base = tmp_path_factory.mktemp("pose_resume")
+    train_pose(pose_config(base / "full"))
+    with pytest.raises(_Interrupt):
+        train_pose(pose_config(base / "cut"), progress=_stop_in_epoch_1)
+    state = load_checkpoint(base / "cut" / "last.pt", "densefusion_sym")
+    at_cut = {"position": state["position"], "schedule": state["schedule"]}
+    train_pose(pose_config(base / "cut"), resume=True)
+    return SimpleNamespace(full=base / "full", cut=base / "cut", at_cut=at_cut)
+
+
+def test_the_interruption_left_a_mid_epoch_checkpoint_of_the_refiner_stage(interrupted_pose):
+    at_cut = interrupted_pose.at_cut
+    assert at_cut["position"]["epoch"] == 1 and 0 < at_cut["position"]["step"] < 3
+    assert at_cut["schedule"]["refining"]
+
+
+def test_the_resumed_pose_weights_are_the_uninterrupted_ones(interrupted_pose):
+    a = load_checkpoint(interrupted_pose.full / "last.pt", "densefusion_sym")
+    b = load_checkpoint(interrupted_pose.cut / "last.pt", "densefusion_sym")
+    assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
+
+
+def test_the_resumed_pose_schedule_and_position_are_the_uninterrupted_ones(interrupted_pose):
+    a = load_checkpoint(interrupted_pose.full / "last.pt", "densefusion_sym")
+    b = load_checkpoint(interrupted_pose.cut / "last.pt", "densefusion_sym")
+    assert a["schedule"] == b["schedule"] and a["position"] == b["position"]
+
+
+def test_the_resumed_pose_log_has_both_stages_once(interrupted_pose, read_log):
+    assert [r["stage"] for r in read_log(interrupted_pose.cut)] == ["estimator", "refiner"]

@@ -1,0 +1,143 @@
+"""symmetrynet.train: steps, the run's summary, log and resume, lr schedule, validation errors."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import shutil
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from symmetrynet.engine.checkpoint import load_checkpoint
+from symmetrynet.geometry import Reflection, Rotation
+from symmetrynet.model import ModelConfig, SymmetryNet
+from symmetrynet.predictor import CHECKPOINT_KIND
+from symmetrynet.targets import symmetry_centre
+from symmetrynet.train import _brief, gt_symmetries, point_errors, train, train_step
+from ycb_tools.dataset import PoseDataset, SampleConfig
+
+SMALL = ModelConfig(color_channels=16, global_dim=64, embed_dim=8)
+
+
+def test_training_steps_lower_the_loss(symnet_batch, symnet_config, tmp_path: Path):
+    cfg = symnet_config(tmp_path / "unused")
+    torch.manual_seed(0)
+    model = SymmetryNet(SMALL)
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
+    first = train_step(model, optimizer, symnet_batch, cfg)["total"]
+    for _ in range(15):
+        last = train_step(model, optimizer, symnet_batch, cfg)["total"]
+    assert last < 0.7 * first
+
+
+def test_train_returns_the_validation_summary_of_its_objects(each_symnet_run):
+    run = each_symnet_run
+    summary, cfg = run.summary, run.cfg
+    assert {"score", "objects"} <= set(summary) and summary["objects"] > 0
+    val = PoseDataset([(cfg.data, cfg.val_list)], SampleConfig(num_points=96), augment=False)
+    assert summary["objects"] == min(cfg.max_val_samples, len(val))
+    assert 0.0 <= summary["score"] <= 1.0
+
+
+def test_train_logs_one_finite_record_for_its_epoch(each_symnet_run, read_log):
+    log = read_log(each_symnet_run.folder)
+    assert len(log) == 1 and np.isfinite(log[0]["train"]["total"])
+    assert log[0]["epoch"] == 0
+
+
+def test_a_resumed_run_goes_on_with_the_next_epoch(each_symnet_run, tmp_path: Path, read_log):
+    moved = tmp_path / "run"  # a copy: the session's run stays as it was
+    shutil.copytree(each_symnet_run.folder, moved)
+    cfg = copy.deepcopy(each_symnet_run.cfg)
+    cfg.out, cfg.epochs = str(moved), 2
+    train(cfg, resume=True)
+    assert [r["epoch"] for r in read_log(moved)] == [0, 1]
+    assert load_checkpoint(moved / "last.pt", CHECKPOINT_KIND)["position"]["epoch"] == 2
+
+
+def test_the_lr_steps_by_gamma_every_lr_step_epochs(bf16_symnet_run: Path):
+    state = load_checkpoint(bf16_symnet_run / "last.pt", CHECKPOINT_KIND)
+    assert state["optimizer"]["param_groups"][0]["lr"] == pytest.approx(0.25e-3)  # 1e-3 / 2 / 2
+
+
+def test_brief_keeps_the_numbers_of_a_summary_without_the_curves():
+    summary = {"reflection": {"best_f1": 0.5, "curve": [[0.1, 0.2]]}, "score": 0.5, "objects": 3}
+    brief = _brief(summary)
+    assert brief == {"reflection": {"best_f1": 0.5}, "score": 0.5, "objects": 3}
+
+
+def test_gt_symmetries_are_the_valid_slots_typed():
+    batch = SimpleNamespace(
+        ref_point=torch.tensor([[[0.0, 0.0, 0.8], [9.0, 9.0, 9.0], [0.1, 0.0, 0.8]]]),
+        ref_normal=torch.tensor([[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]]),
+        ref_valid=torch.tensor([[True, False, True]]),
+        rot_point=torch.tensor([[[0.0, 0.1, 0.8]]]),
+        rot_axis=torch.tensor([[[0.0, 0.0, 1.0]]]),
+        rot_order=torch.tensor([[4]]),
+        rot_valid=torch.tensor([[True]]),
+    )
+    found = gt_symmetries(batch, 0)
+    assert [type(s) for s in found] == [Reflection, Reflection, Rotation]
+    np.testing.assert_allclose(found[0].normal, [1.0, 0.0, 0.0])
+    np.testing.assert_allclose(found[1].point, [0.1, 0.0, 0.8], atol=1e-7)
+    np.testing.assert_allclose(found[1].normal, [0.0, 0.0, 1.0])
+    np.testing.assert_allclose(found[2].axis, [0.0, 0.0, 1.0])
+    assert found[2].order == 4
+
+
+def test_point_errors_of_the_gt_itself_are_zero(symnet_batch):
+    batch = symnet_batch
+    with torch.no_grad():
+        pred = SymmetryNet(SMALL).eval()(batch.img, batch.points, batch.choose, matches=False)
+    b, n = batch.points.shape[:2]
+    assert pred.ref_normal.shape[2] == batch.ref_normal.shape[1]  # a slot per GT plane
+    centre = symmetry_centre(
+        batch.ref_point, batch.ref_normal, batch.ref_valid, batch.rot_point, batch.rot_axis,
+        batch.rot_valid, batch.t,
+    )  # fmt: skip
+    perfect = dataclasses.replace(
+        pred,
+        centre=centre[:, None] - batch.points,
+        ref_normal=F.normalize(batch.ref_normal, dim=-1)[:, None].expand(b, n, -1, -1),
+        rot_axis=F.normalize(batch.rot_axis, dim=-1)[:, None].expand(b, n, -1, -1),
+    )
+    errors = point_errors(batch, perfect)
+    with_symmetry = batch.ref_valid.any(1) | batch.rot_valid.any(1)
+    assert len(errors["centre_mm"]) == int(with_symmetry.sum())
+    assert len(errors["ref_angle_deg"]) == int(batch.ref_valid.sum())
+    assert len(errors["rot_angle_deg"]) == int(batch.rot_valid.sum())
+    assert len(errors["ref_angle_deg"]) + len(errors["rot_angle_deg"]) > 0
+    for name, values in errors.items():
+        assert max(values, default=0.0) < (0.01 if name == "centre_mm" else 0.05), name
+        assert all(math.isfinite(v) for v in values), name
+
+
+def test_roll_augmentation_turns_cloud_pose_and_symmetries_together(symnet_data: Path):
+    """The training samples' roll (``TrainConfig.roll_deg``, drawn by the dataset)."""
+    root = symnet_data
+    plain = SampleConfig(num_points=96, color_jitter=False, translation_noise=0.0)
+    rolled = SampleConfig(num_points=96, color_jitter=False, translation_noise=0.0, roll_deg=180)
+    lists = [(root, root / "image_sets" / "train.txt")]
+    a = PoseDataset(lists, plain, augment=True)
+    b = PoseDataset(lists, rolled, augment=True)
+    a.set_epoch(0, seed=3)
+    b.set_epoch(0, seed=3)
+    sa, sb = a[1], b[1]
+    turn = sb["R"].double() @ sa["R"].double().T  # the roll
+    torch.testing.assert_close(turn[2], torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64),
+                               atol=1e-5, rtol=0)  # fmt: skip
+    torch.testing.assert_close(sb["points"].double(), sa["points"].double() @ turn.T,
+                               atol=1e-5, rtol=0)  # fmt: skip
+    torch.testing.assert_close(sb["target"].double(), sa["target"].double() @ turn.T,
+                               atol=1e-5, rtol=0)  # fmt: skip
+    valid = sa["ref_valid"]
+    normals = sa["ref_normal"][valid].double() @ turn.T
+    torch.testing.assert_close(sb["ref_normal"][valid].double(), normals, atol=1e-5, rtol=0)
+    assert turn[0, 0] < 1 - 1e-6  # it did turn
+    assert torch.equal(sa["choose"], sb["choose"])  # every point keeps its pixel
