@@ -38,10 +38,13 @@ def float32(value):
     if isinstance(value, torch.Tensor):
         return value.float() if value.is_floating_point() else value
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        changes = {f.name: float32(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        fields = [f for f in dataclasses.fields(value) if f.init]  # replace() takes these
+        changes = {f.name: float32(getattr(value, f.name)) for f in fields}
         return dataclasses.replace(value, **changes)
     if isinstance(value, dict):
         return {k: float32(v) for k, v in value.items()}
+    if isinstance(value, tuple) and hasattr(value, "_fields"):  # a namedtuple
+        return type(value)(*(float32(v) for v in value))
     if isinstance(value, (list, tuple)):
         return type(value)(float32(v) for v in value)
     return value

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections import namedtuple
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -98,3 +100,17 @@ def test_bf16_autocast_trains_the_pose_network_to_a_finite_distance(bf16_pose_ru
 def test_bf16_autocast_trains_both_stages_of_the_pose_network(bf16_pose_run, read_log):
     _, out = bf16_pose_run
     assert [r["stage"] for r in read_log(out)] == ["estimator", "refiner"]
+
+
+def test_float32_keeps_namedtuples_and_fields_without_init():
+    pair = namedtuple("Pair", "values count")
+    out = float32(pair(torch.ones(2, dtype=torch.bfloat16), 3))
+    assert type(out) is pair and out.values.dtype == torch.float32 and out.count == 3
+
+    @dataclasses.dataclass
+    class Derived:
+        values: torch.Tensor
+        size: int = dataclasses.field(init=False, default=5)
+
+    derived = float32(Derived(torch.ones(1, dtype=torch.float16)))
+    assert derived.values.dtype == torch.float32 and derived.size == 5
