@@ -41,25 +41,38 @@ def _align_meshes(args: argparse.Namespace) -> int:
     return 0
 
 
+SYNTH_FLAGS = {
+    "frames": "frames",
+    "seed": "seed",
+    "objects": "objects_per_frame",
+    "min_visible": "min_visible_fraction",
+    "layout": "layout",
+    "test_fraction": "test_fraction",
+    "holdout_objects": "holdout_objects",
+    "sensor_noise": "sensor_noise",
+    "width": "width",
+    "height": "height",
+    "camera": "camera",
+    "fixed_colours": "fixed_colours",
+}
+"""``ycb-tools synth`` flag (argparse dest) -> the :class:`ycb_tools.synth.SynthConfig` field it
+sets; each flag's default is the field's."""
+
+
+def synth_values(args: argparse.Namespace) -> dict:
+    """The SynthConfig values of the synth flags (tuples where the config holds tuples)."""
+    values = {field: getattr(args, dest) for dest, field in SYNTH_FLAGS.items()}
+    for field in ("objects_per_frame", "holdout_objects"):
+        values[field] = tuple(values[field])
+    return values
+
+
 def _synth(args: argparse.Namespace) -> int:
     from ycb_tools.synth import SynthConfig, folder_meshes, synthesize, ycb_meshes
 
     if args.workers < 1:
         raise ValueError(f"--workers must be >= 1 (rendering processes), got {args.workers}")
-    cfg = SynthConfig(
-        frames=args.frames,
-        seed=args.seed,
-        objects_per_frame=tuple(args.objects),
-        min_visible_fraction=args.min_visible,
-        layout=args.layout,
-        test_fraction=args.test_fraction,
-        holdout_objects=tuple(args.holdout_objects or ()),
-        sensor_noise=args.sensor_noise,
-        width=args.width,
-        height=args.height,
-        camera=args.camera,
-        fixed_colours=args.fixed_colours,
-    )
+    cfg = SynthConfig(**synth_values(args))
     if args.meshes and args.classes:
         raise ValueError("give --meshes or --classes, not both")
     check_output_folder(args.out, "--out")
@@ -82,26 +95,38 @@ def _synth(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from ycb_tools.synth import LAYOUTS, SynthConfig
+
     parser, sub = new_parser("ycb-tools", "dataset commands: synth, check, align-meshes")
 
     synth = sub.add_parser(
         "synth", help="render YCB meshes (or --meshes DIR) into a YCB-Video-format dataset"
     )
     synth.add_argument("--out", type=Path, required=True, help="dataset root to write")
-    synth.add_argument("--frames", type=int, default=100, help="number of frames")
-    synth.add_argument("--seed", type=int, default=0, help="dataset seed")
+    d = SynthConfig()  # every default below is the config's
+    synth.add_argument("--frames", type=int, default=d.frames, help="number of frames")
+    synth.add_argument("--seed", type=int, default=d.seed, help="dataset seed")
     synth.add_argument("--meshes", type=Path, help="folder of your own mesh files (metres)")
     synth.add_argument("--classes", nargs="*", help="YCB-Video classes to use (default: all)")
     synth.add_argument("--workers", type=int, default=1, help="rendering processes")
-    synth.add_argument("--layout", choices=("syn", "video"), default="syn")
-    synth.add_argument("--objects", type=int, nargs=2, default=(3, 6), metavar=("MIN", "MAX"))
-    synth.add_argument("--min-visible", type=float, default=0.1, help="visible share per object")
-    synth.add_argument("--test-fraction", type=float, default=0.2, help="held-out view share")
-    synth.add_argument("--holdout-objects", nargs="*", help="classes seen only in test frames")
+    synth.add_argument("--layout", choices=LAYOUTS, default=d.layout)
+    synth.add_argument(
+        "--objects", type=int, nargs=2, default=d.objects_per_frame, metavar=("MIN", "MAX")
+    )
+    synth.add_argument(
+        "--min-visible", type=float, default=d.min_visible_fraction, help="visible share per object"
+    )
+    synth.add_argument(
+        "--test-fraction", type=float, default=d.test_fraction, help="held-out view share"
+    )
+    synth.add_argument(
+        "--holdout-objects", nargs="*", default=d.holdout_objects,
+        help="classes seen only in test frames",
+    )  # fmt: skip
     synth.add_argument("--sensor-noise", action="store_true", help="Kinect-like depth noise")
-    synth.add_argument("--width", type=int, default=640)
-    synth.add_argument("--height", type=int, default=480)
-    synth.add_argument("--camera", default="asus-uw", help="registry camera for intrinsics")
+    synth.add_argument("--width", type=int, default=d.width)
+    synth.add_argument("--height", type=int, default=d.height)
+    synth.add_argument("--camera", default=d.camera, help="registry camera for intrinsics")
     synth.add_argument(
         "--fixed-colours",
         action="store_true",

@@ -50,6 +50,10 @@ MIN_VOLUME = 1e-8
 """Convex-hull volume (m^3) below which a mesh counts as flat (1 cm^3 = 1e-6)."""
 
 
+LAYOUTS = ("syn", "video")
+"""The folder layouts synth writes (see :class:`SynthConfig`)."""
+
+
 @dataclass
 class SynthConfig:
     """What ``ycb-tools synth`` makes. Saved in ``synth.json``; a resumed run must match it.
@@ -113,7 +117,7 @@ class SynthConfig:
             (0 < self.elevation_deg[0] <= self.elevation_deg[1] < 90, "bad elevation range"),
             (self.camera in registry.CAMERAS, f"camera must be one of {list(registry.CAMERAS)}"),
             (self.width >= 16 and self.height >= 16, "width and height must be >= 16 pixels"),
-            (self.layout in ("syn", "video"), f"layout must be 'syn' or 'video': {self.layout}"),
+            (self.layout in LAYOUTS, f"layout must be 'syn' or 'video': {self.layout}"),
             (0 <= self.test_fraction < 1, "test_fraction must be in [0, 1)"),
             (self.max_attempts >= 1, "max_attempts must be at least 1"),
         ]

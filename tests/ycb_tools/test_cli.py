@@ -195,3 +195,36 @@ def test_align_meshes_missing_models_folder(tmp_path: Path, capsys):
     assert main(["align-meshes", "--models", str(tmp_path / "none"), "--out", str(out)]) == 2
     assert "models folder not found" in capsys.readouterr().err
     assert not out.exists()
+
+
+def _synth_parser():
+    import argparse
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    return sub.choices["synth"]
+
+
+def test_every_synth_default_is_the_config_default():
+    from ycb_tools.cli import SYNTH_FLAGS, synth_values
+    from ycb_tools.synth import SynthConfig
+
+    defaults = SynthConfig()
+    actions = {a.dest: a for a in _synth_parser()._actions}
+    for dest, field in SYNTH_FLAGS.items():
+        value = getattr(defaults, field)
+        default = actions[dest].default
+        assert (tuple(default) if isinstance(value, tuple) else default) == value, dest
+    args = build_parser().parse_args(["synth", "--out", "unused"])
+    assert SynthConfig(**synth_values(args)) == defaults
+
+
+def test_synth_flags_set_their_fields():
+    from ycb_tools.cli import synth_values
+
+    args = build_parser().parse_args(
+        ["synth", "--out", "x", "--objects", "2", "4", "--holdout-objects", "024_bowl",
+         "--min-visible", "0.3", "--fixed-colours"]
+    )  # fmt: skip
+    values = synth_values(args)
+    assert values["objects_per_frame"] == (2, 4) and values["holdout_objects"] == ("024_bowl",)
+    assert values["min_visible_fraction"] == 0.3 and values["fixed_colours"] is True
