@@ -457,3 +457,30 @@ def test_max_frames_takes_the_first_listed_frames(setup, tmp_path):
     results = _write_results(tmp_path / "res", dataset)
     metrics = _pose(setup, tmp_path / "o", "--results", str(results), "--max-frames", "2")
     assert metrics["ALL"]["n"] == 6 and "003_cracker_box" not in metrics
+
+
+def _subcommand(name: str):
+    import argparse
+
+    from ycb_eval.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    return {a.dest: a.default for a in sub.choices[name]._actions}
+
+
+def test_the_flag_defaults_are_those_of_the_functions_they_call():
+    import inspect
+
+    from densefusion_sym.evaluate import evaluate_poses
+    from symmetrynet.evaluate import evaluate_symmetries
+
+    pose = inspect.signature(evaluate_poses).parameters
+    flags = _subcommand("pose")
+    for dest, name in (("symmetric_list", "symmetric_list"), ("max_frames", "max_frames"),
+                       ("masks", "masks")):  # fmt: skip
+        assert flags[dest] == pose[name].default, dest
+    assert flags["no_refine"] is (not pose["refine"].default)
+    symmetry = inspect.signature(evaluate_symmetries).parameters
+    flags = _subcommand("symmetry")
+    for dest in ("max_objects", "seed"):
+        assert flags[dest] == symmetry[dest].default, dest
