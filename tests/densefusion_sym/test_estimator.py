@@ -13,6 +13,8 @@ from symmetrynet.engine.checkpoint import CheckpointError
 from symmetrynet.geometry import Reflection
 from ycb_tools import registry
 
+MUG = 14  # 025_mug, one of the objects of frame 0000/000001 (8, 14, 21)
+
 
 @pytest.fixture(scope="module")
 def real_estimates(ycb_sample_root, trained_estimator):
@@ -34,16 +36,28 @@ def untrained() -> PoseEstimator:
 # Checkpoints
 
 
-def test_a_symmetrynet_checkpoint_is_not_a_pose_model(symnet_checkpoint):
-    with pytest.raises(CheckpointError, match="symmetrynet"):
-        PoseEstimator.from_checkpoint(symnet_checkpoint)
+def test_a_symmetrynet_checkpoint_is_not_a_pose_model(symnet_checkpoint, refused):
+    refused(
+        CheckpointError,
+        lambda: PoseEstimator.from_checkpoint(symnet_checkpoint),
+        str(symnet_checkpoint),
+        "holds a 'symmetrynet' model, expected 'densefusion_sym'",
+    )
 
 
-def test_a_truncated_checkpoint_is_refused(symnet_checkpoint, tmp_path):
+def test_a_truncated_checkpoint_is_refused(symnet_checkpoint, tmp_path, refused):
     broken = tmp_path / "broken.pt"
     broken.write_bytes(symnet_checkpoint.read_bytes()[:100])
-    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
-        PoseEstimator.from_checkpoint(broken)
+    call = PoseEstimator.from_checkpoint
+    refused(CheckpointError, lambda: call(broken), str(broken), "not a readable checkpoint")
+
+
+@pytest.mark.parametrize(
+    "case", ["random bytes", "missing file", "weights of another config", "no config"]
+)
+def test_unusable_checkpoints_are_refused_naming_the_file(tiny_checkpoints, refused, case):
+    path, expected = tiny_checkpoints.bad["dfsym", case]
+    refused(CheckpointError, lambda: PoseEstimator.from_checkpoint(path), str(path), expected)
 
 
 def test_from_checkpoint_restores_the_run_configuration(trained_estimator):
@@ -144,6 +158,56 @@ def test_bad_inputs_are_refused_by_name(untrained, sample_frame, case):
     args, kwargs, match = _bad_input(case, sample_frame)
     with pytest.raises(ValueError, match=match):
         untrained.estimate(*args, **kwargs)
+
+
+# The bad arrays users pass (tests/conftest.py ``bad_arrays``), each refused in one line
+
+
+def _estimate(estimator, bad_arrays, rgb=None, depth=None, label=None, K=None):
+    """``estimator.estimate`` of the frame's labelled objects, with the arrays given replacing
+    its own."""
+    f = bad_arrays.frame
+    return estimator.estimate(
+        f.rgb if rgb is None else rgb,
+        f.depth if depth is None else depth,
+        f.label if label is None else label,
+        f.K if K is None else K,
+    )
+
+
+@pytest.mark.parametrize(
+    "case", ["raw uint16 values", "metres / 10000", "inf", "negative", "all zero"]
+)
+def test_bad_depth_arrays(untrained, bad_arrays, refused, case):
+    depth, problem = bad_arrays.depth[case]
+    message = refused(ValueError, lambda: _estimate(untrained, bad_arrays, depth=depth), problem)
+    assert "depth" in message
+
+
+@pytest.mark.parametrize("case", ["RGBA array", "grayscale array", "2-channel array", "float RGB"])
+def test_colour_arrays_must_be_rgb_uint8(untrained, bad_arrays, refused, case):
+    bad = bad_arrays.rgb[case]
+    refused(ValueError, lambda: _estimate(untrained, bad_arrays, rgb=bad), "rgb must be (H, W, 3)")
+
+
+@pytest.mark.parametrize("case", ["NaN cx", "fx = 0", "tiny f", "2x3"])
+def test_bad_intrinsics_arrays(untrained, bad_arrays, refused, case):
+    bad, problem = bad_arrays.K[case]
+    refused(ValueError, lambda: _estimate(untrained, bad_arrays, K=bad), "K ", problem)
+
+
+def test_an_unknown_label_id_is_named(untrained, bad_arrays, refused):
+    label = bad_arrays.frame.label.copy()
+    label[:10, :10] = 30
+    refused(ValueError, lambda: _estimate(untrained, bad_arrays, label=label), "30")
+
+
+def test_empty_and_one_pixel_masks_are_reported_not_estimated(untrained, bad_arrays):
+    f, one = bad_arrays.frame, bad_arrays.one
+    masks = [(MUG, np.zeros_like(one)), (MUG, one)]
+    found = untrained.estimate(f.rgb, f.depth, None, f.K, masks=masks)
+    assert [o.estimated for o in found] == [False, False]
+    assert "0 valid depth points" in found[0].reason and "1 valid" in found[1].reason
 
 
 # --------------------------------------------------------------------------------------------

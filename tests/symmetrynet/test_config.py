@@ -17,14 +17,19 @@ from symmetrynet.model import ModelConfig
         ({"batch_size": 0}, "batch_size must be >= 1, got 0"),
         ({"lr": 0.0}, "lr must be > 0 and finite, got 0.0"),
         ({"lr": math.inf}, "lr must be > 0 and finite, got inf"),
+        ({"lr": -1.0}, "lr must be > 0 and finite, got -1.0"),
+        ({"workers": -1}, "workers must be >= 0, got -1"),
+        ({"max_val_samples": -1}, "max_val_samples must be >= 0, got -1"),
+        ({"device": "gpu"}, "device must be auto, cpu or cuda, got 'gpu'"),
         ({"train_points": -1}, "train_points must be >= 0, got -1"),
         ({"roll_deg": 181.0}, r"roll_deg must be in \[0, 180\] degrees, got 181.0"),
         ({"seed": -1}, "seed must be >= 0, got -1"),  # the run options' checks
     ],
 )
 def test_impossible_values_are_refused_by_name(fields: dict, message: str):
-    with pytest.raises(ValueError, match=message):
+    with pytest.raises(ValueError, match=message) as info:
         TrainConfig(**fields)
+    assert "\n" not in str(info.value)
 
 
 def test_a_config_comes_back_from_its_dict():

@@ -13,6 +13,7 @@ from symmetrynet.predictor import SymmetryPredictor
 from ycb_tools.reader import YCBVideo
 
 SMALL = ModelConfig(color_channels=16, global_dim=64, embed_dim=8)
+MUG = 14  # 025_mug, one of the objects of frame 0000/000001 (8, 14, 21)
 
 
 @pytest.fixture(scope="module")
@@ -66,7 +67,64 @@ def test_bad_inputs_are_refused_by_name(case: str, frame, untrained):
         untrained.predict(*args)
 
 
-def test_a_corrupt_checkpoint_raises_checkpoint_error(tmp_path: Path):
-    (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
-    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
-        SymmetryPredictor.from_checkpoint(tmp_path / "bad.pt")
+def test_a_corrupt_checkpoint_raises_checkpoint_error(tmp_path: Path, refused):
+    path = tmp_path / "bad.pt"
+    path.write_bytes(b"not a checkpoint")
+    refused(
+        CheckpointError,
+        lambda: SymmetryPredictor.from_checkpoint(path),
+        str(path),
+        "not a readable checkpoint",
+    )
+
+
+@pytest.mark.parametrize(
+    "case", ["other model", "truncated", "missing file", "weights of another config", "no config"]
+)
+def test_unusable_checkpoints_are_refused_naming_the_file(tiny_checkpoints, refused, case):
+    path, expected = tiny_checkpoints.bad["symnet", case]
+    call = SymmetryPredictor.from_checkpoint
+    message = refused(CheckpointError, lambda: call(path), str(path), expected)
+    if case == "other model":  # names both kinds
+        assert "holds a 'densefusion_sym' model, expected 'symmetrynet'" in message
+
+
+# --------------------------------------------------------------------------------------------
+# The bad arrays users pass (tests/conftest.py ``bad_arrays``), each refused in one line
+
+
+def _predict(predictor, bad_arrays, rgb=None, depth=None, mask=None, K=None):
+    """``predictor.predict`` of the mug of the frame, with the arrays given replacing its own."""
+    f = bad_arrays.frame
+    return predictor.predict(
+        f.rgb if rgb is None else rgb,
+        f.depth if depth is None else depth,
+        f.mask(MUG) if mask is None else mask,
+        f.K if K is None else K,
+    )
+
+
+@pytest.mark.parametrize(
+    "case", ["NaN outside the mask", "raw uint16 values", "metres / 10000", "inf", "negative"]
+)
+def test_bad_depth_arrays(untrained, bad_arrays, refused, case):
+    depth, problem = bad_arrays.depth[case]
+    message = refused(ValueError, lambda: _predict(untrained, bad_arrays, depth=depth), problem)
+    assert "depth" in message
+
+
+@pytest.mark.parametrize("case", ["RGBA array", "grayscale array", "2-channel array", "float RGB"])
+def test_colour_arrays_must_be_rgb_uint8(untrained, bad_arrays, refused, case):
+    rgb = bad_arrays.rgb[case]
+    refused(ValueError, lambda: _predict(untrained, bad_arrays, rgb=rgb), "rgb must be (H, W, 3)")
+
+
+@pytest.mark.parametrize("case", ["NaN cx", "fx = 0", "tiny f", "2x3"])
+def test_bad_intrinsics_arrays(untrained, bad_arrays, refused, case):
+    K, problem = bad_arrays.K[case]
+    refused(ValueError, lambda: _predict(untrained, bad_arrays, K=K), "K ", problem)
+
+
+def test_a_one_pixel_mask_is_too_few_points(untrained, bad_arrays, refused):
+    one = bad_arrays.one
+    refused(ValueError, lambda: _predict(untrained, bad_arrays, mask=one), "fewer than 50")

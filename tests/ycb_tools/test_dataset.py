@@ -12,7 +12,7 @@ import torch
 from scipy.spatial import cKDTree
 from torch.utils.data import DataLoader
 
-from ycb_tools import registry
+from ycb_tools import YCBFormatError, registry
 from ycb_tools.batch import collate
 from ycb_tools.dataset import (
     PoseDataset,
@@ -321,8 +321,9 @@ def test_set_epoch_needs_a_seed_first(plain: PoseDataset):
     ],
 )
 def test_bad_config(values: dict, message: str):
-    with pytest.raises(ValueError, match=message):
+    with pytest.raises(ValueError, match=message) as info:
         SampleConfig(**values)
+    assert "\n" not in str(info.value)
 
 
 def test_no_sources():
@@ -335,3 +336,17 @@ def test_listed_frame_that_does_not_exist(ycb_sample_root: Path, tmp_path: Path)
     listing.write_text("0000/000099\n")
     with pytest.raises(Exception, match="000099"):
         PoseDataset([(ycb_sample_root, listing)])
+
+
+SMALL_SAMPLES = SampleConfig(num_points=64, num_model_points=16, crop_size=64)
+
+
+def test_a_damaged_frame_is_refused_by_name(damaged_frame, bad_files, refused):
+    root, expected = damaged_frame
+    sources = [(root, bad_files.lists["one"])]
+    refused(YCBFormatError, lambda: PoseDataset(sources, SMALL_SAMPLES), expected)
+
+
+def test_a_bad_list_file_is_refused_by_name(bad_list_file, ycb_sample_root: Path, refused):
+    sources = [(ycb_sample_root, bad_list_file.path)]
+    refused(YCBFormatError, lambda: PoseDataset(sources, SMALL_SAMPLES), bad_list_file.expected)

@@ -58,6 +58,23 @@ def test_missing_folder_error_names_the_target(tmp_path: Path):
     assert ".tmp" not in str(info.value)
 
 
+@pytest.mark.parametrize("how", ["parent is a file", "path is a folder"])
+def test_unwritable_target_is_named_and_no_temporary_is_left(tmp_path: Path, how: str):
+    if how == "parent is a file":
+        (tmp_path / "blocker").write_text("x")
+        target = tmp_path / "blocker" / "out.json"
+    else:
+        target = tmp_path / "out.json"
+        target.mkdir()
+    before = sorted(os.listdir(tmp_path))
+    with pytest.raises(OSError) as info:
+        write_bytes_atomic(target, b"{}")
+    assert str(target) in str(info.value) and ".tmp" not in str(info.value)
+    assert sorted(os.listdir(tmp_path)) == before
+    if target.is_dir():
+        assert os.listdir(target) == []
+
+
 def test_failed_rename_removes_the_temporary(tmp_path: Path, monkeypatch):
     def refuse(src, dst):
         raise PermissionError(errno.EACCES, "Permission denied", src)

@@ -1,4 +1,5 @@
-"""ycb_tools.reader: YCBVideo reads the sample frames and refuses bad files clearly."""
+"""ycb_tools.reader: YCBVideo and the file readers of the commands read the sample frames and
+refuse bad files clearly."""
 
 from __future__ import annotations
 
@@ -12,7 +13,16 @@ import scipy.io
 
 from ycb_tools import YCBFormatError, registry
 from ycb_tools.frame import Frame
-from ycb_tools.reader import YCBVideo, normalize_frame_name, read_list, read_points_xyz
+from ycb_tools.reader import (
+    YCBVideo,
+    normalize_frame_name,
+    read_color,
+    read_depth,
+    read_intrinsics,
+    read_list,
+    read_mask,
+    read_points_xyz,
+)
 
 REAL = "data/0000/000001"
 SYN = "data_syn/000000"
@@ -212,11 +222,15 @@ CASES = {
     "missing color": ("-color.png", lambda p: p.unlink(), "000001-color.png: file is missing"),
     "truncated depth": ("-depth.png", _truncate, "000001-depth.png: truncated PNG"),
     "garbage label": ("-label.png", lambda p: p.write_bytes(b"junk"), "not a PNG file"),
-    "meta without poses": ("-meta.mat", lambda p: _edit_meta(p, poses=None), "no 'poses'"),
+    "meta without poses": (
+        "-meta.mat",
+        lambda p: _edit_meta(p, poses=None),
+        "000001-meta.mat: meta has no 'poses'",
+    ),
     "meta without cls_indexes": (
         "-meta.mat",
         lambda p: _edit_meta(p, cls_indexes=None),
-        "no 'cls_indexes'",
+        "000001-meta.mat: meta has no 'cls_indexes'",
     ),
     "corrupt meta": ("-meta.mat", lambda p: p.write_bytes(b"MATLAB junk"), "unreadable MATLAB"),
     "class id 22": (
@@ -248,8 +262,26 @@ def test_bad_files_raise_clear_errors(copy_root, case: str):
     with pytest.raises(YCBFormatError) as info:
         YCBVideo(root).frame("0000/000001")
     message = str(info.value)
-    assert expected in message
+    assert expected in message and "\n" not in message.strip()
     assert "000001" in message  # names the file
+
+
+DAMAGED_ELSEWHERE = [  # the other damages of conftest.DAMAGES are cases of CASES above
+    "truncated colour PNG",
+    "missing depth PNG",
+    "grayscale + alpha colour",
+    "classes.txt of 3 classes",
+    "all-zero depth",
+    "factor_depth 1",
+    "meta without intrinsic_matrix",
+    "meta without factor_depth",
+]
+
+
+@pytest.mark.parametrize("damaged_frame", DAMAGED_ELSEWHERE, indirect=True)
+def test_damaged_frames_raise_one_line_naming_the_file(damaged_frame, refused):
+    root, expected = damaged_frame
+    refused(YCBFormatError, lambda: YCBVideo(root).frame("0000/000001"), expected)
 
 
 def test_missing_root(tmp_path: Path):
@@ -335,3 +367,66 @@ def test_read_points_xyz(tmp_path):
     points = read_points_xyz(path)
     assert points.dtype == np.float64
     np.testing.assert_array_equal(points, [[0.1, -0.2, 0.3], [0.04, 0.5, 0.6]])
+
+
+# ------------------------------------------------------------ the file readers of the commands
+
+
+@pytest.mark.parametrize("damage", ["missing", "truncated"])
+@pytest.mark.parametrize("reader", ["read_color", "read_depth", "read_mask"])
+def test_missing_or_truncated_png_in_readers(bad_files, refused, tmp_path, reader, damage):
+    name = {"read_color": "rgb", "read_depth": "depth", "read_mask": "mask"}[reader]
+    path = tmp_path / "none.png" if damage == "missing" else bad_files.truncated[name]
+    call = {
+        "read_color": lambda: read_color(path),
+        "read_depth": lambda: read_depth(path, 1000.0),
+        "read_mask": lambda: read_mask(path),
+    }[reader]
+    problem = "file is missing" if damage == "missing" else "truncated PNG (no IEND chunk)"
+    refused(YCBFormatError, call, str(path), problem)
+
+
+@pytest.mark.parametrize(
+    ("case", "scale", "problem"),
+    [
+        ("8-bit PNG", 1000.0, "depth must be 16-bit"),
+        ("all-zero PNG", 1000.0, "depth is 0 everywhere"),
+        ("millimetres at scale 1", 1.0, "m is implausible (expected 0.05 to 20 m)"),
+        ("millimetres at scale 1e6", 1e6, "m is implausible (expected 0.05 to 20 m)"),
+    ],
+)
+def test_bad_depth_files_in_read_depth(bad_files, refused, case, scale, problem):
+    path = {"8-bit PNG": bad_files.depth8, "all-zero PNG": bad_files.depth_zero}.get(
+        case, bad_files.depth
+    )
+    message = refused(YCBFormatError, lambda: read_depth(path, scale), str(path), problem)
+    if "implausible" in problem:  # says what to check
+        assert f"at depth scale {scale:g}" in message and "is the depth scale right?" in message
+
+
+def test_depth_scale_must_be_a_positive_number(bad_files, refused):
+    for scale in (0.0, -1.0, float("nan"), float("inf")):
+        refused(
+            ValueError, lambda s=scale: read_depth(bad_files.depth, s), "depth scale must be > 0"
+        )
+
+
+def test_unusable_colour_files_in_read_color(bad_colour_file, refused):
+    path, problem = bad_colour_file
+    refused(
+        YCBFormatError, lambda: read_color(path), str(path), "must be 8-bit RGB or RGBA", problem
+    )
+
+
+def test_rgba_colour_is_read_without_its_alpha(bad_files):
+    np.testing.assert_array_equal(read_color(bad_files.rgba), read_color(bad_files.rgb))
+
+
+def test_bad_intrinsics_files_in_read_intrinsics(bad_intrinsics_file, refused):
+    path, problem = bad_intrinsics_file
+    refused(YCBFormatError, lambda: read_intrinsics(path), str(path), problem)
+
+
+def test_missing_intrinsics_file_in_read_intrinsics(tmp_path, refused):
+    path = tmp_path / "no_K.json"
+    refused(YCBFormatError, lambda: read_intrinsics(path), str(path), "file is missing")

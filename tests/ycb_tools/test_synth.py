@@ -302,8 +302,9 @@ def test_flat_mesh_has_no_volume(flat_mesh_folder: Path):
     ],
 )
 def test_bad_config(values: dict, message: str):
-    with pytest.raises(ValueError, match=message):
+    with pytest.raises(ValueError, match=message) as info:
         SynthConfig(**values)
+    assert "\n" not in str(info.value)
 
 
 def test_config_K_scales_with_the_image_size():

@@ -58,8 +58,9 @@ def test_unusable_files_raise_one_checkpoint_error_naming_the_file(tmp_path, con
         torch.save({"model": {}}, path)
     elif content == "other":
         save_checkpoint(path, "densefusion_sym", {"model": {}})
-    with pytest.raises(CheckpointError, match=f"^{path}: {message}"):
+    with pytest.raises(CheckpointError, match=f"^{path}: {message}") as info:
         load_checkpoint(path, "symmetrynet")
+    assert "\n" not in str(info.value)
 
 
 def test_a_checkpoint_error_is_a_value_error():
