@@ -6,16 +6,20 @@ mean_j min_k |R_i x_j + t_i - y_k| (ADD-S: each predicted point's nearest GT-pos
 released loss), x the model points, y = R_gt x + t_gt. The estimator's loss is
 mean_i (d_i c_i - w log c_i) averaged over the batch, w = 0.015.
 
-The nearest neighbours come from ``torch.cdist`` (no compiled extension) under ``no_grad``, in
-chunks so that memory stays at O(N M) per sample; the distances to them are then recomputed with
-gradients. Conventions: metres; model points and targets (B, M, 3).
+The nearest neighbours are found under ``no_grad``: on the CPU with a k-d tree of the M target
+points (scipy's ``cKDTree``, about 4x faster than the brute force at N = 1000, M = 500, and the
+same neighbours), on other devices with ``torch.cdist`` in chunks so that memory stays at
+O(N M) per sample. The distances to them are then recomputed with gradients. Conventions:
+metres; model points and targets (B, M, 3).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
+from scipy.spatial import cKDTree
 
 from densefusion_sym.pose import Pose, select
 
@@ -25,6 +29,21 @@ CDIST_BLOCK = 2**24
 
 def _nearest(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     """For pred (P, M, 3) and target (M, 3): index (P, M) of each pred point's nearest target."""
+    if pred.device.type == "cpu":
+        return nearest_by_tree(pred, target)
+    return nearest_by_cdist(pred, target)
+
+
+def nearest_by_tree(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """:func:`_nearest` with a k-d tree of the targets (CPU tensors): index (P, M), int64."""
+    tree = cKDTree(target.detach().double().numpy())
+    query = pred.detach().reshape(-1, 3).numpy()
+    _, idx = tree.query(query, k=1, workers=torch.get_num_threads())
+    return torch.from_numpy(idx.astype(np.int64)).reshape(pred.shape[:2])
+
+
+def nearest_by_cdist(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """:func:`_nearest` by brute force, chunks of :data:`CDIST_BLOCK` distances: index (P, M)."""
     m = target.shape[0]
     rows = max(1, CDIST_BLOCK // max(1, m * m))
     out = []

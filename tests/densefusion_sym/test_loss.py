@@ -46,12 +46,17 @@ def test_point_distances_equal_brute_force():
     assert (got[~symmetric] >= 0).all()
 
 
-def test_point_distances_do_not_depend_on_the_cdist_block(monkeypatch):
-    """The nearest neighbours found in chunks of one row equal those found at once."""
-    R, t, model, target, symmetric = _random_case(7)
-    whole = point_distances(R, t, model, target, symmetric)
+def test_the_tree_and_the_brute_force_find_the_same_neighbours(monkeypatch):
+    """The k-d tree (CPU) and torch.cdist (other devices) agree, and the brute force does not
+    depend on its chunk size."""
+    g = torch.Generator().manual_seed(7)
+    target = torch.randn(200, 3, generator=g) * 0.05
+    pred = target[None] + torch.randn(40, 200, 3, generator=g) * 0.02
+    by_tree = loss_module.nearest_by_tree(pred, target)
+    assert by_tree.dtype == torch.int64 and by_tree.shape == (40, 200)
+    assert torch.equal(by_tree, loss_module.nearest_by_cdist(pred, target))
     monkeypatch.setattr(loss_module, "CDIST_BLOCK", 1)
-    torch.testing.assert_close(point_distances(R, t, model, target, symmetric), whole)
+    assert torch.equal(by_tree, loss_module.nearest_by_cdist(pred, target))
 
 
 def test_add_of_a_pure_translation_error_is_its_length():
