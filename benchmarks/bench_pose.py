@@ -15,6 +15,7 @@ batches are drawn once, so data loading is not counted (bench_dataset.py times i
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import tempfile
 from pathlib import Path
 
@@ -33,6 +34,9 @@ from ycb_tools.dataset import PoseDataset, SampleConfig
 from ycb_tools.reader import YCBVideo
 
 FRAMES = ("0000/000001", "0000/000002")
+ASYMMETRIC_CLASS, SYMMETRIC_CLASS = 2, 13
+"""003_cracker_box and 024_bowl (on the posecnn symmetric list): the classes the
+``train_none_asym_*`` / ``train_none_sym_*`` steps force on every sample."""
 """The real sample frames (3 objects each: classes 8, 14 and 21)."""
 ESTIMATOR_FRAME = "0000/000001"
 MODEL_POINTS = 500
@@ -146,7 +150,9 @@ def run_train(
     """Median milliseconds of one estimator-stage ``train_step`` (forward, pose loss, plus the
     SymmetryNet loss in mode joint, backward, Adam step) over ``steps`` steps after ``warmup``
     steps, per mode and batch size: ``train_{mode}_batch{b}_step_ms`` and
-    ``..._samples_per_s``. Mode frozen uses an untrained SymmetryNet checkpoint; samples of
+    ``..._samples_per_s``; in mode none also with every sample asymmetric or symmetric
+    (``train_none_asym_batch{b}_step_ms``, ``train_none_sym_...``).
+    Mode frozen uses an untrained SymmetryNet checkpoint; samples of
     ``points`` points, ``crop`` x ``crop`` pixel crops and 500 model points."""
     dev = torch.device(device)
     result: dict = {"benchmark": "densefusion_sym_train_step", "points": points, "crop": crop}
@@ -173,6 +179,17 @@ def run_train(
                 return train_step(model, opt, batch, cfg, s)
 
             result.update(step_times(step, batches, steps, device, warmup, f"train_{sym}_"))
+            if sym != "none":
+                continue
+            # the same batches with every sample of one symmetric / asymmetric class: the
+            # symmetric ADD-S target costs a nearest-neighbour search per candidate pose
+            for kind, class_id in (("asym", ASYMMETRIC_CLASS), ("sym", SYMMETRIC_CLASS)):
+                forced = {
+                    b: dataclasses.replace(x, class_id=torch.full_like(x.class_id, class_id))
+                    for b, x in batches.items()
+                }
+                prefix = f"train_none_{kind}_"
+                result.update(step_times(step, forced, steps, device, warmup, prefix))
     result.update(steps=steps, device=device, torch_threads=torch.get_num_threads())
     return result
 

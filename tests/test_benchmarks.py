@@ -26,7 +26,9 @@ HEADLINES = {
         for refined in ("", "_refined")
     ],
     "pose_train": [
-        f"train_{mode}_batch{b}_step_ms" for mode in ("none", "frozen", "joint") for b in (1, 8)
+        f"train_{mode}_batch{b}_step_ms"
+        for mode in ("none", "frozen", "joint", "none_asym", "none_sym")
+        for b in (1, 8)
     ],
     "eval": ["pose_eval_ms_per_1000_estimates", "symmetry_eval_ms_per_1000_objects"],
 }
