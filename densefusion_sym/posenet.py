@@ -89,6 +89,20 @@ def _head(cin: int, cout: int) -> nn.Sequential:
     )  # fmt: skip
 
 
+def _split_head(head: nn.Sequential, local: torch.Tensor, shared: torch.Tensor) -> torch.Tensor:
+    """``head`` applied to every point's [local, shared] features without repeating ``shared``
+    over the points: the first layer W [local; shared] + b = W_l local + (W_s shared + b), its
+    shared part computed once a sample (the same function; the repeated 1024 pooled + symmetry
+    channels were three quarters of the per-point work).
+
+    local (B, N, L), shared (B, G) with L + G the head's input width -> (B, N, out)."""
+    first = cast(nn.Linear, head[0])
+    split = local.shape[-1]
+    per_sample = nn.functional.linear(shared, first.weight[:, split:], first.bias)  # (B, 640)
+    x = nn.functional.linear(local, first.weight[:, :split]) + per_sample[:, None]
+    return head[1:](x)
+
+
 def symmetry_mlp(cin: int, cout: int) -> nn.Sequential:
     """The MLP from the symmetry summary to the symmetry features."""
     return nn.Sequential(nn.Linear(cin, 256), nn.ReLU(True), nn.Linear(256, cout), nn.ReLU(True))
@@ -141,7 +155,7 @@ class PoseNet(nn.Module):
         class_index (B,) 0-based, symmetry (B, sym_input) summary vector or None."""
         if points.ndim != 3 or points.shape[-1] != 3:
             raise ValueError(f"points must be (B, N, 3), got {tuple(points.shape)}")
-        b, n, _ = points.shape
+        b = points.shape[0]
         _check_class(class_index, self.config.num_objects, b)
         emb = self.color(img, choose).transpose(1, 2)  # (B, N, C)
         x = self.relu(self.conv1(points))
@@ -151,18 +165,20 @@ class PoseNet(nn.Module):
         e = self.relu(self.e_conv2(e))
         feat2 = torch.cat([x, e], dim=-1)  # 256
         x = self.relu(self.conv6(self.relu(self.conv5(feat2))))
-        pooled = x.mean(dim=1, keepdim=True).expand(-1, n, -1)
-        feats = [feat1, feat2, pooled]
+        shared = [x.mean(dim=1)]  # (B, 1024), the same for every point
         if self.sym_mlp is not None:
             if symmetry is None or symmetry.shape != (b, self.config.sym_input):
                 got = None if symmetry is None else tuple(symmetry.shape)
                 raise ValueError(f"symmetry must be ({b}, {self.config.sym_input}), got {got}")
-            feats.append(self.sym_mlp(symmetry)[:, None].expand(-1, n, -1))
-        feat = torch.cat(feats, dim=-1)
-        q = _pick(self.rot_head(feat), class_index, 4)
+            shared.append(self.sym_mlp(symmetry))
+        # Each point's feature is [feat1, feat2, pooled, symmetry] (1408 + sym_dim channels),
+        # fed to the heads without materialising the repeated part.
+        local, glob = torch.cat([feat1, feat2], dim=-1), torch.cat(shared, dim=-1)
+        q = _pick(_split_head(self.rot_head, local, glob), class_index, 4)
         q = q / torch.linalg.vector_norm(q, dim=-1, keepdim=True).clamp_min(1e-8)
-        offset = _pick(self.trans_head(feat), class_index, 3)
-        conf = torch.sigmoid(_pick(self.conf_head(feat), class_index, 1)[..., 0])
+        offset = _pick(_split_head(self.trans_head, local, glob), class_index, 3)
+        conf = _pick(_split_head(self.conf_head, local, glob), class_index, 1)[..., 0]
+        conf = torch.sigmoid(conf)
         return PoseOutput(q, points + offset, conf, emb)
 
 

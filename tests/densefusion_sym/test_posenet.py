@@ -55,6 +55,53 @@ def test_per_sample_head_selection_equals_single_samples(net_inputs):
         assert not torch.allclose(other.quaternion, batched.quaternion[:1])
 
 
+def _released_layout_forward(net: PoseNet, img, points, choose, cls, sym):
+    """PoseNet's heads on the full per-point feature [feat1, feat2, pooled, symmetry]
+    repeated over the points, as released: the reference of the split first layer."""
+    relu = net.relu
+    emb = net.color(img, choose).transpose(1, 2)
+    x, e = relu(net.conv1(points)), relu(net.e_conv1(emb))
+    feat1 = torch.cat([x, e], dim=-1)
+    x, e = relu(net.conv2(x)), relu(net.e_conv2(e))
+    feat2 = torch.cat([x, e], dim=-1)
+    x = relu(net.conv6(relu(net.conv5(feat2))))
+    n = points.shape[1]
+    feats = [feat1, feat2, x.mean(dim=1, keepdim=True).expand(-1, n, -1)]
+    if sym is not None:
+        feats.append(net.sym_mlp(sym)[:, None].expand(-1, n, -1))
+    feat = torch.cat(feats, dim=-1)
+    k = net.config.num_objects
+    groups = [net.rot_head(feat), net.trans_head(feat), net.conf_head(feat)]
+    picked = [g.reshape(*g.shape[:2], k, -1)[torch.arange(len(cls)), :, cls] for g in groups]
+    return picked  # (B, N, 4), (B, N, 3), (B, N, 1) before normalising
+
+
+@pytest.mark.parametrize("sym_input", [0, SYM_INPUT])
+def test_split_first_head_layer_equals_the_released_layout(sym_input: int, net_inputs):
+    """The heads' first layer applied to the per-sample part once: the same outputs and the
+    same gradients as the layer over the repeated 1408 (+ symmetry) channels."""
+    torch.manual_seed(1)
+    net = PoseNet(PoseNetConfig(num_objects=3, sym_input=sym_input)).double()
+    img, points, choose = (t.double() if t.is_floating_point() else t for t in net_inputs(2, 30))
+    cls = torch.tensor([2, 0])
+    sym = torch.rand(2, sym_input, dtype=torch.float64) if sym_input else None
+    out = net(img, points, choose, cls, sym)
+    q, offset, conf = _released_layout_forward(net, img, points, choose, cls, sym)
+    q = q / q.norm(dim=-1, keepdim=True)
+    torch.testing.assert_close(out.quaternion, q, atol=1e-12, rtol=0)
+    torch.testing.assert_close(out.translation, points + offset, atol=1e-12, rtol=0)
+    torch.testing.assert_close(out.confidence, torch.sigmoid(conf[..., 0]), atol=1e-12, rtol=0)
+    mine = torch.autograd.grad(
+        out.quaternion.sum() + out.translation.square().sum() + out.confidence.sum(),
+        net.parameters(),
+    )
+    ref = torch.autograd.grad(
+        q.sum() + (points + offset).square().sum() + torch.sigmoid(conf).sum(), net.parameters()
+    )
+    for a, b in zip(mine, ref, strict=True):
+        torch.testing.assert_close(a, b, atol=1e-10, rtol=1e-8)
+
+
 def test_class_index_out_of_range_is_refused(net_inputs):
     net = PoseNet(PoseNetConfig(num_objects=3))
     img, points, choose = net_inputs(2, 10)
