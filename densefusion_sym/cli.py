@@ -97,7 +97,7 @@ def _predict(args: argparse.Namespace) -> int:
     check_output_file(args.out, "--out")
     check_output_file(args.viz, "--viz")
     rgb, depth, label, K, models = _inputs(args)
-    estimator = PoseEstimator.from_checkpoint(args.checkpoint, device=args.device)
+    estimator = PoseEstimator.load(args.checkpoint, args.device, args.pretrained)
     if not args.root:
         _check_label(label, args.label, estimator.model.posenet.config.num_objects)
     found = estimator.estimate(rgb, depth, label, K, refine=not args.no_refine)
@@ -112,6 +112,22 @@ def _predict(args: argparse.Namespace) -> int:
         print(text, end="")
     if png is not None:
         write_bytes_atomic(args.viz, png)
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    from densefusion_sym.build import CHECKPOINT_KIND
+    from symmetrynet.engine.checkpoint import checkpoint_contents, export_weights, load_checkpoint
+    from ycb_tools.clikit import check_output_file
+
+    check_output_file(args.out, "--out")
+    with checkpoint_contents(args.checkpoint):
+        config = dict(load_checkpoint(args.checkpoint, CHECKPOINT_KIND)["config"])
+    # the run's own paths mean nothing to another installation: kept as names only
+    for key in ("data", "train_list", "val_list", "out", "symnet_checkpoint"):
+        config[key] = Path(config[key]).name if config.get(key) else ""
+    export_weights(args.checkpoint, args.out, CHECKPOINT_KIND, not args.fp32, config)
+    print(f"wrote {args.out} ({args.out.stat().st_size / 1e6:.1f} MB)")
     return 0
 
 
@@ -181,7 +197,14 @@ def build_parser() -> argparse.ArgumentParser:
     add_train_command(sub, help, TrainConfig(), train_flags(), _train)
 
     p = sub.add_parser("predict", help="estimate the poses of the objects of one image")
-    p.add_argument("--checkpoint", type=Path, required=True, help="best.pt or last.pt")
+    p.add_argument(
+        "--checkpoint", type=Path, help="best.pt or last.pt (default: the shipped weights)"
+    )
+    p.add_argument(
+        "--pretrained", choices=("joint", "plain"), default="joint",
+        help="without --checkpoint: the shipped model with symmetry features (joint) or "
+        "plain DenseFusion (default joint)",
+    )  # fmt: skip
     add_predict_arguments(
         p,
         "frame, e.g. 0048/000001 (its label image gives the masks)",
@@ -192,6 +215,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--no-refine", action="store_true", help="skip the refiner")
     p.set_defaults(run=_predict)
+
+    e = sub.add_parser("export", help="write the weights and config of a run for inference")
+    e.add_argument("--checkpoint", type=Path, required=True, help="best.pt or last.pt")
+    e.add_argument("--out", type=Path, required=True, help="weights file to write")
+    e.add_argument("--fp32", action="store_true", help="keep float32 weights (default float16)")
+    e.set_defaults(run=_export)
 
     d = sub.add_parser(
         "demo",

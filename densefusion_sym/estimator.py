@@ -23,13 +23,19 @@ import torch
 from densefusion_sym.build import CHECKPOINT_KIND, build_model
 from densefusion_sym.config import TrainConfig, train_config_from_dict
 from densefusion_sym.model import DenseFusionSym
-from symmetrynet.engine.checkpoint import checkpoint_contents, load_checkpoint
+from symmetrynet.engine.checkpoint import CheckpointError, checkpoint_contents, load_checkpoint
 from symmetrynet.geometry import Symmetry
 from symmetrynet.predictor import candidates, postprocess
 from ycb_tools import registry
 from ycb_tools.observation import check_inputs, observe_object
 
 logger = logging.getLogger(__name__)
+
+WEIGHTS = Path(__file__).parent / "weights"
+PRETRAINED = {"joint": WEIGHTS / "dfsym_joint_ycb.pt", "plain": WEIGHTS / "dfsym_plain_ycb.pt"}
+"""The weights a release ships (``dfsym export`` of a ``dfsym train`` run): the jointly
+trained symmetry-aware model and the plain-DenseFusion baseline, trained on rendered frames
+of the 21 YCB-Video objects."""
 
 
 @dataclass
@@ -92,6 +98,29 @@ class PoseEstimator:
             model = build_model(cfg, device, load_symnet=False)
             model.load_state_dict(data["model"])
         return cls(model, cfg, device)
+
+    @classmethod
+    def pretrained(cls, variant: str = "joint", device: str = "cpu") -> PoseEstimator:
+        """The shipped model :data:`PRETRAINED` [``variant``]: "joint" (with symmetry
+        features) or "plain" (DenseFusion without them)."""
+        if variant not in PRETRAINED:
+            raise ValueError(f"variant must be one of {sorted(PRETRAINED)}, got {variant!r}")
+        path = PRETRAINED[variant]
+        if not path.is_file():
+            raise CheckpointError(
+                f"{path}: this installation ships no {variant} pose weights; "
+                "pass a dfsym train checkpoint"
+            )
+        return cls.from_checkpoint(path, device)
+
+    @classmethod
+    def load(
+        cls, checkpoint: str | Path | None, device: str = "cpu", variant: str = "joint"
+    ) -> PoseEstimator:
+        """The checkpoint's estimator, or the shipped ``variant`` when ``checkpoint`` is None."""
+        if checkpoint is None:
+            return cls.pretrained(variant, device)
+        return cls.from_checkpoint(checkpoint, device)
 
     def _name(self, class_id: int) -> str:
         if 1 <= class_id <= len(self.class_names):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import cv2
+import numpy as np
 import pytest
 
 from densefusion_sym.cli import main, train_flags
@@ -82,6 +83,71 @@ def test_predict_root_without_frame_exits_2(tmp_path, capsys):
     assert _fails(argv, capsys, "--root needs --frame") == (
         "dfsym predict: error: --root needs --frame"
     )
+
+
+@pytest.fixture(scope="module")
+def exported(trained_run, tmp_path_factory):
+    """``dfsym export`` of the trained run's last.pt: {"fp32": path, "fp16": path}."""
+    base = tmp_path_factory.mktemp("export")
+    paths = {"fp32": base / "fp32.pt", "fp16": base / "fp16.pt"}
+    src = str(trained_run.out / "last.pt")
+    assert main(["export", "--checkpoint", src, "--out", str(paths["fp32"]), "--fp32"]) == 0
+    assert main(["export", "--checkpoint", src, "--out", str(paths["fp16"])]) == 0
+    return paths
+
+
+def test_export_keeps_the_weights_and_drops_the_training_state(exported, trained_run):
+    import torch
+
+    full = torch.load(trained_run.out / "last.pt", weights_only=True)
+    for kind, dtype in (("fp32", torch.float32), ("fp16", torch.float16)):
+        data = torch.load(exported[kind], weights_only=True)
+        assert set(data) == {"kind", "config", "model", "val", "epoch"}
+        assert data["config"]["data"] == trained_run.root.name  # no local paths
+        assert data["config"]["sym"] == "joint" and data["epoch"] == full["epoch"]
+        for name, w in full["model"].items():
+            if w.is_floating_point():
+                assert data["model"][name].dtype == dtype
+                torch.testing.assert_close(data["model"][name].float(), w, atol=1e-3, rtol=1e-3)
+    assert exported["fp16"].stat().st_size < 0.6 * exported["fp32"].stat().st_size
+
+
+def test_predict_without_checkpoint_uses_the_shipped_weights(
+    exported, ycb_sample_root, trained_run, tmp_path, monkeypatch
+):
+    """``--pretrained joint`` (the default) reads PRETRAINED["joint"]: the same estimates as
+    the run's checkpoint when the shipped file is its float32 export."""
+    from densefusion_sym import estimator
+
+    monkeypatch.setitem(estimator.PRETRAINED, "joint", exported["fp32"])
+    frame = ["--root", str(ycb_sample_root), "--frame", "0000/000001"]
+    shipped, own = tmp_path / "shipped.json", tmp_path / "own.json"
+    assert main(["predict", *frame, "--out", str(shipped)]) == 0
+    ckpt = str(trained_run.out / "last.pt")
+    assert main(["predict", "--checkpoint", ckpt, *frame, "--out", str(own)]) == 0
+    a, b = (json.loads(p.read_text())["objects"] for p in (shipped, own))
+    assert [o["class_id"] for o in a] == [o["class_id"] for o in b] and a
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_allclose(x["t"], y["t"], atol=1e-6, rtol=0)
+        np.testing.assert_allclose(x["R"], y["R"], atol=1e-5, rtol=0)
+
+
+def test_predict_without_shipped_weights_exits_2_naming_the_file(
+    ycb_sample_root, tmp_path, monkeypatch, capsys
+):
+    from densefusion_sym import estimator
+
+    missing = tmp_path / "dfsym_plain_ycb.pt"
+    monkeypatch.setitem(estimator.PRETRAINED, "plain", missing)
+    argv = ["predict", "--pretrained", "plain", "--root", str(ycb_sample_root)]
+    line = _fails([*argv, "--frame", "0000/000001"], capsys, str(missing))
+    assert "ships no plain pose weights" in line
+
+
+def test_export_of_a_missing_checkpoint_exits_2(tmp_path, capsys):
+    argv = ["export", "--checkpoint", str(tmp_path / "no.pt"), "--out", str(tmp_path / "w.pt")]
+    _fails(argv, capsys, "no.pt")
+    assert not (tmp_path / "w.pt").exists()
 
 
 def test_train_without_a_train_list_exits_2(tmp_path, capsys):

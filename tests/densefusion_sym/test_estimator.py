@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 from scipy.spatial.transform import Rotation as ScipyRotation
 
 from densefusion_sym.build import build_model
@@ -233,3 +234,19 @@ def test_object_pose_to_dict_of_a_missed_object():
         "class_id": 5, "name": "006_mustard_bottle", "estimated": False,
         "reason": "0 valid depth points",
     }  # fmt: skip
+
+
+def test_pretrained_refuses_an_unknown_variant():
+    with pytest.raises(ValueError, match="variant must be one of"):
+        PoseEstimator.pretrained("posecnn")
+
+
+def test_load_without_checkpoint_reads_the_shipped_file(trained_run, monkeypatch):
+    from densefusion_sym import estimator
+
+    monkeypatch.setitem(estimator.PRETRAINED, "plain", trained_run.out / "last.pt")
+    loaded = PoseEstimator.load(None, variant="plain")
+    own = PoseEstimator.load(trained_run.out / "last.pt")
+    mine, theirs = loaded.model.state_dict(), own.model.state_dict()
+    assert list(mine) == list(theirs)
+    assert all(torch.equal(mine[k], theirs[k]) for k in mine)
