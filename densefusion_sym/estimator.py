@@ -23,7 +23,7 @@ import torch
 from densefusion_sym.build import CHECKPOINT_KIND, build_model
 from densefusion_sym.config import TrainConfig, train_config_from_dict
 from densefusion_sym.model import DenseFusionSym
-from symmetrynet.engine.checkpoint import CheckpointError, checkpoint_contents, load_checkpoint
+from symmetrynet.engine.checkpoint import checkpoint_contents, load_checkpoint, shipped_weights
 from symmetrynet.geometry import Symmetry
 from symmetrynet.predictor import candidates, postprocess
 from ycb_tools import registry
@@ -105,12 +105,8 @@ class PoseEstimator:
         features) or "plain" (DenseFusion without them)."""
         if variant not in PRETRAINED:
             raise ValueError(f"variant must be one of {sorted(PRETRAINED)}, got {variant!r}")
-        path = PRETRAINED[variant]
-        if not path.is_file():
-            raise CheckpointError(
-                f"{path}: this installation ships no {variant} pose weights; "
-                "pass a dfsym train checkpoint"
-            )
+        what = f"{variant} pose weights"
+        path = shipped_weights(PRETRAINED[variant], what, "a dfsym train checkpoint")
         return cls.from_checkpoint(path, device)
 
     @classmethod

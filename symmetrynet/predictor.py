@@ -30,10 +30,10 @@ from symmetrynet.aggregate import (
 )
 from symmetrynet.detect import axes_from_planes, refine_symmetries
 from symmetrynet.engine.checkpoint import (
-    CheckpointError,
     checkpoint_contents,
     dataclass_from_dict,
     load_checkpoint,
+    shipped_weights,
 )
 from symmetrynet.geometry import Symmetry
 from symmetrynet.model import (
@@ -274,12 +274,8 @@ class SymmetryPredictor:
     @classmethod
     def pretrained(cls, device: str = "cpu") -> SymmetryPredictor:
         """The shipped SymmetryNet (:data:`PRETRAINED`), with its inference settings."""
-        if not PRETRAINED.is_file():
-            raise CheckpointError(
-                f"{PRETRAINED}: the shipped weights are missing from this installation; "
-                "pass a checkpoint"
-            )
-        return cls.from_checkpoint(PRETRAINED, device)
+        path = shipped_weights(PRETRAINED, "SymmetryNet weights", "a symnet train checkpoint")
+        return cls.from_checkpoint(path, device)
 
     @classmethod
     def load(

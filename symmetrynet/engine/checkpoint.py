@@ -65,6 +65,14 @@ def checkpoint_contents(path: str | Path) -> Iterator[None]:
         raise CheckpointError(f"{path}: unusable checkpoint configuration ({e})") from None
 
 
+def shipped_weights(path: Path, what: str, instead: str) -> Path:
+    """``path`` when it is a file, else a CheckpointError saying that this installation ships
+    no ``what`` and to pass ``instead``."""
+    if not path.is_file():
+        raise CheckpointError(f"{path}: this installation ships no {what}; pass {instead}")
+    return path
+
+
 def export_weights(
     src: str | Path, dst: str | Path, kind: str, half: bool = True, config: dict | None = None
 ) -> Path:
