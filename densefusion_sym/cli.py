@@ -159,6 +159,7 @@ def _demo(args: argparse.Namespace) -> int:
     }
     values = {k: str(v) if isinstance(v, Path) else v for k, v in values.items()}
     values["baseline"] = not args.no_baseline
+    values["shipped"] = not args.no_shipped
     cfg = DemoConfig.quick(**values) if args.quick else DemoConfig(**values)
     check_output_folder(cfg.out, "--out")
     bars: dict[str, tqdm] = {}
@@ -247,6 +248,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--batch-size", type=int, help=f"(default {dc.batch_size})")
     d.add_argument("--max-test-frames", type=int, help="test frames evaluated (default all)")
     d.add_argument("--no-baseline", action="store_true", help="skip plain DenseFusion")
+    d.add_argument(
+        "--no-shipped", action="store_true", help="do not evaluate the shipped pose weights"
+    )
     d.add_argument("--workers", type=int, help=f"rendering processes (default {dc.workers})")
     d.add_argument("--seed", type=int, help=f"(default {dc.seed})")
     d.add_argument("--device", choices=DEVICE_NAMES, help=f"(default {dc.device})")

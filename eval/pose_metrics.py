@@ -314,23 +314,42 @@ def summarize(
     return summary
 
 
+FEW_INSTANCES = 10
+"""Classes with fewer instances get their per-class scores printed in parentheses: with n
+instances an AUC moves in steps of up to 100/n points, so it is a sign, not a figure."""
+
+FEW_NOTE = (
+    f"(x): a class of fewer than {FEW_INSTANCES} instances; its scores move in steps of "
+    "100/n points and are shown, not reported."
+)
+
+
+def score_cell(value: float, n: int) -> str:
+    """A per-class score (percent) for a table: one decimal, in parentheses when the class
+    has fewer than :data:`FEW_INSTANCES` instances."""
+    text = f"{value:.1f}"
+    return text if n >= FEW_INSTANCES else f"({text})"
+
+
 def format_table(summary: Mapping[str, Mapping]) -> str:
     """A Markdown table in the layout of DenseFusion's YCB-Video table.
 
     Rows: the classes in the summary's order (class-id order from :func:`summarize`), then
     ``ALL`` and ``MEAN`` when present. Columns: ADD-S AUC, ADD(-S) AUC, <2cm (percent, one
-    decimal) and n.
+    decimal) and n. A class of fewer than :data:`FEW_INSTANCES` instances has its scores in
+    parentheses, and :data:`FEW_NOTE` follows the table.
     """
     names = [k for k in summary if k not in (ALL_KEY, MEAN_KEY)]
-    names += [k for k in (ALL_KEY, MEAN_KEY) if k in summary]
+    totals = [k for k in (ALL_KEY, MEAN_KEY) if k in summary]
     lines = [
         "| object | ADD-S AUC | ADD(-S) AUC | <2cm | n |",
         "|---|---:|---:|---:|---:|",
     ]
-    for name in names:
+    for name in names + totals:
         e = summary[name]
-        lines.append(
-            f"| {name} | {e['add_s_auc']:.1f} | {e['add_or_s_auc']:.1f} | "
-            f"{e['add_s_lt_2cm']:.1f} | {int(e['n'])} |"
-        )
+        n = int(e["n"]) if name in names else FEW_INSTANCES  # totals are never marked
+        cells = (score_cell(e[k], n) for k in ("add_s_auc", "add_or_s_auc", "add_s_lt_2cm"))
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {int(e['n'])} |")
+    if any(summary[k]["n"] < FEW_INSTANCES for k in names):
+        lines += ["", FEW_NOTE]
     return "\n".join(lines) + "\n"

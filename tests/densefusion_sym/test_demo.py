@@ -10,14 +10,24 @@ import cv2
 import pytest
 
 from densefusion_sym.demo import DemoConfig, run_demo, summary_table
+from densefusion_sym.estimator import PRETRAINED
+from ycb_eval.pose_metrics import FEW_NOTE
 
 SYMMETRY_ROWS = ("SymmetryNet", "SymmetryNet after joint training", "geometric baseline")
 
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory, render_dataset):
-    """One demo run on a rendered root of three objects (6 frames), one epoch each."""
+    """One demo run on a rendered root of three objects (6 frames), one epoch each, in an
+    installation that ships no pose weights."""
     base = tmp_path_factory.mktemp("demo")
+    with pytest.MonkeyPatch.context() as patch:
+        for variant in PRETRAINED:
+            patch.setitem(PRETRAINED, variant, base / "not_shipped.pt")
+        return _run_demo(base, render_dataset)
+
+
+def _run_demo(base: Path, render_dataset) -> SimpleNamespace:
     root = render_dataset(base / "data", ("003_cracker_box", "024_bowl", "061_foam_brick"), 6, 4)
     cfg = DemoConfig(
         out=str(base / "run"), root=str(root), symnet_epochs=1, pose_epochs=1, points=64,
@@ -31,7 +41,7 @@ def demo(tmp_path_factory, render_dataset):
 
 def test_pose_metrics_of_both_models(demo):
     pose = demo.metrics["pose"]
-    assert set(pose) == {"joint", "none"}
+    assert set(pose) == {"joint", "none"} and demo.metrics["shipped"] == {}
     for summary in pose.values():
         assert {"ALL", "MEAN"} <= set(summary)
         assert all(0 <= summary["ALL"][k] <= 100 for k in ("add_s_auc", "add_or_s_auc"))
@@ -95,8 +105,9 @@ def test_summary_table_known_answer():
     table = summary_table(pose, {"p": sym})
     lines = table.splitlines()
     assert lines[0] == "| object | a: ADD-S AUC | a: ADD(-S) AUC | a: <2cm | n |"
-    assert lines[2] == "| 024_bowl | 90.0 | 80.0 | 70.0 | 2 |"
-    assert lines[3].startswith("| ALL |") and lines[4].startswith("| MEAN |")
+    assert lines[2] == "| 024_bowl | (90.0) | (80.0) | (70.0) | 2 |"  # 2 instances: marked
+    assert lines[3] == "| ALL | 90.0 | 80.0 | 70.0 | 2 |" and lines[4].startswith("| MEAN |")
+    assert FEW_NOTE in lines
     assert "| p | 50.0 | 25.0 | 100.0 | 0.0 |" in lines
 
 
@@ -104,7 +115,7 @@ def test_summary_table_marks_a_class_one_model_lacks():
     entry = {"add_s_auc": 1.0, "add_or_s_auc": 2.0, "add_s_lt_2cm": 3.0, "n": 1}
     pose = {"a": {"x": entry, "ALL": entry, "MEAN": entry}, "b": {"ALL": entry, "MEAN": entry}}
     empty = {"reflection": {"ap": 0.0, "best_f1": 0.0}, "rotation": {"ap": 0.0, "best_f1": 0.0}}
-    assert "| x | 1.0 | 2.0 | 3.0 | - | - | - | 1 |" in summary_table(pose, {"p": empty})
+    assert "| x | (1.0) | (2.0) | (3.0) | - | - | - | 1 |" in summary_table(pose, {"p": empty})
 
 
 def test_demo_config_validation():
@@ -129,3 +140,26 @@ def test_a_root_without_list_files_is_refused_before_any_work(tmp_path):
     with pytest.raises(ValueError, match="list file not found"):
         run_demo(cfg)
     assert not (tmp_path / "run").exists()
+
+
+def test_shipped_weights_are_evaluated_beside_the_runs(tmp_path, render_dataset, trained_run):
+    """With shipped weights (here the trained run's last.pt as both), their columns come
+    first, on the same test instances, and the overlays are the shipped joint model's."""
+    root = render_dataset(tmp_path / "data", ("003_cracker_box", "024_bowl"), 4, 5)
+    cfg = DemoConfig(
+        out=str(tmp_path / "run"), root=str(root), symnet_epochs=1, pose_epochs=1, points=32,
+        model_points=50, batch_size=4, max_test_frames=1, overlays=1, baseline=False,
+    )  # fmt: skip
+    with pytest.MonkeyPatch.context() as patch:
+        for variant in PRETRAINED:
+            patch.setitem(PRETRAINED, variant, trained_run.out / "last.pt")
+        result = run_demo(cfg)
+    assert list(result["pose"]) == ["shipped joint", "shipped plain", "joint"]
+    assert result["shipped"] == {"shipped joint": str(trained_run.out / "last.pt"),
+                                 "shipped plain": str(trained_run.out / "last.pt")}  # fmt: skip
+    ns = {m: s["ALL"]["n"] for m, s in result["pose"].items()}
+    assert len(set(ns.values())) == 1 and ns["joint"] > 0
+    assert result["pose"]["shipped joint"] == result["pose"]["shipped plain"]  # the same file
+    assert (tmp_path / "run" / "report" / "pose_shipped_joint" / "metrics.json").is_file()
+    md = (tmp_path / "run" / "report" / "report.md").read_text()
+    assert "shipped joint: ADD-S AUC" in md and "test frames are new to them" in md

@@ -120,7 +120,7 @@ def test_a_missed_object_costs_its_share(setup, tmp_path):
     assert metrics["ALL"]["add_s_lt_2cm"] == pytest.approx(lt_2cm(distances))
     assert metrics["009_gelatin_box"]["add_auc"] == pytest.approx(100.0)
     md = (tmp_path / "s" / "report.md").read_text()
-    assert "| 025_mug | 50.0 | 50.0 | 50.0 | 2 |" in md
+    assert "| 025_mug | (50.0) | (50.0) | (50.0) | 2 |" in md  # 2 instances: marked
 
 
 def _turned(frame, cid: int, dataset: YCBVideo) -> tuple[np.ndarray, np.ndarray]:

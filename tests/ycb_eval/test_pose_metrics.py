@@ -9,6 +9,8 @@ import pytest
 from scipy.spatial.transform import Rotation as SciRotation
 
 from ycb_eval.pose_metrics import (
+    FEW_INSTANCES,
+    FEW_NOTE,
     PoseRecord,
     accuracy_curve,
     add,
@@ -18,6 +20,7 @@ from ycb_eval.pose_metrics import (
     auc,
     format_table,
     lt_2cm,
+    score_cell,
     summarize,
 )
 from ycb_tools.registry import class_name, symmetric_class_list
@@ -364,11 +367,25 @@ def test_format_table():
     table = format_table(s)
     lines = table.strip().splitlines()
     assert lines[0].startswith("| object | ADD-S AUC | ADD(-S) AUC | <2cm | n |")
-    assert len(lines) == 2 + 4
+    assert len(lines) == 2 + 4 + 2
     assert lines[2].startswith("| 002_master_chef_can |")
     assert lines[3].startswith("| 024_bowl |")
     assert lines[4].startswith("| ALL |") and lines[5].startswith("| MEAN |")
     can = s["002_master_chef_can"]
-    row = f"| 002_master_chef_can | {can['add_s_auc']:.1f} | {can['add_or_s_auc']:.1f} | 75.0 | 4 |"
+    # 4 instances: shown in parentheses, with the note under the table
+    cells = f"({can['add_s_auc']:.1f}) | ({can['add_or_s_auc']:.1f}) | (75.0)"
+    row = f"| 002_master_chef_can | {cells} | 4 |"
     assert lines[2] == row
-    assert lines[4].endswith("| 50.0 | 6 |")
+    assert lines[4].endswith("| 50.0 | 6 |") and "(" not in lines[4] + lines[5]
+    assert lines[7] == FEW_NOTE
+
+
+def test_format_table_marks_only_classes_under_ten_instances():
+    records = [PoseRecord(1, 0.01, 0.01)] * FEW_INSTANCES + [PoseRecord(13, 0.01, 0.01)] * 9
+    summary = summarize(records, ())
+    lines = format_table(summary).splitlines()
+    a = summary["002_master_chef_can"]["add_s_auc"]
+    assert lines[2] == f"| 002_master_chef_can | {a:.1f} | {a:.1f} | 100.0 | 10 |"
+    b = summary["024_bowl"]["add_s_auc"]
+    assert lines[3] == f"| 024_bowl | ({b:.1f}) | ({b:.1f}) | (100.0) | 9 |"
+    assert score_cell(90.0, 10) == "90.0" and score_cell(90.0, 9) == "(90.0)"
