@@ -7,8 +7,9 @@ batch 1 and batch 8 for modes none, frozen and joint.
 
 Usage: python benchmarks/bench_pose.py [--repeats N] [--train-steps N] [--device cpu|cuda]
        [--json OUT]
-Untrained networks are timed (the work per object does not depend on the weights, except the
-aggregation of the untrained SymmetryNet's candidates inside the PoseEstimator); the training
+Untrained pose networks are timed (the work per object does not depend on their weights); the
+joint model's SymmetryNet has the shipped weights when present, since the aggregation of its
+candidates inside the PoseEstimator depends on them; the training
 batches are drawn once, so data loading is not counted (bench_dataset.py times it).
 """
 
@@ -19,6 +20,7 @@ import dataclasses
 import tempfile
 from pathlib import Path
 
+import numpy as np
 import torch
 from common import default_root, emit, fixed_batches, median_ms, step_times
 
@@ -30,6 +32,8 @@ from symmetrynet.config import TrainConfig as SymTrainConfig
 from symmetrynet.engine.checkpoint import save_checkpoint
 from symmetrynet.model import SymmetryNet
 from symmetrynet.predictor import CHECKPOINT_KIND as SYMNET_KIND
+from symmetrynet.predictor import PRETRAINED as SYMNET_PRETRAINED
+from symmetrynet.predictor import SymmetryPredictor
 from ycb_tools.dataset import PoseDataset, SampleConfig
 from ycb_tools.reader import YCBVideo
 
@@ -86,6 +90,10 @@ def run_inference(
     )
     plain, joint = build_model(plain_cfg, dev).eval(), build_model(joint_cfg, dev).eval()
     result: dict = {"benchmark": "densefusion_sym", "points": points, "crop": crop}
+    if SYMNET_PRETRAINED.is_file():
+        # the shipped SymmetryNet: its candidates are what the aggregation really clusters
+        joint.symnet.load_state_dict(SymmetryPredictor.pretrained(device).model.state_dict())
+    result["symnet_weights"] = "shipped" if SYMNET_PRETRAINED.is_file() else "untrained"
 
     def ms(fn) -> float:
         return median_ms(fn, repeats, device, warmup)
@@ -126,6 +134,17 @@ def run_inference(
             frame_ms = ms(estimate)
             result[f"{key}_ms_per_frame"] = frame_ms
             result[f"{key}_ms_per_object"] = frame_ms / max(1, objects)
+            # batch 1: one object per call (a label image holding that object alone)
+            single = []
+            for cid in frame.class_ids:
+                alone = np.where(frame.label == cid, frame.label, 0).astype(frame.label.dtype)
+
+                def one_object(estimator=estimator, refine=refine, alone=alone):
+                    return estimator.estimate(frame.rgb, frame.depth, alone, frame.K,
+                                              refine=refine)  # fmt: skip
+
+                single.append(ms(one_object))
+            result[f"{key}_single_object_ms"] = float(np.median(single))
     result.update(
         estimator_frame=ESTIMATOR_FRAME,
         estimator_objects=objects,

@@ -23,7 +23,11 @@ from pathlib import Path
 from ycb_tools import registry
 
 MODES = ("none", "frozen", "joint")
-SPLITS = {"views": "held-out views", "occluded": "held-out views under heavy occlusion"}
+SPLITS = {
+    "views": "held-out views",
+    "occluded": "held-out views under heavy occlusion",
+    "real": "real YCB-Video frames (GT masks)",
+}
 METRICS = (("add_s_auc", "ADD-S AUC"), ("add_or_s_auc", "ADD(-S) AUC"), ("add_s_lt_2cm", "<2cm"))
 FEW = 10
 

@@ -21,9 +21,10 @@ HEADLINES = {
     "symnet": ["forward_ms", "aggregation_ms", "verification_ms"],
     "symnet_train": ["train_batch1_step_ms", "train_batch8_step_ms"],
     "pose": [
-        f"estimator_{sym}{refined}_ms_per_object"
+        f"estimator_{sym}{refined}_{unit}"
         for sym in ("plain", "sym")
         for refined in ("", "_refined")
+        for unit in ("ms_per_object", "single_object_ms")
     ],
     "pose_train": [
         f"train_{mode}_batch{b}_step_ms"
