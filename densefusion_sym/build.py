@@ -35,7 +35,9 @@ def build_model(
         else:
             symnet = SymmetryNet(cfg.symnet_model)
         m = cfg.symnet_model
-        cfg.network.sym_input = summary_size(m.num_reflections, m.num_rotations, m.max_order)
+        size = summary_size(m.num_reflections, m.num_rotations, m.max_order)
+        cfg.network.sym_input = size if cfg.sym_features in ("summary", "both") else 0
+        cfg.network.sym_point_input = size if cfg.sym_features in ("points", "both") else 0
     else:
-        cfg.network.sym_input = 0
+        cfg.network.sym_input = cfg.network.sym_point_input = 0
     return DenseFusionSym(cfg.network, cfg.sym, symnet).to(device)

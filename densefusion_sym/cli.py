@@ -11,13 +11,15 @@ from pathlib import Path
 def train_flags() -> tuple:
     """``dfsym train``'s own flags, each bound to its field of
     :class:`densefusion_sym.config.TrainConfig`."""
-    from densefusion_sym.model import SYM_MODES
+    from densefusion_sym.model import SYM_FEATURES, SYM_MODES
     from symmetrynet.engine.clikit import Flag
     from ycb_tools import registry
 
     return (
         Flag("--sym", "sym", "symmetry features: none (plain DenseFusion), a frozen "
              "SymmetryNet, or SymmetryNet trained jointly", choices=SYM_MODES),
+        Flag("--sym-features", "sym_features", "symmetry features: the summary vector (the "
+             "paper's), each point's own, or both", choices=SYM_FEATURES),
         Flag("--symnet", "symnet_checkpoint", "symnet train checkpoint (frozen; joint: init)"),
         Flag("--points", "num_points", "points per object"),
         Flag("--crop-size", "crop_size", "side of the RGB crop"),

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 
-from densefusion_sym.model import SYM_MODES
+from densefusion_sym.model import SYM_FEATURES, SYM_MODES
 from densefusion_sym.posenet import PoseNetConfig
 from symmetrynet.engine.checkpoint import dataclass_from_dict
 from symmetrynet.engine.options import check_run_options
@@ -57,6 +57,8 @@ class TrainConfig:
     Attributes:
         data, train_list, val_list, out: dataset root, list files, run folder.
         sym: "none", "frozen" or "joint" (see :mod:`densefusion_sym.model`).
+        sym_features: with symmetry features on, which: "summary" (the summary vector, the
+            paper's design), "points" (every point's own slot features) or "both".
         symnet_checkpoint: a ``symnet train`` checkpoint: the fixed provider in mode "frozen"
             (required), the starting weights in mode "joint" (optional).
         epochs, batch_size, lr: Adam, DenseFusion's lr 1e-4.
@@ -78,6 +80,7 @@ class TrainConfig:
     val_list: str = ""
     out: str = "runs/dfsym"
     sym: str = "joint"
+    sym_features: str = "summary"
     symnet_checkpoint: str = ""
     epochs: int = 10
     batch_size: int = 8
@@ -107,6 +110,10 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.sym not in SYM_MODES:
             raise ValueError(f"sym must be one of {SYM_MODES}, got {self.sym!r}")
+        if self.sym_features not in SYM_FEATURES:
+            raise ValueError(
+                f"sym_features must be one of {SYM_FEATURES}, got {self.sym_features!r}"
+            )
         if self.sym == "frozen" and not self.symnet_checkpoint:
             raise ValueError("sym 'frozen' needs symnet_checkpoint (a symnet train checkpoint)")
         for name in ("epochs", "batch_size", "num_points", "num_model_points", "min_points"):

@@ -5,7 +5,11 @@ Modes (``sym``):
 - ``"none"``: plain DenseFusion, no SymmetryNet.
 - ``"frozen"``: a trained SymmetryNet, kept in eval mode and out of the graph.
 - ``"joint"``: SymmetryNet trained with the pose networks; the pose loss reaches it through the
-  differentiable summary (:func:`densefusion_sym.symfeatures.summarize`).
+  differentiable features (:mod:`densefusion_sym.symfeatures`).
+
+Which symmetry features the pose networks get follows their :class:`PoseNetConfig`: the
+summary vector (``sym_input``, the paper's design), every point's own slot features
+(``sym_point_input``), or both.
 
 Conventions: camera frame, metres; points (B, N, 3); class indices 0-based (class id - 1).
 """
@@ -19,10 +23,18 @@ from torch import nn
 
 from densefusion_sym.pose import Pose, quaternion_rotation, select
 from densefusion_sym.posenet import PoseNet, PoseNetConfig, PoseOutput, PoseRefineNet
-from densefusion_sym.symfeatures import SymmetrySummary, summarize
+from densefusion_sym.symfeatures import (
+    SymmetryPointFeatures,
+    SymmetrySummary,
+    point_features,
+    summarize,
+)
 from symmetrynet.model import PointPredictions, SymmetryNet
 
 SYM_MODES = ("none", "frozen", "joint")
+SYM_FEATURES = ("summary", "points", "both")
+"""How SymmetryNet's predictions enter the pose networks: the summary vector through an MLP
+(the paper's design), every point's own slot features through a per-point MLP, or both."""
 
 
 @dataclass
@@ -34,7 +46,9 @@ class EstimatorOutput:
         pose: (B) the most confident point's pose.
         best: (B,) that point's index.
         symmetry: SymmetryNet's point-wise predictions, or None (mode "none").
-        summary: their summary, or None.
+        summary: their summary, or None (also when the networks take no summary).
+        point_features: every point's symmetry features, or None (also when the networks
+            take none per point).
     """
 
     dense: PoseOutput
@@ -42,6 +56,7 @@ class EstimatorOutput:
     best: torch.Tensor
     symmetry: PointPredictions | None
     summary: SymmetrySummary | None
+    point_features: SymmetryPointFeatures | None = None
 
 
 class DenseFusionSym(nn.Module):
@@ -54,8 +69,11 @@ class DenseFusionSym(nn.Module):
         if (sym == "none") != (symnet is None):
             need = "takes no" if sym == "none" else "needs a"
             raise ValueError(f"mode {sym!r} {need} SymmetryNet")
-        if sym != "none" and not config.sym_input:
-            raise ValueError("PoseNetConfig.sym_input must be set when symmetry features are on")
+        if sym != "none" and not (config.sym_input or config.sym_point_input):
+            raise ValueError(
+                "PoseNetConfig.sym_input or sym_point_input must be set when symmetry features "
+                "are on"
+            )
         self.sym = sym
         self.posenet = PoseNet(config)
         self.refiner = PoseRefineNet(config)
@@ -79,18 +97,25 @@ class DenseFusionSym(nn.Module):
     ) -> EstimatorOutput:
         """img (B, 3, S, S), points (B, N, 3), choose (B, N), class_index (B,) 0-based.
         ``matches``: also compute SymmetryNet's counterpart heat maps (its training loss)."""
-        pred = summary = None
-        vector = None
+        pred = summary = features = None
+        vector = per_point = None
+        cfg = self.posenet.config
         if self.symnet is not None:
             with torch.set_grad_enabled(self.sym == "joint" and torch.is_grad_enabled()):
                 pred = self.symnet(img, points, choose, matches=matches and self.sym == "joint")
-                summary = summarize(points, pred)
-            vector = summary.vector()
-        dense = self.posenet(img, points, choose, class_index, vector)
+                features = point_features(pred)
+                if cfg.sym_input:
+                    summary = summarize(points, pred, features)
+                    vector = summary.vector()
+                if cfg.sym_point_input:
+                    per_point = features.vector()
+                else:
+                    features = None
+        dense = self.posenet(img, points, choose, class_index, vector, per_point)
         best = dense.confidence.argmax(dim=1)
         R = quaternion_rotation(select(dense.quaternion, best))
         pose = Pose(R, select(dense.translation, best))
-        return EstimatorOutput(dense, pose, best, pred, summary)
+        return EstimatorOutput(dense, pose, best, pred, summary, features)
 
     def refine_step(
         self,
@@ -100,19 +125,22 @@ class DenseFusionSym(nn.Module):
         pose: Pose,
     ) -> Pose:
         """One refinement of ``pose`` (R (B, 3, 3), t (B, 3)) of points (B, N, 3): the cloud
-        and the symmetry summary are carried into the estimate's frame, the refiner predicts
-        the residual, and the poses compose as T_est @ T_r. The estimate and the PoseNet
-        embedding enter detached (DenseFusion)."""
+        and the symmetry features are carried into the estimate's frame, the refiner predicts
+        the residual, and the poses compose as T_est @ T_r. The estimate, the PoseNet
+        embedding and the symmetry features enter detached (DenseFusion)."""
         pose = pose.detach()
         local = pose.inverse_apply(points)
-        vector = None
+        vector = per_point = None
         if output.summary is not None:
             s = output.summary
             detached = SymmetrySummary(
                 s.confidence.detach(), s.outer.detach(), s.point.detach(), s.order.detach()
             )
             vector = detached.in_frame(pose.R).vector()
-        residual = self.refiner(local, output.dense.embedding.detach(), class_index, vector)
+        if output.point_features is not None:
+            per_point = output.point_features.detach().in_frame(pose.R).vector()
+        embedding = output.dense.embedding.detach()
+        residual = self.refiner(local, embedding, class_index, vector, per_point)
         return pose.compose(residual)
 
     @torch.no_grad()

@@ -34,25 +34,36 @@ class PoseNetConfig:
     Attributes:
         num_objects: classes; one head output group each.
         color_channels: colour embedding per point (DenseFusion: 32).
-        sym_input: length of the symmetry summary vector; 0 = no symmetry features.
+        sym_input: length of the symmetry summary vector; 0 = no summary features.
         sym_feature: width of the symmetry-feature MLP's output.
+        sym_point_input: length of each point's symmetry features; 0 = none per point.
+        sym_point_feature: width of the per-point symmetry MLP's output.
     """
 
     num_objects: int = 21
     color_channels: int = 32
     sym_input: int = 0
     sym_feature: int = 128
+    sym_point_input: int = 0
+    sym_point_feature: int = 64
 
     def __post_init__(self) -> None:
         if self.num_objects < 1:
             raise ValueError(f"num_objects must be >= 1, got {self.num_objects}")
         if self.sym_input < 0 or self.sym_feature < 1:
             raise ValueError("sym_input must be >= 0 and sym_feature >= 1")
+        if self.sym_point_input < 0 or self.sym_point_feature < 1:
+            raise ValueError("sym_point_input must be >= 0 and sym_point_feature >= 1")
 
     @property
     def sym_dim(self) -> int:
-        """Channels the symmetry features add (0 without them)."""
+        """Channels the symmetry summary adds (0 without it)."""
         return self.sym_feature if self.sym_input else 0
+
+    @property
+    def sym_point_dim(self) -> int:
+        """Channels the per-point symmetry features add to each point (0 without them)."""
+        return self.sym_point_feature if self.sym_point_input else 0
 
 
 @dataclass
@@ -108,6 +119,13 @@ def symmetry_mlp(cin: int, cout: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(cin, 256), nn.ReLU(True), nn.Linear(256, cout), nn.ReLU(True))
 
 
+def _checked(x: torch.Tensor | None, shape: tuple[int, ...], name: str) -> torch.Tensor:
+    if x is None or tuple(x.shape) != shape:
+        got = None if x is None else tuple(x.shape)
+        raise ValueError(f"{name} must be {shape}, got {got}")
+    return x
+
+
 def _pick(x: torch.Tensor, class_index: torch.Tensor, size: int) -> torch.Tensor:
     """x (B, ..., K * size) -> the group of each sample's class, (B, ..., size)."""
     b = x.shape[0]
@@ -137,7 +155,12 @@ class PoseNet(nn.Module):
         self.conv2, self.e_conv2 = _conv(64, 128), _conv(64, 128)
         self.conv5, self.conv6 = _conv(256, 512), _conv(512, 1024)
         self.sym_mlp = symmetry_mlp(cfg.sym_input, cfg.sym_feature) if cfg.sym_input else None
-        width = 1408 + cfg.sym_dim
+        self.sym_point_mlp = (
+            symmetry_mlp(cfg.sym_point_input, cfg.sym_point_feature)
+            if cfg.sym_point_input
+            else None
+        )
+        width = 1408 + cfg.sym_dim + cfg.sym_point_dim
         self.rot_head = _head(width, 4 * k)
         self.trans_head = _head(width, 3 * k)
         self.conf_head = _head(width, k)
@@ -150,12 +173,14 @@ class PoseNet(nn.Module):
         choose: torch.Tensor,
         class_index: torch.Tensor,
         symmetry: torch.Tensor | None = None,
+        symmetry_points: torch.Tensor | None = None,
     ) -> PoseOutput:
         """img (B, 3, S, S), points (B, N, 3) metres, choose (B, N) crop pixel indices,
-        class_index (B,) 0-based, symmetry (B, sym_input) summary vector or None."""
+        class_index (B,) 0-based, symmetry (B, sym_input) summary vector or None,
+        symmetry_points (B, N, sym_point_input) per-point symmetry features or None."""
         if points.ndim != 3 or points.shape[-1] != 3:
             raise ValueError(f"points must be (B, N, 3), got {tuple(points.shape)}")
-        b = points.shape[0]
+        b, n = points.shape[:2]
         _check_class(class_index, self.config.num_objects, b)
         emb = self.color(img, choose).transpose(1, 2)  # (B, N, C)
         x = self.relu(self.conv1(points))
@@ -166,14 +191,17 @@ class PoseNet(nn.Module):
         feat2 = torch.cat([x, e], dim=-1)  # 256
         x = self.relu(self.conv6(self.relu(self.conv5(feat2))))
         shared = [x.mean(dim=1)]  # (B, 1024), the same for every point
+        per_point = [feat1, feat2]
         if self.sym_mlp is not None:
-            if symmetry is None or symmetry.shape != (b, self.config.sym_input):
-                got = None if symmetry is None else tuple(symmetry.shape)
-                raise ValueError(f"symmetry must be ({b}, {self.config.sym_input}), got {got}")
-            shared.append(self.sym_mlp(symmetry))
-        # Each point's feature is [feat1, feat2, pooled, symmetry] (1408 + sym_dim channels),
-        # fed to the heads without materialising the repeated part.
-        local, glob = torch.cat([feat1, feat2], dim=-1), torch.cat(shared, dim=-1)
+            summary = _checked(symmetry, (b, self.config.sym_input), "symmetry")
+            shared.append(self.sym_mlp(summary))
+        if self.sym_point_mlp is not None:
+            shape = (b, n, self.config.sym_point_input)
+            features = _checked(symmetry_points, shape, "symmetry_points")
+            per_point.append(self.sym_point_mlp(features))
+        # Each point's feature is [feat1, feat2, (point symmetry), pooled, (symmetry)]: 1408 +
+        # sym_point_dim + sym_dim channels, fed to the heads without repeating the shared part.
+        local, glob = torch.cat(per_point, dim=-1), torch.cat(shared, dim=-1)
         q = _pick(_split_head(self.rot_head, local, glob), class_index, 4)
         q = q / torch.linalg.vector_norm(q, dim=-1, keepdim=True).clamp_min(1e-8)
         offset = _pick(_split_head(self.trans_head, local, glob), class_index, 3)
@@ -192,8 +220,13 @@ class PoseRefineNet(nn.Module):
         c, k = cfg.color_channels, cfg.num_objects
         self.conv1, self.e_conv1 = _conv(3, 64), _conv(c, 64)
         self.conv2, self.e_conv2 = _conv(64, 128), _conv(64, 128)
-        self.conv5, self.conv6 = _conv(384, 512), _conv(512, 1024)
+        self.conv5, self.conv6 = _conv(384 + cfg.sym_point_dim, 512), _conv(512, 1024)
         self.sym_mlp = symmetry_mlp(cfg.sym_input, cfg.sym_feature) if cfg.sym_input else None
+        self.sym_point_mlp = (
+            symmetry_mlp(cfg.sym_point_input, cfg.sym_point_feature)
+            if cfg.sym_point_input
+            else None
+        )
         width = 1024 + cfg.sym_dim
         self.rot_head = nn.Sequential(
             nn.Linear(width, 512), nn.ReLU(True), nn.Linear(512, 128), nn.ReLU(True),
@@ -219,11 +252,13 @@ class PoseRefineNet(nn.Module):
         embedding: torch.Tensor,
         class_index: torch.Tensor,
         symmetry: torch.Tensor | None = None,
+        symmetry_points: torch.Tensor | None = None,
     ) -> Pose:
         """points (B, N, 3) in the current estimate's frame, embedding (B, N, C) from PoseNet,
-        class_index (B,), symmetry (B, sym_input) summary in the estimate's frame or None.
+        class_index (B,), symmetry (B, sym_input) summary and symmetry_points
+        (B, N, sym_point_input) per-point features in the estimate's frame, or None.
         Returns the refinement (R_r, t_r) to compose as T_est @ T_r."""
-        b = points.shape[0]
+        b, n = points.shape[:2]
         _check_class(class_index, self.config.num_objects, b)
         x = self.relu(self.conv1(points))
         e = self.relu(self.e_conv1(embedding))
@@ -231,14 +266,16 @@ class PoseRefineNet(nn.Module):
         x = self.relu(self.conv2(x))
         e = self.relu(self.e_conv2(e))
         feat2 = torch.cat([x, e], dim=-1)
-        x = torch.cat([feat1, feat2], dim=-1)  # 384
-        x = self.relu(self.conv6(self.relu(self.conv5(x))))
+        parts = [feat1, feat2]  # 384
+        if self.sym_point_mlp is not None:
+            shape = (b, n, self.config.sym_point_input)
+            features = _checked(symmetry_points, shape, "symmetry_points")
+            parts.append(self.sym_point_mlp(features))
+        x = self.relu(self.conv6(self.relu(self.conv5(torch.cat(parts, dim=-1)))))
         feat = x.mean(dim=1)  # (B, 1024)
         if self.sym_mlp is not None:
-            if symmetry is None or symmetry.shape != (b, self.config.sym_input):
-                got = None if symmetry is None else tuple(symmetry.shape)
-                raise ValueError(f"symmetry must be ({b}, {self.config.sym_input}), got {got}")
-            feat = torch.cat([feat, self.sym_mlp(symmetry)], dim=1)
+            summary = _checked(symmetry, (b, self.config.sym_input), "symmetry")
+            feat = torch.cat([feat, self.sym_mlp(summary)], dim=1)
         q = _pick(self.rot_head(feat), class_index, 4)
         t = _pick(self.trans_head(feat), class_index, 3)
         return Pose(quaternion_rotation(q), t)

@@ -12,6 +12,10 @@ For each output slot (M_ref reflection slots, then M_rot rotation slots) the sum
 - ``order``: the mean order probabilities (continuous, 2..R) for rotation slots, zero for
   reflection slots.
 
+:class:`SymmetryPointFeatures` holds the same quantities for every point, before the
+averaging (the per-point design): each point's slot confidences, n n^T of its normals (axes),
+its foot on each plane (axis) relative to the point itself, and its order probabilities.
+
 Conventions: camera frame, metres, column vectors. :meth:`SymmetrySummary.in_frame` carries
 the summary into a frame whose axes are the columns of R (the current pose estimate's, for the
 refiner): directions d -> R^T d, so outer -> R^T outer R and point -> R^T point.
@@ -67,6 +71,50 @@ class SymmetrySummary:
         return torch.cat(parts, dim=-1).reshape(b, -1)
 
 
+@dataclass
+class SymmetryPointFeatures:
+    """Per-point, per-slot symmetry features of one batch (S slots, R order classes).
+
+    Attributes:
+        confidence: (B, N, S) in [0, 1], c_i of each point and slot.
+        outer: (B, N, S, 3, 3) n n^T of the point's plane normal (axis direction).
+        offset: (B, N, S, 3) metres, the point's foot on the plane (axis) minus the point.
+        order: (B, N, S, R) probabilities (zeros for reflection slots).
+    """
+
+    confidence: torch.Tensor
+    outer: torch.Tensor
+    offset: torch.Tensor
+    order: torch.Tensor
+
+    def in_frame(self, R: torch.Tensor) -> SymmetryPointFeatures:
+        """The features in the frame of the columns of R (B, 3, 3): directions d -> R^T d."""
+        Rt = R.transpose(-1, -2)[:, None, None]
+        return SymmetryPointFeatures(
+            confidence=self.confidence,
+            outer=Rt @ self.outer @ R[:, None, None],
+            offset=(Rt @ self.offset[..., None])[..., 0],
+            order=self.order,
+        )
+
+    def detach(self) -> SymmetryPointFeatures:
+        return SymmetryPointFeatures(
+            self.confidence.detach(), self.outer.detach(), self.offset.detach(), self.order.detach()
+        )
+
+    def vector(self) -> torch.Tensor:
+        """(B, N, F) per-point features, F = :func:`summary_size` (the summary's layout per
+        slot); offsets in units of ``LENGTH_UNIT``."""
+        b, n, s = self.confidence.shape
+        parts = [
+            self.confidence[..., None],
+            self.outer.reshape(b, n, s, 9),
+            self.offset / LENGTH_UNIT,
+            self.order,
+        ]
+        return torch.cat(parts, dim=-1).reshape(b, n, -1)
+
+
 def summary_size(num_reflections: int, num_rotations: int, max_order: int) -> int:
     """Length of :meth:`SymmetrySummary.vector` for a SymmetryNet configuration."""
     return (num_reflections + num_rotations) * (1 + 9 + 3 + max_order)
@@ -80,30 +128,42 @@ def _weighted(x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
     return (x * w).sum(dim=1)
 
 
-def summarize(points: torch.Tensor, pred: PointPredictions) -> SymmetrySummary:
-    """The summary of point-wise predictions for clouds ``points`` (B, N, 3), metres.
-
-    Differentiable in every output of the network that it uses (presence, type, feet, normals,
-    axes, orders), so a pose loss on features built from it trains SymmetryNet too.
-    """
+def point_features(pred: PointPredictions) -> SymmetryPointFeatures:
+    """Every point's slot features from SymmetryNet's point-wise predictions; differentiable
+    in every output it uses (presence, type, feet, normals, axes, orders)."""
     type_p = torch.softmax(pred.type_logits, dim=-1)
     p_ref = (type_p[..., TYPE_REFLECTION] + type_p[..., TYPE_BOTH])[..., None]
     p_rot = (type_p[..., TYPE_ROTATION] + type_p[..., TYPE_BOTH])[..., None]
     ref_c = torch.sigmoid(pred.ref_presence) * p_ref  # (B, N, Mr)
     rot_c = torch.sigmoid(pred.rot_presence) * p_rot  # (B, N, Ma)
-    centroid = points.mean(dim=1, keepdim=True)[:, :, None]  # (B, 1, 1, 3)
-    rel = points[:, :, None] - centroid  # (B, N, 1, 3)
-
-    conf = torch.cat([ref_c, rot_c], dim=2)  # (B, N, S)
     directions = torch.cat([pred.ref_normal, pred.rot_axis], dim=2)  # (B, N, S, 3)
-    feet = torch.cat([rel + pred.ref_foot, rel + pred.rot_foot], dim=2)
-    outer = directions[..., :, None] * directions[..., None, :]  # (B, N, S, 3, 3)
     mr = ref_c.shape[2]
     order_p = torch.softmax(pred.rot_order, dim=-1)  # (B, N, Ma, R)
     order = torch.cat([order_p.new_zeros(*order_p.shape[:2], mr, order_p.shape[-1]), order_p], 2)
+    return SymmetryPointFeatures(
+        confidence=torch.cat([ref_c, rot_c], dim=2),
+        outer=directions[..., :, None] * directions[..., None, :],
+        offset=torch.cat([pred.ref_foot, pred.rot_foot], dim=2),
+        order=order,
+    )
+
+
+def summarize(
+    points: torch.Tensor, pred: PointPredictions, features: SymmetryPointFeatures | None = None
+) -> SymmetrySummary:
+    """The summary of point-wise predictions for clouds ``points`` (B, N, 3), metres: the
+    confidence-weighted means of :func:`point_features` (``features`` when already computed),
+    the feet relative to the cloud's centroid.
+
+    Differentiable in every output of the network that it uses (presence, type, feet, normals,
+    axes, orders), so a pose loss on features built from it trains SymmetryNet too.
+    """
+    f = point_features(pred) if features is None else features
+    centroid = points.mean(dim=1, keepdim=True)  # (B, 1, 3)
+    feet = (points - centroid)[:, :, None] + f.offset  # (B, N, S, 3)
     return SymmetrySummary(
-        confidence=conf.mean(dim=1),
-        outer=_weighted(outer, conf),
-        point=_weighted(feet, conf),
-        order=_weighted(order, conf),
+        confidence=f.confidence.mean(dim=1),
+        outer=_weighted(f.outer, f.confidence),
+        point=_weighted(feet, f.confidence),
+        order=_weighted(f.order, f.confidence),
     )

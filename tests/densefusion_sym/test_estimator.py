@@ -250,3 +250,20 @@ def test_load_without_checkpoint_reads_the_shipped_file(trained_run, monkeypatch
     mine, theirs = loaded.model.state_dict(), own.model.state_dict()
     assert list(mine) == list(theirs)
     assert all(torch.equal(mine[k], theirs[k]) for k in mine)
+
+
+def test_a_per_point_features_run_loads_and_estimates(tiny, train_cfg, tmp_path, sample_frame):
+    """A one-epoch run of the per-point design (sym_features "points") resumes its network
+    sizes from the checkpoint and estimates every object of a real frame, with the
+    symmetries it used."""
+    from densefusion_sym.train import train
+
+    root, ckpt, _ = tiny
+    train(train_cfg(root, tmp_path / "run", "joint", ckpt, sym_features="points"))
+    estimator = PoseEstimator.from_checkpoint(tmp_path / "run" / "last.pt")
+    net = estimator.model.posenet.config
+    assert (estimator.config.sym_features, net.sym_input, net.sym_point_input) == ("points", 0, 92)
+    f = sample_frame
+    found = estimator.estimate(f.rgb, f.depth, f.label, f.K)
+    assert [o.class_id for o in found] == sorted(f.class_ids) and all(o.estimated for o in found)
+    assert all(np.allclose(o.R @ o.R.T, np.eye(3), atol=1e-5) for o in found)

@@ -34,6 +34,24 @@ def test_refine_step_composes_the_refiner_output(net_inputs, small_sym):
     torch.testing.assert_close(new.apply(points), output.pose.apply(residual.apply(points)))
 
 
+def test_refine_step_carries_point_features_into_the_estimate_frame(net_inputs, small_sym):
+    """The per-point design: PoseNet and the refiner get every point's features, the
+    refiner's in the estimate's frame; the summary is not computed."""
+    torch.manual_seed(9)
+    cfg = PoseNetConfig(num_objects=2, sym_point_input=SYM_INPUT)
+    model = DenseFusionSym(cfg, "joint", SymmetryNet(small_sym)).eval()
+    img, points, choose = net_inputs(2, 30)
+    cls = torch.tensor([1, 0])
+    with torch.no_grad():
+        output = model(img, points, choose, cls)
+        assert output.summary is None and output.point_features is not None
+        new = model.refine_step(points, output, cls, output.pose)
+        local = output.pose.inverse_apply(points)
+        per_point = output.point_features.in_frame(output.pose.R).vector()
+        residual = model.refiner(local, output.dense.embedding, cls, None, per_point)
+    torch.testing.assert_close(new.apply(points), output.pose.apply(residual.apply(points)))
+
+
 def test_pose_loss_reaches_symmetrynet_in_joint_mode_only(net_inputs, small_sym):
     torch.manual_seed(6)
     img, points, choose = net_inputs(2, 30)
@@ -107,7 +125,7 @@ def test_frozen_symnet_stays_in_eval_mode_without_gradients(small_sym):
         ("both", False, 0, "sym must be one of"),
         ("none", True, 0, "mode 'none' takes no SymmetryNet"),
         ("joint", False, SYM_INPUT, "mode 'joint' needs a SymmetryNet"),
-        ("frozen", True, 0, "sym_input must be set"),
+        ("frozen", True, 0, "sym_point_input must be set"),
     ],
 )
 def test_inconsistent_modes_are_refused(mode, with_symnet, sym_input, match, small_sym):

@@ -136,3 +136,27 @@ def test_config_sym_dim_and_validation():
         PoseNetConfig(num_objects=0)
     with pytest.raises(ValueError, match="sym_input must be >= 0"):
         PoseNetConfig(sym_input=-1)
+
+
+@pytest.mark.parametrize("summary", [False, True])
+def test_per_point_symmetry_features(summary: bool, net_inputs):
+    """With sym_point_input each point takes its own features (and the refiner too); they
+    change the outputs, and a missing or misshapen array is refused by name."""
+    torch.manual_seed(2)
+    cfg = PoseNetConfig(num_objects=3, sym_input=SYM_INPUT if summary else 0, sym_point_input=7)
+    net, ref = PoseNet(cfg).eval(), PoseRefineNet(cfg).eval()
+    img, points, choose = net_inputs(2, 20)
+    cls = torch.tensor([0, 2])
+    sym = torch.rand(2, SYM_INPUT) if summary else None
+    per_point = torch.rand(2, 20, 7)
+    with torch.no_grad():
+        out = net(img, points, choose, cls, sym, per_point)
+        other = net(img, points, choose, cls, sym, per_point.flip(1))
+        r = ref(points, out.embedding, cls, sym, per_point)
+    assert out.quaternion.shape == (2, 20, 4) and r.t.shape == (2, 3)
+    assert not torch.allclose(out.translation, other.translation)
+    assert net.rot_head[0].in_features == 1408 + cfg.sym_dim + 64
+    with pytest.raises(ValueError, match=r"symmetry_points must be \(2, 20, 7\), got None"):
+        net(img, points, choose, cls, sym)
+    with pytest.raises(ValueError, match=r"symmetry_points must be \(2, 20, 7\)"):
+        ref(points, out.embedding, cls, sym, per_point[:, :10])

@@ -5,7 +5,13 @@ from __future__ import annotations
 import torch
 from pytorch_kinematics.transforms import random_rotations
 
-from densefusion_sym.symfeatures import LENGTH_UNIT, SymmetrySummary, summarize, summary_size
+from densefusion_sym.symfeatures import (
+    LENGTH_UNIT,
+    SymmetrySummary,
+    point_features,
+    summarize,
+    summary_size,
+)
 from symmetrynet.model import SymmetryNet
 
 SYM_INPUT = summary_size(3, 1, 10)
@@ -90,3 +96,44 @@ def test_summary_is_differentiable_in_the_predictions(net_inputs, small_sym):
     summarize(points, pred).vector().sum().backward()
     grads = [p.grad for p in net.parameters() if p.grad is not None]
     assert grads and sum(float(g.abs().sum()) for g in grads) > 0
+
+
+def _predictions(net_inputs, small_sym, seed: int = 5):
+    torch.manual_seed(seed)
+    net = SymmetryNet(small_sym).eval()
+    img, points, choose = net_inputs(2, 30)
+    with torch.no_grad():
+        return points, net(img, points, choose, matches=False)
+
+
+def test_point_features_are_what_the_summary_averages(net_inputs, small_sym):
+    """The summary is the confidence-weighted mean of the per-point features (feet from the
+    centroid), the mean confidence and the weighted orders."""
+    points, pred = _predictions(net_inputs, small_sym)
+    f = point_features(pred)
+    s = summarize(points, pred)
+    w = f.confidence / f.confidence.sum(dim=1, keepdim=True)  # (B, N, S)
+    torch.testing.assert_close(s.confidence, f.confidence.mean(dim=1))
+    torch.testing.assert_close(s.outer, (f.outer * w[..., None, None]).sum(dim=1))
+    feet = points[:, :, None] - points.mean(dim=1)[:, None, None] + f.offset
+    torch.testing.assert_close(s.point, (feet * w[..., None]).sum(dim=1))
+    torch.testing.assert_close(s.vector(), summarize(points, pred, f).vector())
+    assert f.vector().shape == (2, 30, SYM_INPUT)
+    torch.testing.assert_close(f.vector()[..., 10:13], f.offset[:, :, 0] / LENGTH_UNIT)
+
+
+def test_point_features_in_frame_rotate_directions_and_offsets(net_inputs, small_sym):
+    """In the frame of R: n n^T -> R^T n n^T R (its unit normal n -> R^T n), offsets -> R^T
+    offset; confidences and orders are frame-free."""
+    points, pred = _predictions(net_inputs, small_sym, seed=8)
+    f = point_features(pred)
+    R = random_rotations(2)
+    g = f.in_frame(R)
+    n = pred.ref_normal[:, :, 1]  # (B, N, 3) of slot 1
+    n_local = torch.einsum("bji,bnj->bni", R, n)
+    torch.testing.assert_close(g.outer[:, :, 1], n_local[..., :, None] * n_local[..., None, :])
+    off = torch.einsum("bji,bnj->bni", R, f.offset[:, :, 0])
+    torch.testing.assert_close(g.offset[:, :, 0], off)
+    assert torch.equal(g.confidence, f.confidence) and torch.equal(g.order, f.order)
+    back = g.in_frame(R.transpose(1, 2))
+    torch.testing.assert_close(back.outer, f.outer, atol=1e-6, rtol=0)

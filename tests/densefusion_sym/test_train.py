@@ -20,14 +20,17 @@ STEPS = 8
 """Optimisation steps of each stage on the fixed batch."""
 
 
-@pytest.fixture(scope="module", params=["none", "frozen", "joint"])
+@pytest.fixture(scope="module", params=["none", "frozen", "joint", "joint:points", "frozen:both"])
 def steps(request, tiny, tmp_path_factory, train_cfg):
-    """STEPS estimator steps, then STEPS refiner steps, of one mode on the tiny batch: the loss
-    parts of every step and whether the refiner stage left PoseNet's weights alone."""
-    sym = request.param
+    """STEPS estimator steps, then STEPS refiner steps, of one mode (and symmetry-feature
+    design, after the colon; default the summary) on the tiny batch: the loss parts of every
+    step and whether the refiner stage left PoseNet's weights alone."""
+    sym, _, features = request.param.partition(":")
     root, ckpt, batch = tiny
-    out = tmp_path_factory.mktemp(f"steps_{sym}")
-    cfg = train_cfg(root, out, sym, ckpt if sym == "frozen" else None)
+    out = tmp_path_factory.mktemp(f"steps_{sym}_{features}")
+    cfg = train_cfg(
+        root, out, sym, ckpt if sym == "frozen" else None, sym_features=features or "summary"
+    )
     torch.manual_seed(0)
     model = build_model(cfg, "cpu")
     opt = {
