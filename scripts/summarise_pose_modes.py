@@ -22,7 +22,11 @@ from pathlib import Path
 
 from ycb_tools import registry
 
-MODES = ("none", "frozen", "joint")
+MODES = tuple(
+    f"{mode}{design}" for mode in ("none", "frozen", "joint") for design in ("", "-points", "-both")
+)
+"""Run-folder prefixes in table order: the mode, then the symmetry-feature design if not the
+summary vector (``scripts/compare_pose_modes.sh``)."""
 SPLITS = {
     "views": "held-out views",
     "occluded": "held-out views under heavy occlusion",
@@ -35,8 +39,8 @@ FEW = 10
 def _runs(root: Path) -> dict[str, dict[int, Path]]:
     found: dict[str, dict[int, Path]] = {}
     for d in sorted(root.iterdir()):
-        m = re.fullmatch(r"(none|frozen|joint)_s(\d+)", d.name)
-        if m and d.is_dir():
+        m = re.fullmatch(r"([a-z]+(?:-[a-z]+)?)_s(\d+)", d.name)
+        if m and m[1] in MODES and d.is_dir():
             found.setdefault(m[1], {})[int(m[2])] = d
     return found
 
