@@ -102,10 +102,10 @@ def frame_records(
     for class_id in frame.class_ids:
         est = best.get(class_id)
         if est is None:
-            records.append(PoseRecord(class_id, np.inf, np.inf))
+            records.append(PoseRecord(class_id, np.inf, np.inf, frame.name))
             continue
         args = (est.R, est.t, frame.R(class_id), frame.t(class_id), model_points(class_id))
-        records.append(PoseRecord(class_id, add(*args), add_s(*args)))
+        records.append(PoseRecord(class_id, add(*args), add_s(*args), frame.name))
     return records
 
 

@@ -244,11 +244,13 @@ class PoseRecord:
         class_id: 1-based class id.
         add: ADD in metres, ``inf`` when the object was missed.
         add_s: ADD-S in metres, ``inf`` when the object was missed.
+        frame: the frame's name ("" when not known).
     """
 
     class_id: int
     add: float
     add_s: float
+    frame: str = ""
 
 
 def _scores(records: Sequence[PoseRecord], symmetric_ids: Collection[int]) -> dict:

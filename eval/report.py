@@ -39,6 +39,7 @@ logger = logging.getLogger(__name__)
 
 METRICS_JSON = "metrics.json"
 REPORT_MD = "report.md"
+RECORDS_JSON = "records.json"
 ACCURACY_ADD_S_PNG = "accuracy_add_s.png"
 ACCURACY_ADD_OR_S_PNG = "accuracy_add_or_s.png"
 SYMMETRY_JSON = "symmetry.json"
@@ -118,7 +119,8 @@ def write_pose_report(
     title: str = "YCB-Video pose evaluation",
 ) -> dict[str, Path]:
     """Write ``metrics.json`` (the summary), ``report.md`` (title and
-    :func:`~ycb_eval.pose_metrics.format_table`), ``accuracy_add_s.png`` and
+    :func:`~ycb_eval.pose_metrics.format_table`), ``records.json`` (every instance: frame,
+    class, ADD and ADD-S in metres, null when missed), ``accuracy_add_s.png`` and
     ``accuracy_add_or_s.png`` (accuracy-threshold curves 0..0.1 m, ALL and each class).
 
     Args:
@@ -161,8 +163,21 @@ def write_pose_report(
         f"{sym_names}.\n\n{format_table(summary)}"
     )
     files[REPORT_MD] = md.encode()
+    files[RECORDS_JSON] = _json_bytes({"instances": [_record(r, label) for r in records]})
     files[METRICS_JSON] = _json_bytes(summary)  # last: its presence means the report is complete
     return _write_all(out, files)
+
+
+def _record(r: PoseRecord, label) -> dict:
+    """One instance for ``records.json``: distances in metres, null when missed."""
+    missed = not np.isfinite(r.add_s)
+    return {
+        "frame": r.frame,
+        "class_id": int(r.class_id),
+        "name": label(int(r.class_id)),
+        "add": None if missed else float(r.add),
+        "add_s": None if missed else float(r.add_s),
+    }
 
 
 def _write_all(out: Path, files: Mapping[str, bytes]) -> dict[str, Path]:

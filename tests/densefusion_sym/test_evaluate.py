@@ -140,6 +140,7 @@ def test_frame_records_are_inf_for_a_missed_class(ycb_sample_root):
     assert [r.class_id for r in records] == list(frame.class_ids)
     assert records[0].add == pytest.approx(0.01) and records[0].add_s <= records[0].add + 1e-12
     assert all(math.isinf(r.add) and math.isinf(r.add_s) for r in records[1:])
+    assert {r.frame for r in records} == {frame.name}
 
 
 # --------------------------------------------------------------------------------------------

@@ -49,10 +49,17 @@ def test_pose_report_files(tmp_path: Path):
             "accuracy_add_or_s.png",
             "accuracy_add_s.png",
             "metrics.json",
+            "records.json",
             "report.md",
         ]
     )  # no temporary files left
     assert json.loads((out / "metrics.json").read_text()) == summary
+    instances = json.loads((out / "records.json").read_text())["instances"]
+    assert len(instances) == len(records) == 19
+    first, missed = instances[0], instances[-1]
+    assert first == {"frame": "", "class_id": 1, "name": "002_master_chef_can",
+                     "add": records[0].add, "add_s": records[0].add_s}  # fmt: skip
+    assert missed["class_id"] == 13 and missed["add"] is None and missed["add_s"] is None
     md = (out / "report.md").read_text()
     assert md.startswith("# YCB-Video pose evaluation\n") and format_table(summary) in md
     assert "024_bowl" in md and "061_foam_brick" in md
