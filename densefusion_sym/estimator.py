@@ -24,6 +24,7 @@ from densefusion_sym.build import CHECKPOINT_KIND, build_model
 from densefusion_sym.config import TrainConfig, train_config_from_dict
 from densefusion_sym.model import DenseFusionSym
 from symmetrynet.engine.checkpoint import checkpoint_contents, load_checkpoint, shipped_weights
+from symmetrynet.engine.precision import autocast, check_amp, float32
 from symmetrynet.geometry import Symmetry
 from symmetrynet.predictor import candidates, postprocess
 from ycb_tools import registry
@@ -82,14 +83,22 @@ class ObjectPose:
 class PoseEstimator:
     """A trained DenseFusion-sym model with its sampling settings."""
 
-    def __init__(self, model: DenseFusionSym, config: TrainConfig, device: str = "cpu"):
+    def __init__(
+        self, model: DenseFusionSym, config: TrainConfig, device: str = "cpu", amp: str = "none"
+    ):
+        """``amp``: the networks' precision, "none" (float32) or "bf16" (autocast; on CPUs
+        with bfloat16 matrix units several times faster); the pose arithmetic stays float32."""
+        self.device = torch.device(device)
+        check_amp(amp, self.device)
         self.model = model.to(device).eval()
         self.config = config
-        self.device = torch.device(device)
+        self.amp = amp
         self.class_names: Sequence[str] = registry.CLASS_NAMES
 
     @classmethod
-    def from_checkpoint(cls, path: str | Path, device: str = "cpu") -> PoseEstimator:
+    def from_checkpoint(
+        cls, path: str | Path, device: str = "cpu", amp: str = "none"
+    ) -> PoseEstimator:
         """Load a ``dfsym train`` checkpoint (``weights_only=True``); a checkpoint of another
         model is refused by name."""
         data = load_checkpoint(path, CHECKPOINT_KIND, map_location=device)
@@ -97,26 +106,32 @@ class PoseEstimator:
             cfg = train_config_from_dict(data["config"])
             model = build_model(cfg, device, load_symnet=False)
             model.load_state_dict(data["model"])
-        return cls(model, cfg, device)
+        return cls(model, cfg, device, amp)
 
     @classmethod
-    def pretrained(cls, variant: str = "joint", device: str = "cpu") -> PoseEstimator:
+    def pretrained(
+        cls, variant: str = "joint", device: str = "cpu", amp: str = "none"
+    ) -> PoseEstimator:
         """The shipped model :data:`PRETRAINED` [``variant``]: "joint" (with symmetry
         features) or "plain" (DenseFusion without them)."""
         if variant not in PRETRAINED:
             raise ValueError(f"variant must be one of {sorted(PRETRAINED)}, got {variant!r}")
         what = f"{variant} pose weights"
         path = shipped_weights(PRETRAINED[variant], what, "a dfsym train checkpoint")
-        return cls.from_checkpoint(path, device)
+        return cls.from_checkpoint(path, device, amp)
 
     @classmethod
     def load(
-        cls, checkpoint: str | Path | None, device: str = "cpu", variant: str = "joint"
+        cls,
+        checkpoint: str | Path | None,
+        device: str = "cpu",
+        variant: str = "joint",
+        amp: str = "none",
     ) -> PoseEstimator:
         """The checkpoint's estimator, or the shipped ``variant`` when ``checkpoint`` is None."""
         if checkpoint is None:
-            return cls.pretrained(variant, device)
-        return cls.from_checkpoint(checkpoint, device)
+            return cls.pretrained(variant, device, amp)
+        return cls.from_checkpoint(checkpoint, device, amp)
 
     def _name(self, class_id: int) -> str:
         if 1 <= class_id <= len(self.class_names):
@@ -186,7 +201,9 @@ class PoseEstimator:
         choose = torch.from_numpy(np.stack([o.choose for _, o in observed])).to(dev)
         cls = torch.tensor([r.class_id - 1 for r, _ in observed], device=dev)
         iterations = self.config.refine_iterations if refine else 0
-        output, pose = self.model.estimate(img, points, choose, cls, iterations)
+        with autocast(self.amp, dev):
+            output, pose = self.model.estimate(img, points, choose, cls, iterations)
+        output, pose = float32(output), float32(pose)
         with torch.no_grad():
             quat = pose.quaternion()
             conf = output.dense.confidence.max(dim=1).values

@@ -11,7 +11,9 @@ Conventions:
   x_est = R_est^T (x_cam - t_est), predicts (R_r, t_r) in that frame, and the new estimate is
   T_est @ T_r: R = R_est R_r, t = R_est t_r + t_est.
 
-All functions are batched over leading dimensions, differentiable and device-agnostic.
+All functions are batched over leading dimensions, differentiable and device-agnostic. The
+pose arithmetic of :class:`Pose` runs in float32 also inside a mixed-precision (autocast)
+region: a bfloat16 product would move a point 0.8 m away by up to 3 mm.
 """
 
 from __future__ import annotations
@@ -36,16 +38,19 @@ class Pose:
 
     def apply(self, points: torch.Tensor) -> torch.Tensor:
         """points (..., M, 3) in the object frame -> (..., M, 3) in the camera frame."""
-        return points @ self.R.transpose(-1, -2) + self.t[..., None, :]
+        with _full_precision(points):
+            return points @ self.R.transpose(-1, -2) + self.t[..., None, :]
 
     def inverse_apply(self, points: torch.Tensor) -> torch.Tensor:
         """points (..., M, 3) in the camera frame -> (..., M, 3) in this pose's object frame."""
-        return (points - self.t[..., None, :]) @ self.R
+        with _full_precision(points):
+            return (points - self.t[..., None, :]) @ self.R
 
     def compose(self, refinement: Pose) -> Pose:
         """T_self @ T_refinement: apply the refinement first, then this pose."""
-        R = self.R @ refinement.R
-        t = (self.R @ refinement.t[..., None])[..., 0] + self.t
+        with _full_precision(self.R):
+            R = self.R @ refinement.R.to(self.R.dtype)
+            t = (self.R @ refinement.t.to(self.R.dtype)[..., None])[..., 0] + self.t
         return Pose(R, t)
 
     def detach(self) -> Pose:
@@ -58,10 +63,17 @@ class Pose:
         return standardize_quaternion(matrix_to_quaternion(self.R))
 
 
+def _full_precision(x: torch.Tensor):
+    """A region where autocast is off (the tensors' own dtypes are used)."""
+    return torch.autocast(x.device.type, enabled=False)
+
+
 def quaternion_rotation(q: torch.Tensor) -> torch.Tensor:
-    """Unnormalised network quaternions (..., 4) wxyz -> rotation matrices (..., 3, 3)."""
+    """Unnormalised network quaternions (..., 4) wxyz -> rotation matrices (..., 3, 3), at
+    least float32 (a bfloat16 network output is widened first)."""
     if q.shape[-1] != 4:
         raise ValueError(f"quaternions must be (..., 4), got {tuple(q.shape)}")
+    q = q.float() if q.dtype in (torch.float16, torch.bfloat16) else q
     return quaternion_to_matrix(F.normalize(q, dim=-1, eps=1e-8))
 
 

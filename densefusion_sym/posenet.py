@@ -119,6 +119,12 @@ def symmetry_mlp(cin: int, cout: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(cin, 256), nn.ReLU(True), nn.Linear(256, cout), nn.ReLU(True))
 
 
+def _widen(x: torch.Tensor) -> torch.Tensor:
+    """A head output in at least float32 (a mixed-precision forward gives bfloat16 or
+    float16): the poses built from it are composed and compared in full precision."""
+    return x.float() if x.dtype in (torch.float16, torch.bfloat16) else x
+
+
 def _checked(x: torch.Tensor | None, shape: tuple[int, ...], name: str) -> torch.Tensor:
     if x is None or tuple(x.shape) != shape:
         got = None if x is None else tuple(x.shape)
@@ -202,12 +208,11 @@ class PoseNet(nn.Module):
         # Each point's feature is [feat1, feat2, (point symmetry), pooled, (symmetry)]: 1408 +
         # sym_point_dim + sym_dim channels, fed to the heads without repeating the shared part.
         local, glob = torch.cat(per_point, dim=-1), torch.cat(shared, dim=-1)
-        q = _pick(_split_head(self.rot_head, local, glob), class_index, 4)
+        q = _widen(_pick(_split_head(self.rot_head, local, glob), class_index, 4))
         q = q / torch.linalg.vector_norm(q, dim=-1, keepdim=True).clamp_min(1e-8)
-        offset = _pick(_split_head(self.trans_head, local, glob), class_index, 3)
-        conf = _pick(_split_head(self.conf_head, local, glob), class_index, 1)[..., 0]
-        conf = torch.sigmoid(conf)
-        return PoseOutput(q, points + offset, conf, emb)
+        offset = _widen(_pick(_split_head(self.trans_head, local, glob), class_index, 3))
+        conf = _widen(_pick(_split_head(self.conf_head, local, glob), class_index, 1)[..., 0])
+        return PoseOutput(q, points + offset, torch.sigmoid(conf), emb)
 
 
 class PoseRefineNet(nn.Module):
@@ -277,5 +282,5 @@ class PoseRefineNet(nn.Module):
             summary = _checked(symmetry, (b, self.config.sym_input), "symmetry")
             feat = torch.cat([feat, self.sym_mlp(summary)], dim=1)
         q = _pick(self.rot_head(feat), class_index, 4)
-        t = _pick(self.trans_head(feat), class_index, 3)
+        t = _widen(_pick(self.trans_head(feat), class_index, 3))
         return Pose(quaternion_rotation(q), t)

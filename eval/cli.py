@@ -69,7 +69,7 @@ def _pose(args: argparse.Namespace) -> int:
         if args.checkpoint:
             from densefusion_sym.estimator import PoseEstimator
 
-            estimator = PoseEstimator.from_checkpoint(args.checkpoint, device=args.device)
+            estimator = PoseEstimator.from_checkpoint(args.checkpoint, args.device, args.amp)
             ev = evaluate_poses(
                 estimator, **common, refine=not args.no_refine, progress=update, masks=args.masks
             )
@@ -151,7 +151,7 @@ def _symmetry(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from symmetrynet.engine.clikit import device_type
+    from symmetrynet.engine.clikit import add_amp_argument, device_type
     from ycb_tools import registry
     from ycb_tools.clikit import new_parser
 
@@ -187,6 +187,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--max-frames", metavar="N", type=_non_negative, default=0, help="first N frames (0: all)"
     )
     p.add_argument("--no-refine", action="store_true", help="skip the refiner")
+    add_amp_argument(p)
     p.add_argument(
         "--export-bop", metavar="CSV", type=Path, help="also write a BOP19 results CSV here"
     )

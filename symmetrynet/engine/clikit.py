@@ -238,3 +238,12 @@ def device_type(value: str) -> str:
                 f"{value!r}: this machine has {torch.cuda.device_count()} CUDA device(s)"
             )
     return value
+
+
+def add_amp_argument(parser: argparse.ArgumentParser) -> None:
+    """``--amp none|bf16`` of an inference command (``args.amp``)."""
+    parser.add_argument(
+        "--amp", choices=("none", "bf16"), default="none",
+        help="the networks in bfloat16 (faster on CPUs with bfloat16 matrix units; the pose "
+        "arithmetic stays float32) (default none)",
+    )  # fmt: skip

@@ -267,3 +267,17 @@ def test_a_per_point_features_run_loads_and_estimates(tiny, train_cfg, tmp_path,
     found = estimator.estimate(f.rgb, f.depth, f.label, f.K)
     assert [o.class_id for o in found] == sorted(f.class_ids) and all(o.estimated for o in found)
     assert all(np.allclose(o.R @ o.R.T, np.eye(3), atol=1e-5) for o in found)
+
+
+def test_bfloat16_estimates_are_full_precision_poses(trained_run, sample_frame):
+    """amp "bf16": the networks run in bfloat16, the poses come out as proper float64
+    rotations; "fp16" needs CUDA and is refused on the CPU."""
+    estimator = PoseEstimator.from_checkpoint(trained_run.out / "last.pt", amp="bf16")
+    f = sample_frame
+    found = estimator.estimate(f.rgb, f.depth, f.label, f.K)
+    assert [o.class_id for o in found] == sorted(f.class_ids) and all(o.estimated for o in found)
+    for o in found:
+        assert o.R.dtype == np.float64 and np.allclose(o.R @ o.R.T, np.eye(3), atol=1e-5)
+        assert 0 < o.confidence < 1 and np.isfinite(o.t).all()
+    with pytest.raises(ValueError, match="fp16' needs CUDA"):
+        PoseEstimator.from_checkpoint(trained_run.out / "last.pt", amp="fp16")

@@ -125,3 +125,22 @@ def test_detach_keeps_the_values_and_drops_the_graph():
     assert not d.R.requires_grad and not d.t.requires_grad
     torch.testing.assert_close(d.R, 2 * torch.eye(3)[None])
     torch.testing.assert_close(d.t, torch.full((1, 3), 3.0))
+
+
+def test_pose_arithmetic_stays_float32_under_bfloat16_autocast():
+    """Inside an autocast region the products run in the tensors' own float32, identical to
+    outside it; a bfloat16 network quaternion is widened before becoming a matrix."""
+    torch.manual_seed(3)
+    pose = Pose(random_rotations(2), torch.randn(2, 3) * 0.1 + torch.tensor([0.0, 0.0, 0.8]))
+    step = Pose(random_rotations(2), torch.randn(2, 3) * 0.01)
+    points = torch.randn(2, 50, 3) * 0.05 + 0.8
+    q = torch.randn(2, 4).bfloat16()
+    plain = (pose.apply(points), pose.inverse_apply(points), pose.compose(step))
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        mixed = (pose.apply(points), pose.inverse_apply(points), pose.compose(step))
+        R = quaternion_rotation(q)
+    for a, b in ((plain[0], mixed[0]), (plain[1], mixed[1]), (plain[2].R, mixed[2].R)):
+        assert b.dtype == torch.float32 and torch.equal(a, b)
+    assert torch.equal(plain[2].t, mixed[2].t)
+    assert R.dtype == torch.float32
+    torch.testing.assert_close(R @ R.transpose(1, 2), torch.eye(3).expand(2, 3, 3))
