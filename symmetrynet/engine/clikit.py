@@ -176,8 +176,9 @@ def train_with_progress(train, cfg, resume: bool, desc: str) -> dict:
         if bar is None or step == 1:
             if bar is not None:
                 bar.close()
-            bar = tqdm(total=total, desc=desc, unit="batch", file=sys.stderr)
-        bar.update(1)
+            # a run resumed mid-epoch starts its bar where the epoch stands
+            bar = tqdm(total=total, initial=step - 1, desc=desc, unit="batch", file=sys.stderr)
+        bar.update(step - bar.n)
         bar.set_postfix({k: f"{v:.4g}" for k, v in losses.items() if k != "total"}, refresh=False)
         bar.set_description(f"{desc} loss {losses['total']:.4g}")
 

@@ -97,3 +97,19 @@ def test_a_switch_must_turn_its_default_around():
     parser = argparse.ArgumentParser()
     with pytest.raises(ValueError, match="use_rgb defaults to True"):
         add_training_arguments(parser, SymTrainConfig(), [Flag("--rgb", "model.use_rgb")])
+
+
+def test_the_progress_bar_of_a_run_resumed_mid_epoch_starts_where_it_stands(capsys):
+    """Steps 201..203 of 689 (a run resumed after step 200), then a new epoch from step 1."""
+    from symmetrynet.engine.clikit import train_with_progress
+
+    def train(cfg, resume, progress):
+        for step in (201, 202, 203):
+            progress(step, 689, {"total": 0.5})
+        progress(1, 689, {"total": 0.4})
+        return {}
+
+    train_with_progress(train, None, True, "run")
+    err = capsys.readouterr().err
+    assert "203/689" in err and "1/689" in err
+    assert " 3/689" not in err  # not counted from zero
