@@ -6,7 +6,7 @@ refinement), and the time of one training step (``densefusion_sym.train.train_st
 batch 1 and batch 8 for modes none, frozen and joint.
 
 Usage: python benchmarks/bench_pose.py [--repeats N] [--train-steps N] [--device cpu|cuda]
-       [--json OUT]
+       [--amp none|bf16] [--json OUT]
 Untrained pose networks are timed (the work per object does not depend on their weights); the
 joint model's SymmetryNet has the shipped weights when present, since the aggregation of its
 candidates inside the PoseEstimator depends on them; the training
@@ -30,6 +30,7 @@ from densefusion_sym.estimator import PoseEstimator
 from densefusion_sym.train import Schedule, train_step
 from symmetrynet.config import TrainConfig as SymTrainConfig
 from symmetrynet.engine.checkpoint import save_checkpoint
+from symmetrynet.engine.precision import autocast
 from symmetrynet.model import SymmetryNet
 from symmetrynet.predictor import CHECKPOINT_KIND as SYMNET_KIND
 from symmetrynet.predictor import PRETRAINED as SYMNET_PRETRAINED
@@ -70,6 +71,7 @@ def run_inference(
     points: int = 1000,
     crop: int = 160,
     warmup: int = 1,
+    amp: str = "none",
 ) -> dict:
     """Median milliseconds over ``repeats`` calls (after ``warmup`` calls) of the network
     parts on one object (``posenet_forward_ms``, ``posenet_forward_with_symmetry_ms``,
@@ -98,7 +100,7 @@ def run_inference(
     def ms(fn) -> float:
         return median_ms(fn, repeats, device, warmup)
 
-    with torch.no_grad():
+    with torch.no_grad(), autocast(amp, dev):
         output = joint(img, cloud, choose, cls)
         vector = output.summary.vector()
         result["posenet_forward_ms"] = ms(lambda: plain.posenet(img, cloud, choose, cls))
@@ -122,7 +124,7 @@ def run_inference(
 
     frame = YCBVideo(root).frame(ESTIMATOR_FRAME)
     for name, model, cfg in (("plain", plain, plain_cfg), ("sym", joint, joint_cfg)):
-        estimator = PoseEstimator(model, cfg, device)
+        estimator = PoseEstimator(model, cfg, device, amp)
         for refine in (False, True):
 
             def estimate(estimator=estimator, refine=refine):
@@ -146,6 +148,7 @@ def run_inference(
                 single.append(ms(one_object))
             result[f"{key}_single_object_ms"] = float(np.median(single))
     result.update(
+        amp=amp,
         estimator_frame=ESTIMATOR_FRAME,
         estimator_objects=objects,
         refine_iterations=plain_cfg.refine_iterations,
@@ -165,6 +168,7 @@ def run_train(
     points: int = 1000,
     crop: int = 160,
     warmup: int = 1,
+    amp: str = "none",
 ) -> dict:
     """Median milliseconds of one estimator-stage ``train_step`` (forward, pose loss, plus the
     SymmetryNet loss in mode joint, backward, Adam step) over ``steps`` steps after ``warmup``
@@ -186,6 +190,7 @@ def run_train(
         for sym in modes:
             ckpt = symnet_ckpt if sym == "frozen" else None
             cfg = _config(root, listing, sym, device, points, crop, ckpt)
+            cfg.amp = amp
             torch.manual_seed(0)
             model = build_model(cfg, dev)
             optimizers = {
@@ -219,11 +224,17 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=10)
     parser.add_argument("--train-steps", type=int, default=3, help="0 = no training steps")
     parser.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
+    parser.add_argument(
+        "--amp",
+        default="none",
+        choices=("none", "bf16"),
+        help="the networks under bfloat16 autocast (training and estimates)",
+    )
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
-    result = run_inference(args.root, args.repeats, args.device)
+    result = run_inference(args.root, args.repeats, args.device, amp=args.amp)
     if args.train_steps:
-        train = run_train(args.root, args.train_steps, args.device)
+        train = run_train(args.root, args.train_steps, args.device, amp=args.amp)
         result.update({k: v for k, v in train.items() if k.startswith("train_")})
     emit(result, args.json)
 
