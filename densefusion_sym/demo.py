@@ -197,14 +197,14 @@ def summary_table(pose: dict[str, dict], symmetry: dict[str, dict]) -> str:
     keys = [k for k in first if k not in (ALL_KEY, MEAN_KEY)] + [ALL_KEY, MEAN_KEY]
     for key in keys:
         cells = []
-        n = first[key]["n"] if key not in (ALL_KEY, MEAN_KEY) else FEW_INSTANCES
+        n = first[key]["n"]
         for m in models:
             e = pose[m].get(key)
             cells += ["-"] * 3 if e is None else [
                 score_cell(e[k], n) for k in ("add_s_auc", "add_or_s_auc", "add_s_lt_2cm")
             ]  # fmt: skip
         lines.append(f"| {key} | " + " | ".join(cells) + f" | {first[key]['n']} |")
-    if any(first[k]["n"] < FEW_INSTANCES for k in keys if k not in (ALL_KEY, MEAN_KEY)):
+    if any(first[k]["n"] < FEW_INSTANCES for k in keys):
         lines += ["", FEW_NOTE]
     sym = ["| symmetry predictor | reflection AP | reflection best-F1 | rotation AP | "
            "rotation best-F1 |", "|---|---|---|---|---|"]  # fmt: skip

@@ -321,8 +321,8 @@ FEW_INSTANCES = 10
 instances an AUC moves in steps of up to 100/n points, so it is a sign, not a figure."""
 
 FEW_NOTE = (
-    f"(x): a class of fewer than {FEW_INSTANCES} instances; its scores move in steps of "
-    "100/n points and are shown, not reported."
+    f"(x): fewer than {FEW_INSTANCES} instances; the scores move in steps of up to 100/n "
+    "points and are shown, not reported."
 )
 
 
@@ -338,8 +338,9 @@ def format_table(summary: Mapping[str, Mapping]) -> str:
 
     Rows: the classes in the summary's order (class-id order from :func:`summarize`), then
     ``ALL`` and ``MEAN`` when present. Columns: ADD-S AUC, ADD(-S) AUC, <2cm (percent, one
-    decimal) and n. A class of fewer than :data:`FEW_INSTANCES` instances has its scores in
-    parentheses, and :data:`FEW_NOTE` follows the table.
+    decimal) and n. A row of fewer than :data:`FEW_INSTANCES` instances (a class, or ALL and
+    MEAN of a small evaluation) has its scores in parentheses, and :data:`FEW_NOTE` follows
+    the table.
     """
     names = [k for k in summary if k not in (ALL_KEY, MEAN_KEY)]
     totals = [k for k in (ALL_KEY, MEAN_KEY) if k in summary]
@@ -349,9 +350,10 @@ def format_table(summary: Mapping[str, Mapping]) -> str:
     ]
     for name in names + totals:
         e = summary[name]
-        n = int(e["n"]) if name in names else FEW_INSTANCES  # totals are never marked
-        cells = (score_cell(e[k], n) for k in ("add_s_auc", "add_or_s_auc", "add_s_lt_2cm"))
+        cells = (
+            score_cell(e[k], int(e["n"])) for k in ("add_s_auc", "add_or_s_auc", "add_s_lt_2cm")
+        )
         lines.append(f"| {name} | " + " | ".join(cells) + f" | {int(e['n'])} |")
-    if any(summary[k]["n"] < FEW_INSTANCES for k in names):
+    if any(summary[k]["n"] < FEW_INSTANCES for k in names + totals):
         lines += ["", FEW_NOTE]
     return "\n".join(lines) + "\n"

@@ -106,7 +106,7 @@ def test_summary_table_known_answer():
     lines = table.splitlines()
     assert lines[0] == "| object | a: ADD-S AUC | a: ADD(-S) AUC | a: <2cm | n |"
     assert lines[2] == "| 024_bowl | (90.0) | (80.0) | (70.0) | 2 |"  # 2 instances: marked
-    assert lines[3] == "| ALL | 90.0 | 80.0 | 70.0 | 2 |" and lines[4].startswith("| MEAN |")
+    assert lines[3] == "| ALL | (90.0) | (80.0) | (70.0) | 2 |" and lines[4].startswith("| MEAN |")
     assert FEW_NOTE in lines
     assert "| p | 50.0 | 25.0 | 100.0 | 0.0 |" in lines
 

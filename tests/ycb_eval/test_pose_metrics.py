@@ -376,7 +376,7 @@ def test_format_table():
     cells = f"({can['add_s_auc']:.1f}) | ({can['add_or_s_auc']:.1f}) | (75.0)"
     row = f"| 002_master_chef_can | {cells} | 4 |"
     assert lines[2] == row
-    assert lines[4].endswith("| 50.0 | 6 |") and "(" not in lines[4] + lines[5]
+    assert lines[4].endswith("| (50.0) | 6 |")  # ALL of 6 instances: marked too
     assert lines[7] == FEW_NOTE
 
 
@@ -388,4 +388,5 @@ def test_format_table_marks_only_classes_under_ten_instances():
     assert lines[2] == f"| 002_master_chef_can | {a:.1f} | {a:.1f} | 100.0 | 10 |"
     b = summary["024_bowl"]["add_s_auc"]
     assert lines[3] == f"| 024_bowl | ({b:.1f}) | ({b:.1f}) | (100.0) | 9 |"
+    assert "(" not in lines[4] + lines[5]  # ALL and MEAN of 19 instances
     assert score_cell(90.0, 10) == "90.0" and score_cell(90.0, 9) == "(90.0)"
