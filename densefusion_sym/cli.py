@@ -18,8 +18,8 @@ def train_flags() -> tuple:
     return (
         Flag("--sym", "sym", "symmetry features: none (plain DenseFusion), a frozen "
              "SymmetryNet, or SymmetryNet trained jointly", choices=SYM_MODES),
-        Flag("--sym-features", "sym_features", "symmetry features: the summary vector (the "
-             "paper's), each point's own, or both", choices=SYM_FEATURES),
+        Flag("--sym-features", "sym_features", "symmetry features: each point's own, the "
+             "summary vector (the paper's), or both", choices=SYM_FEATURES),
         Flag("--symnet", "symnet_checkpoint", "symnet train checkpoint (frozen; joint: init)"),
         Flag("--points", "num_points", "points per object"),
         Flag("--crop-size", "crop_size", "side of the RGB crop"),

@@ -57,8 +57,9 @@ class TrainConfig:
     Attributes:
         data, train_list, val_list, out: dataset root, list files, run folder.
         sym: "none", "frozen" or "joint" (see :mod:`densefusion_sym.model`).
-        sym_features: with symmetry features on, which: "summary" (the summary vector, the
-            paper's design), "points" (every point's own slot features) or "both".
+        sym_features: with symmetry features on, which: "points" (every point's own slot
+            features: the default, measurably better), "summary" (the summary vector, the
+            paper's design) or "both".
         symnet_checkpoint: a ``symnet train`` checkpoint: the fixed provider in mode "frozen"
             (required), the starting weights in mode "joint" (optional).
         epochs, batch_size, lr: Adam, DenseFusion's lr 1e-4.
@@ -80,7 +81,7 @@ class TrainConfig:
     val_list: str = ""
     out: str = "runs/dfsym"
     sym: str = "joint"
-    sym_features: str = "summary"
+    sym_features: str = "points"
     symnet_checkpoint: str = ""
     epochs: int = 10
     batch_size: int = 8
@@ -134,6 +135,8 @@ class TrainConfig:
 
 def train_config_from_dict(d: dict) -> TrainConfig:
     d = dict(d)
+    # checkpoints written before sym_features existed all used the summary
+    d.setdefault("sym_features", "summary")
     parts = {
         "network": dataclass_from_dict(PoseNetConfig, d.pop("network", {})),
         "schedule": dataclass_from_dict(ScheduleConfig, d.pop("schedule", {})),

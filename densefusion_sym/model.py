@@ -32,9 +32,10 @@ from densefusion_sym.symfeatures import (
 from symmetrynet.model import PointPredictions, SymmetryNet
 
 SYM_MODES = ("none", "frozen", "joint")
-SYM_FEATURES = ("summary", "points", "both")
-"""How SymmetryNet's predictions enter the pose networks: the summary vector through an MLP
-(the paper's design), every point's own slot features through a per-point MLP, or both."""
+SYM_FEATURES = ("points", "summary", "both")
+"""How SymmetryNet's predictions enter the pose networks: every point's own slot features
+through a per-point MLP (the default), the summary vector through an MLP (the paper's
+design), or both."""
 
 
 @dataclass

@@ -6,10 +6,12 @@ fully-convolutional encoder of :mod:`symmetrynet.model`, sampled at each point's
 PointNet geometry fused with it per point at two depths (128 + 256 channels), a 1024 global
 feature averaged over the points and repeated, so 1408 channels a point; heads 640-256-128 to a
 quaternion (w, x, y, z), a translation offset from the point and a confidence, one output group
-per class, chosen per sample (any batch size). With symmetry features on, the summary of
-SymmetryNet's predictions (:mod:`densefusion_sym.symfeatures`) goes through an MLP and is
-concatenated to every point's feature before the heads (and to the refiner's global feature,
-expressed in the current estimate's frame).
+per class, chosen per sample (any batch size). With symmetry features on (see
+:mod:`densefusion_sym.symfeatures`), each point's own symmetry features go through a per-point
+MLP into that point's feature (``sym_point_input``; in the refiner, expressed in the current
+estimate's frame, before its global feature), and/or the summary of SymmetryNet's predictions
+goes through an MLP and is concatenated to every point's feature before the heads and to the
+refiner's global feature (``sym_input``, the paper's design).
 
 Conventions: camera frame, metres; points (B, N, 3); class indices 0-based internally
 (``class_id - 1``).

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Reproduce the shipped pose weights (densefusion_sym/weights/dfsym_joint_ycb.pt and
-# dfsym_plain_ycb.pt) from scratch: they are the seed-0 joint and none runs of
+# dfsym_plain_ycb.pt) from scratch: they are the seed-0 joint-points (joint training, each
+# point's own symmetry features: the default design) and none runs of
 # scripts/compare_pose_modes.sh, continued to EPOCHS, then exported as float16.
 #
 #   bash scripts/train_symnet_release.sh   # first, for the SymmetryNet the joint model starts from
@@ -17,10 +18,10 @@ CACHE=${CACHE:-$HOME/.cache/densefusion-sym}
 export RUNS=${RUNS:-$CACHE/runs/pose_modes}
 export EPOCHS=${EPOCHS:-8}
 
-SEEDS=0 MODES="none joint" bash scripts/compare_pose_modes.sh
+SEEDS=0 MODES="none joint-points" bash scripts/compare_pose_modes.sh
 mkdir -p densefusion_sym/weights
 
-"$VENV/bin/dfsym" export --checkpoint "$RUNS/joint_s0/last.pt" \
+"$VENV/bin/dfsym" export --checkpoint "$RUNS/joint-points_s0/last.pt" \
     --out densefusion_sym/weights/dfsym_joint_ycb.pt
 "$VENV/bin/dfsym" export --checkpoint "$RUNS/none_s0/last.pt" \
     --out densefusion_sym/weights/dfsym_plain_ycb.pt

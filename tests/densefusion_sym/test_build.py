@@ -13,11 +13,25 @@ from symmetrynet.model import ModelConfig
 from symmetrynet.predictor import CHECKPOINT_KIND as SYMNET_KIND
 
 
-def _cfg(sym: str, ckpt: str = "") -> TrainConfig:
+def _cfg(sym: str, ckpt: str = "", features: str = "summary") -> TrainConfig:
     """Three classes: small heads (build_model keeps num_objects, sets sym_input)."""
     return TrainConfig(
-        sym=sym, symnet_checkpoint=ckpt, device="cpu", network=PoseNetConfig(num_objects=3)
-    )
+        sym=sym, sym_features=features, symnet_checkpoint=ckpt, device="cpu",
+        network=PoseNetConfig(num_objects=3),
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "features, summary, per_point", [("points", 0, 92), ("summary", 92, 0), ("both", 92, 92)]
+)
+def test_sym_features_choose_the_inputs(features: str, summary: int, per_point: int):
+    """The default design is each point's own features; the summary is the paper's."""
+    assert TrainConfig().sym_features == "points"
+    cfg = _cfg("joint", features=features)
+    model = build_model(cfg)
+    assert (cfg.network.sym_input, cfg.network.sym_point_input) == (summary, per_point)
+    assert (model.posenet.sym_mlp is not None) == bool(summary)
+    assert (model.refiner.sym_point_mlp is not None) == bool(per_point)
 
 
 def test_mode_none_has_no_symmetry_input():

@@ -110,3 +110,10 @@ def test_from_dict_fills_missing_parts_with_defaults():
     back = train_config_from_dict({"sym": "none", "epochs": 4})
     assert back.epochs == 4 and back.network == PoseNetConfig()
     assert back.schedule == ScheduleConfig()
+
+
+def test_a_config_saved_before_sym_features_existed_is_the_summary_design():
+    saved = TrainConfig(sym="none").to_dict()
+    del saved["sym_features"]
+    assert train_config_from_dict(saved).sym_features == "summary"
+    assert train_config_from_dict(TrainConfig().to_dict()).sym_features == "points"

@@ -65,7 +65,8 @@ def test_from_checkpoint_restores_the_run_configuration(trained_estimator):
     cfg = trained_estimator.config
     assert (cfg.sym, cfg.num_points, cfg.crop_size, cfg.epochs) == ("joint", 64, 64, 2)
     assert trained_estimator.model.symnet is not None and not trained_estimator.model.training
-    assert trained_estimator.model.posenet.config.sym_input == 92
+    net = trained_estimator.model.posenet.config
+    assert (cfg.sym_features, net.sym_input, net.sym_point_input) == ("points", 0, 92)
 
 
 # --------------------------------------------------------------------------------------------
@@ -252,17 +253,16 @@ def test_load_without_checkpoint_reads_the_shipped_file(trained_run, monkeypatch
     assert all(torch.equal(mine[k], theirs[k]) for k in mine)
 
 
-def test_a_per_point_features_run_loads_and_estimates(tiny, train_cfg, tmp_path, sample_frame):
-    """A one-epoch run of the per-point design (sym_features "points") resumes its network
-    sizes from the checkpoint and estimates every object of a real frame, with the
-    symmetries it used."""
+def test_a_summary_features_run_loads_and_estimates(tiny, train_cfg, tmp_path, sample_frame):
+    """A one-epoch run of the paper's design (sym_features "summary") restores its network
+    sizes from the checkpoint and estimates every object of a real frame."""
     from densefusion_sym.train import train
 
     root, ckpt, _ = tiny
-    train(train_cfg(root, tmp_path / "run", "joint", ckpt, sym_features="points"))
+    train(train_cfg(root, tmp_path / "run", "joint", ckpt, sym_features="summary"))
     estimator = PoseEstimator.from_checkpoint(tmp_path / "run" / "last.pt")
     net = estimator.model.posenet.config
-    assert (estimator.config.sym_features, net.sym_input, net.sym_point_input) == ("points", 0, 92)
+    assert (estimator.config.sym_features, net.sym_input, net.sym_point_input) == ("summary", 92, 0)
     f = sample_frame
     found = estimator.estimate(f.rgb, f.depth, f.label, f.K)
     assert [o.class_id for o in found] == sorted(f.class_ids) and all(o.estimated for o in found)
