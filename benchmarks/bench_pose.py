@@ -102,10 +102,12 @@ def run_inference(
 
     with torch.no_grad(), autocast(amp, dev):
         output = joint(img, cloud, choose, cls)
-        vector = output.summary.vector()
+        # the symmetry inputs of the configured design (TrainConfig.sym_features)
+        vector = None if output.summary is None else output.summary.vector()
+        per_point = None if output.point_features is None else output.point_features.vector()
         result["posenet_forward_ms"] = ms(lambda: plain.posenet(img, cloud, choose, cls))
         result["posenet_forward_with_symmetry_ms"] = ms(
-            lambda: joint.posenet(img, cloud, choose, cls, vector)
+            lambda: joint.posenet(img, cloud, choose, cls, vector, per_point)
         )
         result["refiner_iteration_ms"] = ms(
             lambda: joint.refine_step(cloud, output, cls, output.pose)
@@ -149,6 +151,7 @@ def run_inference(
             result[f"{key}_single_object_ms"] = float(np.median(single))
     result.update(
         amp=amp,
+        sym_features=joint_cfg.sym_features,
         estimator_frame=ESTIMATOR_FRAME,
         estimator_objects=objects,
         refine_iterations=plain_cfg.refine_iterations,
