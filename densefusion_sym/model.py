@@ -104,14 +104,13 @@ class DenseFusionSym(nn.Module):
         if self.symnet is not None:
             with torch.set_grad_enabled(self.sym == "joint" and torch.is_grad_enabled()):
                 pred = self.symnet(img, points, choose, matches=matches and self.sym == "joint")
-                features = point_features(pred)
+                all_points = point_features(pred)
                 if cfg.sym_input:
-                    summary = summarize(points, pred, features)
+                    summary = summarize(points, pred, all_points)
                     vector = summary.vector()
                 if cfg.sym_point_input:
+                    features = all_points
                     per_point = features.vector()
-                else:
-                    features = None
         dense = self.posenet(img, points, choose, class_index, vector, per_point)
         best = dense.confidence.argmax(dim=1)
         R = quaternion_rotation(select(dense.quaternion, best))
@@ -133,11 +132,7 @@ class DenseFusionSym(nn.Module):
         local = pose.inverse_apply(points)
         vector = per_point = None
         if output.summary is not None:
-            s = output.summary
-            detached = SymmetrySummary(
-                s.confidence.detach(), s.outer.detach(), s.point.detach(), s.order.detach()
-            )
-            vector = detached.in_frame(pose.R).vector()
+            vector = output.summary.detach().in_frame(pose.R).vector()
         if output.point_features is not None:
             per_point = output.point_features.detach().in_frame(pose.R).vector()
         embedding = output.dense.embedding.detach()

@@ -59,6 +59,11 @@ class SymmetrySummary:
             order=self.order,
         )
 
+    def detach(self) -> SymmetrySummary:
+        return SymmetrySummary(
+            self.confidence.detach(), self.outer.detach(), self.point.detach(), self.order.detach()
+        )
+
     def vector(self) -> torch.Tensor:
         """(B, F) flat features, F = S x (1 + 9 + 3 + R); points in units of ``LENGTH_UNIT``."""
         b, s = self.confidence.shape
