@@ -27,7 +27,8 @@ def train_flags() -> tuple:
         Flag("--model-points", "num_model_points", "model points in the loss"),
         Flag("--refine-iterations", "refine_iterations", "refiner iterations"),
         Flag("--refine-start-epoch", "schedule.refine_start_epoch",
-             "train the refiner from this epoch (-1: when under the refine margin)"),
+             "train the refiner from this epoch (-1: when under the refine margin)",
+             resumable=True),
         Flag("--symmetric-list", "symmetric_list", "classes trained with ADD-S",
              choices=tuple(sorted(registry.SYMMETRIC_CLASSES))),
     )  # fmt: skip

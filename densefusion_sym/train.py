@@ -71,10 +71,16 @@ class Schedule:
                     group["lr"] = self.lr
             logger.info("distance %.4f m < %.3f: lr %.2g, w %.3g", distance, s.decay_margin,
                         self.lr, self.w)  # fmt: skip
-        by_epoch = 0 <= s.refine_start_epoch <= next_epoch
-        if cfg.refine_iterations and not self.refining and (distance < s.refine_margin or by_epoch):
+        self.start_refiner(cfg, next_epoch, distance < s.refine_margin)
+
+    def start_refiner(self, cfg: TrainConfig, epoch: int, under_margin: bool = False) -> None:
+        """Refine from ``epoch`` on when it is ``refine_start_epoch`` or later, or when the
+        distance is ``under_margin``: at the end of the epoch before, or as a run resumed
+        at the start of ``epoch`` (whose ``refine_start_epoch`` may have been changed)."""
+        by_epoch = 0 <= cfg.schedule.refine_start_epoch <= epoch
+        if cfg.refine_iterations and not self.refining and (under_margin or by_epoch):
             self.refining = True
-            logger.info("refiner training starts at epoch %d", next_epoch)
+            logger.info("refiner training starts at epoch %d", epoch)
 
 
 class DenseFusionSymWithLoss(nn.Module):
@@ -208,6 +214,11 @@ def _optimizers(model: DenseFusionSym, lr: float) -> dict[str, torch.optim.Optim
     }
 
 
+RESUMABLE: tuple[str, ...] = ("schedule.refine_start_epoch",)
+"""What a resumed pose run may change beyond :data:`symmetrynet.engine.state.RESUMABLE`
+(``dfsym train --resume RUN --refine-start-epoch E``): when the refiner starts."""
+
+
 def train(
     cfg: TrainConfig,
     resume: bool = False,
@@ -222,7 +233,7 @@ def train(
     return run_training(
         cfg, CHECKPOINT_KIND, train_config_from_dict, lambda: _datasets(cfg),
         lambda ctx, resumed: PoseTask(cfg, ctx, load_symnet=not resumed), resume, progress,
-        derived,
+        derived, RESUMABLE,
     )  # fmt: skip
 
 
@@ -268,6 +279,9 @@ class PoseTask:
         for name, opt in self.optimizers.items():
             opt.load_state_dict(state["optimizers"][name])
         self.schedule.load(state["schedule"])
+        position = state.get("position", {"epoch": state["epoch"] + 1, "step": 0})
+        if position["step"] == 0:  # resumed at an epoch's start: its stage may start now
+            self.schedule.start_refiner(self.cfg, position["epoch"])
         self.best = state["best_distance"]
 
 

@@ -29,6 +29,8 @@ class Flag:
         help: what the flag does (the default is appended).
         choices: the allowed values, where the field has a fixed set.
         negate: a ``--no-...`` switch of a boolean field that defaults to True.
+        resumable: given with ``--resume``, it changes the resumed run's config (the run's
+            length, its precision); other flags are the run's own and are ignored there.
     """
 
     name: str
@@ -36,6 +38,7 @@ class Flag:
     help: str = ""
     choices: tuple[str, ...] | None = None
     negate: bool = False
+    resumable: bool = False
 
     @property
     def dest(self) -> str:
@@ -44,7 +47,7 @@ class Flag:
 
 RUN_FLAGS: tuple[Flag, ...] = (
     Flag("--val-list", "val_list", "list file of validation frames (default: none)"),
-    Flag("--epochs", "epochs", "epochs; with --resume, the run's new total"),
+    Flag("--epochs", "epochs", "epochs; with --resume, the run's new total", resumable=True),
     Flag("--batch-size", "batch_size", "samples per step (per process under torchrun)"),
     Flag("--lr", "lr", "Adam learning rate"),
     Flag("--workers", "workers", "DataLoader workers"),
@@ -52,7 +55,13 @@ RUN_FLAGS: tuple[Flag, ...] = (
     Flag("--max-val", "max_val_samples", "validation objects per epoch (0 = all)"),
     Flag("--device", "device", "where to train", choices=DEVICE_NAMES),
     Flag("--checkpoint-every", "checkpoint_every", "also save last.pt every N steps"),
-    Flag("--amp", "amp", "mixed precision", choices=AMP_MODES),
+    Flag(
+        "--amp",
+        "amp",
+        "mixed precision (with --resume: from here on)",
+        choices=AMP_MODES,
+        resumable=True,
+    ),
     Flag("--sync-bn", "sync_bn", "synchronised batch norm under torchrun (CUDA)"),
 )
 """The flags of both ``train`` subcommands (the fields both trainers' configs have)."""
@@ -82,14 +91,14 @@ def add_training_arguments(
         if isinstance(default, bool):
             if default is not flag.negate:  # a switch turns the default around
                 raise ValueError(f"{flag.name}: {flag.field} defaults to {default}")
-            parser.add_argument(flag.name, action="store_true", help=flag.help)
+            parser.add_argument(flag.name, action="store_true", default=None, help=flag.help)
             continue
         shown = default if default != "" else "none"
         help_text = f"{flag.help} (default {shown})" if "default" not in flag.help else flag.help
         parser.add_argument(
             flag.name,
             type=type(default),
-            default=None if flag.name == "--epochs" else default,
+            default=None,  # not given: the config's default, or a resumed run's own value
             choices=flag.choices,
             help=help_text.strip(),
         )
@@ -126,14 +135,19 @@ def config_from_arguments(
         values[name] = str(getattr(args, name))
     for flag in (*RUN_FLAGS, *flags):
         value = getattr(args, flag.dest)
-        if value is None:  # --epochs not given
-            continue
-        *parents, leaf = flag.field.split(".")
-        node = values
-        for part in parents:
-            node = node[part]
-        node[leaf] = (not value) if flag.negate else value
+        if value is not None:  # None: not given
+            _set_field(values, flag.field, (not value) if flag.negate else value)
     return from_dict(values)
+
+
+def _set_field(values: dict, field: str, value: Any) -> None:
+    """Set the dotted ``field`` (e.g. ``"schedule.refine_start_epoch"``) of the nested
+    config dict ``values``."""
+    *parents, leaf = field.split(".")
+    node = values
+    for part in parents:
+        node = node[part]
+    node[leaf] = value
 
 
 def train_command(
@@ -150,7 +164,17 @@ def train_command(
     the flags (:func:`config_from_arguments`), ``train`` with a progress bar, and one closing
     line with ``brief(summary)`` (rank 0 only). ``desc(cfg)`` names the progress bar."""
     if args.resume:
-        cfg = resumed_config(args.resume, kind, from_dict, args.epochs)
+        given = [f for f in (*RUN_FLAGS, *flags) if getattr(args, f.dest) is not None]
+        fixed = [f"--{n.replace('_', '-')}" for n in _REQUIRED if getattr(args, n)]
+        fixed += [f.name for f in given if not f.resumable]
+        if fixed:
+            allowed = ", ".join(f.name for f in (*RUN_FLAGS, *flags) if f.resumable)
+            raise ValueError(
+                f"{', '.join(fixed)}: a resumed run keeps its own settings; with --resume "
+                f"only {allowed} may change"
+            )
+        changes = {f.field: getattr(args, f.dest) for f in given}
+        cfg = resumed_config(args.resume, kind, from_dict, changes)
     else:
         cfg = config_from_arguments(args, defaults, from_dict, flags)
     summary = train_with_progress(train, cfg, bool(args.resume), desc(cfg))
@@ -189,19 +213,22 @@ def train_with_progress(train, cfg, resume: bool, desc: str) -> dict:
             bar.close()
 
 
-def resumed_config(run_folder: Path, kind: str, from_dict, epochs: int):
+def resumed_config(run_folder: Path, kind: str, from_dict, changes: dict[str, Any] | None = None):
     """The config of the run in ``run_folder`` (its ``last.pt``), moved there if the folder
-    was moved, with ``epochs`` when given (not None)."""
+    was moved, with ``changes`` (dotted field -> value: the resumable flags given, e.g.
+    ``{"epochs": 8, "amp": "bf16"}``), rebuilt (and so checked) by ``from_dict``."""
 
     path = Path(run_folder) / "last.pt"
     state = load_checkpoint(path, kind)
     with checkpoint_contents(path):
         cfg = from_dict(state["config"])
     cfg.out = str(run_folder)
-    if epochs is not None:
-        cfg.epochs = epochs
-        cfg.__post_init__()
-    return cfg
+    if not changes:
+        return cfg
+    values = cfg.to_dict()
+    for field, value in changes.items():
+        _set_field(values, field, value)
+    return from_dict(values)  # a bad value is the flag's error, not the checkpoint's
 
 
 def add_predict_arguments(parser: argparse.ArgumentParser, frame_help: str, viz_help: str) -> None:

@@ -276,7 +276,7 @@ def fit(
         with checkpoint_contents(out / "last.pt"):
             task.model.load_state_dict(resumed["model"])
             task.load_state_dict(resumed)
-            if "scaler" in resumed:
+            if resumed.get("scaler"):  # empty when saved without fp16 (resumed with --amp)
                 scaler.load_state_dict(resumed["scaler"])
         position = resume_position(resumed, ctx, cfg.batch_size)
         set_rng_state(resumed["rng"])
@@ -326,6 +326,7 @@ def run_training(
     resume: bool = False,
     progress: Callable[[int, int, dict], None] | None = None,
     derived: tuple[str, ...] = (),
+    changeable: tuple[str, ...] = (),
 ) -> dict:
     """A whole run, as one process or as one of the processes of ``torchrun``
     (DistributedDataParallel: each rank takes ``cfg.batch_size`` samples a step; rank 0 writes
@@ -338,9 +339,10 @@ def run_training(
         datasets: () -> the training set and the validation set (or None).
         make_task: (process context, resumed) -> the task; ``resumed`` says that its
             weights will come from the checkpoint.
-        resume: continue from ``cfg.out/last.pt`` (its config must match, except the epochs
-            and ``derived``; see :func:`symmetrynet.engine.state.load_resume_state`): at the
-            epoch and step it was saved at, with the task's state and the RNG states.
+        resume: continue from ``cfg.out/last.pt`` (its config must match, except the epochs,
+            the precision, ``derived`` and ``changeable``; see
+            :func:`symmetrynet.engine.state.load_resume_state`): at the epoch and step it was
+            saved at, with the task's state and the RNG states.
         progress: called after every step with (step in epoch, steps per epoch, losses).
     """
 
@@ -350,7 +352,9 @@ def run_training(
         train_set, val_set = datasets()
         state = None
         if resume:
-            state = load_resume_state(Path(cfg.out), kind, cfg, from_dict, ctx.device, derived)
+            state = load_resume_state(
+                Path(cfg.out), kind, cfg, from_dict, ctx.device, derived, changeable
+            )
         task = make_task(ctx, state is not None)
         return fit(cfg, task, ctx, train_set, val_set, state, progress)
 

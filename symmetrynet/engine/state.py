@@ -64,12 +64,24 @@ def resume_position(state: dict, ctx: Context, batch_size: int) -> Position:
     return position
 
 
+RESUMABLE: tuple[str, ...] = ("epochs", "out", "amp")
+"""The config fields every resumed run may change: its length, its folder (moved runs
+resume) and its precision (the weights and the optimiser states are float32 in every mode)."""
+
+
 def load_resume_state(
-    out: Path, kind: str, cfg, from_dict: Callable, device, derived: tuple[str, ...] = ()
+    out: Path,
+    kind: str,
+    cfg,
+    from_dict: Callable,
+    device,
+    derived: tuple[str, ...] = (),
+    changeable: tuple[str, ...] = (),
 ) -> dict:
     """``out/last.pt`` of ``kind``, checked to have been trained with ``cfg`` (a config
     dataclass with ``epochs``, ``out`` and ``to_dict``; ``from_dict`` rebuilds the saved one);
-    only the number of epochs and the run folder (moved runs resume) may differ.
+    only :data:`RESUMABLE` and ``changeable`` (dotted names, the trainer's own, e.g.
+    ``"schedule.refine_start_epoch"``) may differ.
 
     ``derived``: dotted names of fields the trainer fills in itself (e.g.
     ``"network.sym_input"``); they are not compared, and ``cfg`` takes the saved values.
@@ -77,16 +89,21 @@ def load_resume_state(
     state = load_checkpoint(out / "last.pt", kind, map_location=device)
     with checkpoint_contents(out / "last.pt"):
         saved = from_dict(state["config"])
-    saved.epochs, saved.out = cfg.epochs, cfg.out
+    for name in (*RESUMABLE, *changeable):
+        _copy_field(cfg, saved, name)
     for name in derived:
-        *parents, leaf = name.split(".")
-        src, dst = saved, cfg
-        for part in parents:
-            src, dst = getattr(src, part), getattr(dst, part)
-        setattr(dst, leaf, getattr(src, leaf))
+        _copy_field(saved, cfg, name)
     if saved.to_dict() != cfg.to_dict():
         raise ValueError(f"{out / 'last.pt'}: was trained with another configuration")
     return state
+
+
+def _copy_field(src, dst, name: str) -> None:
+    """Set the dotted field ``name`` of the config ``dst`` to that of ``src``."""
+    *parents, leaf = name.split(".")
+    for part in parents:
+        src, dst = getattr(src, part), getattr(dst, part)
+    setattr(dst, leaf, getattr(src, leaf))
 
 
 def rng_state() -> dict:

@@ -40,12 +40,14 @@ def test_every_flag_default_is_the_config_default(name):
     flags = (*RUN_FLAGS, *cli.train_flags())
     for flag in flags:
         action, value = by_flag[flag.name], field_value(defaults, flag.field)
+        assert action.default is None, flag.name  # not given: the config's (or the run's)
         if flag.negate:
-            assert value is True and action.default is False, flag.name
-        elif flag.name == "--epochs":  # None: a resumed run keeps its own
-            assert action.default is None and f"default {value}" in action.help
+            assert value is True, flag.name
+        elif isinstance(value, bool):
+            assert value is False, flag.name
         else:
-            assert action.default == value and type(action.default) is type(value), flag.name
+            assert action.type is type(value), flag.name
+            assert f"default {value}" in action.help or "(default: none)" in action.help
     # every option of the train subcommand is a config flag or one of the run's own four
     own = {"--help", "--data", "--train-list", "--out", "--resume"}
     assert set(by_flag) - own == {f.name for f in flags}

@@ -286,3 +286,44 @@ def test_the_resumed_pose_schedule_and_position_are_the_uninterrupted_ones(inter
 
 def test_the_resumed_pose_log_has_both_stages_once(interrupted_pose, read_log):
     assert [r["stage"] for r in read_log(interrupted_pose.cut)] == ["estimator", "refiner"]
+
+
+def test_a_pose_run_resumed_with_resumable_flags_changes_only_those(
+    pose_config, tmp_path: Path, read_log
+):
+    """One estimator epoch in float32, then ``dfsym train --resume`` to 2 epochs in bf16 with
+    the refiner from epoch 1: the second epoch is the refiner's, the config says bf16, and
+    nothing else of the run's config moved."""
+    from densefusion_sym.cli import main as dfsym_main
+
+    cfg = pose_config(tmp_path / "run", epochs=1, checkpoint_every=0)
+    cfg.schedule.refine_start_epoch = -1
+    train_pose(cfg)
+    before = load_checkpoint(tmp_path / "run" / "last.pt", "densefusion_sym")["config"]
+    args = ["--epochs", "2", "--amp", "bf16", "--refine-start-epoch", "1"]
+    assert dfsym_main(["train", "--resume", str(tmp_path / "run"), *args]) == 0
+    after = load_checkpoint(tmp_path / "run" / "last.pt", "densefusion_sym")["config"]
+    assert [r["stage"] for r in read_log(tmp_path / "run")] == ["estimator", "refiner"]
+    assert (after["epochs"], after["amp"]) == (2, "bf16")
+    assert after["schedule"]["refine_start_epoch"] == 1
+    changed = {k for k in before if before[k] != after[k]}
+    assert changed == {"epochs", "amp", "schedule"}
+    assert {k for k in before["schedule"] if before["schedule"][k] != after["schedule"][k]} == {
+        "refine_start_epoch"
+    }
+
+
+def test_a_resumed_run_refuses_flags_that_are_not_resumable(pose_config, tmp_path: Path, capsys):
+    """``--lr`` and ``--sym`` belong to the run: given with ``--resume``, the command exits 2
+    naming them and the allowed flags, and the run is left as it was."""
+    from densefusion_sym.cli import main as dfsym_main
+
+    cfg = pose_config(tmp_path / "run", epochs=1, checkpoint_every=0)
+    train_pose(cfg)
+    before = (tmp_path / "run" / "last.pt").read_bytes()
+    argv = ["train", "--resume", str(tmp_path / "run"), "--lr", "0.5", "--sym", "none"]
+    assert dfsym_main(argv) == 2
+    err = capsys.readouterr().err
+    assert "--lr, --sym: a resumed run keeps its own settings" in err
+    assert "--epochs, --amp, --refine-start-epoch" in err
+    assert (tmp_path / "run" / "last.pt").read_bytes() == before

@@ -83,6 +83,25 @@ def test_a_run_with_another_config_does_not_resume(tmp_path: Path):
         load_resume_state(tmp_path, "symmetrynet", cfg, train_config_from_dict, "cpu")
 
 
+def test_a_run_resumes_in_another_precision(tmp_path: Path):
+    _saved_run(tmp_path)
+    cfg = TrainConfig(
+        out=str(tmp_path), epochs=2, lr=1e-3, model=ModelConfig(global_dim=64), amp="bf16"
+    )
+    load_resume_state(tmp_path, "symmetrynet", cfg, train_config_from_dict, "cpu")
+    assert cfg.amp == "bf16"  # the new run's
+
+
+def test_only_the_trainers_changeable_fields_may_differ(tmp_path: Path):
+    _saved_run(tmp_path)
+    cfg = TrainConfig(out=str(tmp_path), epochs=2, lr=1e-4, model=ModelConfig(global_dim=64))
+    load_resume_state(tmp_path, "symmetrynet", cfg, train_config_from_dict, "cpu", (), ("lr",))
+    assert cfg.lr == 1e-4
+    cfg.model.global_dim = 32
+    with pytest.raises(ValueError, match="was trained with another configuration"):
+        load_resume_state(tmp_path, "symmetrynet", cfg, train_config_from_dict, "cpu", (), ("lr",))
+
+
 def test_derived_fields_take_the_saved_values(tmp_path: Path):
     _saved_run(tmp_path)
     cfg = TrainConfig(out=str(tmp_path), epochs=2, lr=1e-3, model=ModelConfig(global_dim=32))
