@@ -53,7 +53,7 @@ FULL_SIZES = {
 }
 """The keyword arguments of each section's function in a normal run (the figures)."""
 QUICK_SIZES = {
-    "synth": {"frames": 3, "workers": 1, "classes": 2, "objects": 2},
+    "synth": {"frames": 4, "workers": 2, "classes": 2, "objects": 2},
     "render": {"objects": 2, "renders": 2},
     "dataset": {"samples": 10},
     "symnet": {"repeats": 1, "points": 64, "warmup": 0},

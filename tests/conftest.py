@@ -24,6 +24,20 @@ def _require(path: Path, what: str) -> Path:
     return path
 
 
+@pytest.fixture(scope="session", autouse=True)
+def scene_cache_dir(tmp_path_factory) -> Path:
+    """Rendering's mesh cache (``$YCB_TOOLS_CACHE``) in a folder of the test session's, so
+    that tests neither read nor fill the user's cache (and start with it empty)."""
+    folder = tmp_path_factory.mktemp("scene_cache")
+    before = os.environ.get("YCB_TOOLS_CACHE")
+    os.environ["YCB_TOOLS_CACHE"] = str(folder)
+    yield folder
+    if before is None:
+        os.environ.pop("YCB_TOOLS_CACHE", None)
+    else:
+        os.environ["YCB_TOOLS_CACHE"] = before
+
+
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
     return _require(shared_data_dir(), "shared data folder")

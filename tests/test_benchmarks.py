@@ -15,7 +15,12 @@ import pytest
 RUN = Path(__file__).resolve().parents[1] / "benchmarks" / "run.py"
 
 HEADLINES = {
-    "synth": ["frames_per_second_steady", "frames_per_second_including_setup"],
+    "synth": [
+        "frames_per_second_steady",
+        "frames_per_second_including_setup",
+        "cli_frames_per_second",
+        "cli_frames_per_second_cold_cache",
+    ],
     "render": ["render_ms"],
     "dataset": ["samples_per_second", "ms_per_sample"],
     "symnet": ["forward_ms", "aggregation_ms", "verification_ms"],
@@ -87,6 +92,10 @@ def test_quick_suite_writes_every_section(ycb_sample_root: Path, tmp_path: Path)
         for key, value in timings.items():
             assert isinstance(value, int | float) and math.isfinite(value), (name, key, value)
             assert value > 0, (name, key, value)
+        if name == "synth":  # the start-up's steps, parsed from ycb-tools -v synth
+            steps = result["start_up"]
+            assert {"parent imports (CPU)", "meshes prepared", "worker spawn"} <= set(steps)
+            assert all(math.isfinite(v) and v >= 0 for v in steps.values()), steps
     if problem:
         pytest.skip(f"sections {RENDER_SECTIONS} not run: {problem}")
 

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 import time
 from pathlib import Path
 
 from ycb_tools.clikit import check_output_file, check_output_folder, new_parser, run
 from ycb_tools.errors import YCBFormatError
+
+logger = logging.getLogger(__name__)
 
 
 def _check(args: argparse.Namespace) -> int:
@@ -68,7 +71,7 @@ def synth_values(args: argparse.Namespace) -> dict:
 
 
 def _synth(args: argparse.Namespace) -> int:
-    from ycb_tools.synth import SynthConfig, folder_meshes, synthesize, ycb_meshes
+    from ycb_tools.synth import SynthConfig, folder_sources, synthesize, ycb_sources
 
     if args.workers < 1:
         raise ValueError(f"--workers must be >= 1 (rendering processes), got {args.workers}")
@@ -76,7 +79,8 @@ def _synth(args: argparse.Namespace) -> int:
     if args.meshes and args.classes:
         raise ValueError("give --meshes or --classes, not both")
     check_output_folder(args.out, "--out")
-    meshes = folder_meshes(args.meshes) if args.meshes else ycb_meshes(args.classes or None)
+    meshes = folder_sources(args.meshes) if args.meshes else ycb_sources(args.classes or None)
+    logger.info("start-up: imports %.2f s (CPU time of this process so far)", time.process_time())
 
     def progress(done: int, total: int) -> None:
         if sys.stderr.isatty() or done == total or done % max(1, total // 10) == 0:

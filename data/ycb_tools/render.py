@@ -274,6 +274,7 @@ class Renderer:
         faces: np.ndarray,
         colors: np.ndarray,
         cull_back_faces: bool | None = None,
+        normals: np.ndarray | None = None,
     ) -> None:
         """Upload a mesh under ``key`` (replacing any mesh of that key).
 
@@ -287,6 +288,8 @@ class Renderer:
                 camera is outside it (and the near plane does not cut it). About a third faster
                 on llvmpipe; the images are the same. Default: cull iff
                 :func:`is_closed_outward`.
+            normals: (V, 3) the mesh's :func:`vertex_normals`, when already computed (they
+                are the costly part of an upload); default: computed here.
         """
         try:
             key = operator.index(key)
@@ -309,7 +312,12 @@ class Renderer:
             )
         colors = _check_colors(colors, len(vertices))
 
-        interleaved = np.hstack([vertices, vertex_normals(vertices, faces)])
+        if normals is None:
+            normals = vertex_normals(vertices, faces)
+        normals = np.asarray(normals, dtype=np.float64)
+        if normals.shape != vertices.shape:
+            raise ValueError(f"normals must be (V, 3) = {vertices.shape}, got {normals.shape}")
+        interleaved = np.hstack([vertices, normals])
         corners = (
             np.array(
                 np.meshgrid(*zip(vertices.min(0), vertices.max(0), strict=True), indexing="ij")

@@ -11,12 +11,31 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
-from scipy.spatial import ConvexHull
+
+if TYPE_CHECKING:  # trimesh and scipy.spatial are imported where used: placing objects and
+    import trimesh  # rendering them needs neither (ycb_tools.scene_cache keeps their results)
 
 logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, eq=False)
+class MeshArrays:
+    """A triangle mesh as plain arrays (what rendering needs of a mesh), model frame.
+
+    Attributes:
+        vertices: (V, 3) float64 metres; faces: (F, 3) int64 vertex indices.
+        normals: (V, 3) unit vertex normals, or None (the renderer computes them).
+        closed: whether the mesh is closed and outward-wound (back faces may be culled), or
+            None (the renderer decides).
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    normals: np.ndarray | None = None
+    closed: bool | None = None
 
 
 @dataclass(frozen=True)
@@ -26,7 +45,7 @@ class SceneObject:
     Attributes:
         name: class name, e.g. ``"024_bowl"``.
         class_id: 1-based class id in the dataset written.
-        mesh: the mesh in the model frame, metres.
+        mesh: the mesh in the model frame, metres (a trimesh, or its arrays).
         stable_poses: (S, 4, 4) model-to-table transforms resting the mesh on z = 0 with its
             footprint centred on the table origin.
         stable_probabilities: (S,) summing to 1.
@@ -37,7 +56,7 @@ class SceneObject:
 
     name: str
     class_id: int
-    mesh: trimesh.Trimesh
+    mesh: trimesh.Trimesh | MeshArrays
     stable_poses: np.ndarray
     stable_probabilities: np.ndarray
     footprints: tuple[np.ndarray, ...]
@@ -53,6 +72,8 @@ def stable_poses(
     Returns:
         (S, 4, 4) transforms that put the mesh on z = 0, and their renormalised probabilities.
     """
+    import trimesh
+
     transforms, probs = trimesh.poses.compute_stable_poses(mesh, n_samples=1)
     order = np.argsort(-probs)[:max_poses]
     keep = order[probs[order] >= min_probability]
@@ -88,6 +109,8 @@ def yaw_matrix(angle: float, x: float = 0.0, y: float = 0.0) -> np.ndarray:
 
 def footprint(hull_vertices: np.ndarray, T_world_obj: np.ndarray) -> np.ndarray:
     """(P, 2) convex polygon (counter-clockwise) of an object's shadow on the table."""
+    from scipy.spatial import ConvexHull
+
     xy = (hull_vertices @ T_world_obj[:3, :3].T + T_world_obj[:3, 3])[:, :2]
     return xy[ConvexHull(xy).vertices]
 

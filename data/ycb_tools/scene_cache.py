@@ -1,0 +1,217 @@
+"""What rendering derives from each mesh (its arrays, vertex normals and closedness, stable
+poses, footprints, convex hull, model points), computed once and kept in a cache folder: the
+start-up of a run otherwise spends seconds loading meshes and estimating stable poses.
+
+A cache entry is keyed by the SHA-256 of the mesh file's bytes (a :class:`MeshSource`) or of
+the mesh's vertices and faces (a trimesh), together with the versions of the code computing it
+(this module's, trimesh's, scipy's and numpy's): a changed mesh or library computes anew, and
+a hit holds exactly the arrays the computation gives (float64, stored losslessly), so the
+frames rendered are the same bytes either way. Files are written atomically; an unreadable
+or unwritable cache only costs the computation.
+
+Conventions: metres, model frame; the transforms and footprints of
+:class:`ycb_tools.scene.SceneObject`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import logging
+import os
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Union
+
+import numpy as np
+
+from ycb_tools import registry
+from ycb_tools.files import write_bytes_atomic
+from ycb_tools.mesh_files import MeshSource, load_source
+from ycb_tools.scene import MeshArrays, SceneObject
+
+if TYPE_CHECKING:
+    import trimesh
+
+logger = logging.getLogger(__name__)
+
+GEOMETRY_VERSION = 1
+"""Bump when anything cached here is computed differently."""
+
+CACHE_ENV = "YCB_TOOLS_CACHE"
+"""Environment variable naming the cache folder; "off" disables the cache."""
+
+Mesh = Union["trimesh.Trimesh", MeshSource]
+"""A mesh given as a loaded trimesh or as the file to load."""
+
+
+def default_cache_dir() -> Path | None:
+    """``$YCB_TOOLS_CACHE`` (None when "off"), else ``$XDG_CACHE_HOME`` or ``~/.cache``, then
+    ``densefusion-sym/scene``."""
+    env = os.environ.get(CACHE_ENV)
+    if env:
+        return None if env == "off" else Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "densefusion-sym" / "scene"
+
+
+def _versions() -> str:
+    import importlib.metadata as md
+
+    def version(pkg: str) -> str:
+        try:
+            return md.version(pkg)
+        except md.PackageNotFoundError:
+            return "-"
+
+    return f"{GEOMETRY_VERSION} trimesh {version('trimesh')} scipy {version('scipy')} " + (
+        f"numpy {np.__version__}"
+    )
+
+
+def mesh_key(mesh: Mesh) -> str:
+    """Hex SHA-256 of a source's kind, name, model-frame translation and file bytes, or of a
+    trimesh's (V, 3) float64 vertices and (F, 3) int64 faces; with the code's versions."""
+    h = hashlib.sha256(_versions().encode())
+    if isinstance(mesh, MeshSource):
+        h.update(f"{mesh.kind} {mesh.name}\n".encode())
+        if mesh.kind == "ycb":
+            h.update(registry.stl_to_model_translation(mesh.name).astype(np.float64).tobytes())
+        try:
+            h.update(mesh.path.read_bytes())
+        except OSError as e:
+            from ycb_tools.errors import YCBFormatError
+
+            raise YCBFormatError(mesh.path, f"cannot read mesh file ({e.strerror or e})") from None
+        return h.hexdigest()
+    for array, dtype in ((mesh.vertices, np.float64), (mesh.faces, np.int64)):
+        a = np.ascontiguousarray(array, dtype=dtype)
+        h.update(str(a.shape).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def prepare(name: str, class_id: int, mesh: Mesh) -> SceneObject:
+    """The :class:`SceneObject` of a mesh (loaded first when a source), its mesh as
+    :class:`MeshArrays` with the renderer's vertex normals and closedness."""
+    from ycb_tools.render import is_closed_outward, vertex_normals
+    from ycb_tools.scene import scene_object
+
+    loaded = load_source(mesh) if isinstance(mesh, MeshSource) else mesh
+    obj = scene_object(name, class_id, loaded)
+    v = np.asarray(loaded.vertices, dtype=np.float64)
+    f = np.asarray(loaded.faces, dtype=np.int64)
+    arrays = MeshArrays(v.copy(), f.copy(), vertex_normals(v, f), is_closed_outward(v, f))
+    return _with_mesh(obj, arrays)
+
+
+def _with_mesh(obj: SceneObject, mesh: MeshArrays) -> SceneObject:
+    return SceneObject(
+        obj.name, obj.class_id, mesh, obj.stable_poses, obj.stable_probabilities,
+        obj.footprints, obj.radii, obj.hull_vertices,
+    )  # fmt: skip
+
+
+def to_npz(obj: SceneObject) -> bytes:
+    """A prepared object (its mesh :class:`MeshArrays` with normals) as ``.npz`` bytes."""
+    mesh = obj.mesh
+    assert isinstance(mesh, MeshArrays) and mesh.normals is not None and mesh.closed is not None
+    buf = io.BytesIO()
+    np.savez(
+        buf,
+        vertices=mesh.vertices,
+        faces=mesh.faces,
+        normals=mesh.normals,
+        closed=np.array(mesh.closed),
+        stable_poses=obj.stable_poses,
+        stable_probabilities=obj.stable_probabilities,
+        footprint_sizes=np.array([len(f) for f in obj.footprints], dtype=np.int64),
+        footprints=np.concatenate(obj.footprints),
+        radii=obj.radii,
+        hull_vertices=obj.hull_vertices,
+    )
+    return buf.getvalue()
+
+
+def from_npz(data, name: str, class_id: int) -> SceneObject:
+    """The object of :func:`to_npz`'s bytes, loaded (``data``: a path or file object)."""
+    with np.load(data, allow_pickle=False) as d:
+        mesh = MeshArrays(d["vertices"], d["faces"], d["normals"], bool(d["closed"]))
+        ends = np.cumsum(d["footprint_sizes"])[:-1]
+        footprints = tuple(np.split(d["footprints"], ends))
+        return SceneObject(
+            name, class_id, mesh, d["stable_poses"], d["stable_probabilities"], footprints,
+            d["radii"], d["hull_vertices"],
+        )  # fmt: skip
+
+
+def _read(path: Path, name: str, class_id: int) -> SceneObject | None:
+    if not path.is_file():
+        return None
+    try:
+        return from_npz(path, name, class_id)
+    except (OSError, ValueError, KeyError) as e:  # a damaged file: computed anew
+        logger.warning("scene cache %s unreadable (%s); computing anew", path, e)
+        return None
+
+
+def _write(path: Path, data: bytes) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_bytes_atomic(path, data)
+    except OSError as e:
+        logger.warning("scene cache %s not written (%s)", path.parent, e.strerror or e)
+
+
+def scene_objects(
+    items: Sequence[tuple[str, int, Mesh]],
+    cache_dir: Path | None,
+    map_fn: Callable = map,
+) -> tuple[list[SceneObject], list[str | None], int]:
+    """The prepared :class:`SceneObject` of each (name, class id, mesh), from ``cache_dir``
+    where it holds them (None: no cache), else computed by :func:`prepare` through ``map_fn``
+    (e.g. a process pool's ``map``) and stored there.
+
+    Returns:
+        The objects in the order of ``items``, their cache keys (None without a cache), and
+        how many came from the cache.
+    """
+    keys: list[str | None] = [mesh_key(mesh) if cache_dir else None for _, _, mesh in items]
+    paths = [cache_dir / f"{k}.npz" if cache_dir and k else None for k in keys]
+    found = [
+        _read(p, name, cid) if p else None for p, (name, cid, _) in zip(paths, items, strict=True)
+    ]
+    missing = [i for i, obj in enumerate(found) if obj is None]
+    if missing:
+        computed = list(map_fn(prepare, *zip(*[items[i] for i in missing], strict=True)))
+        for i, obj in zip(missing, computed, strict=True):
+            found[i] = obj
+            path = paths[i]
+            if path is not None:
+                _write(path, to_npz(obj))
+    objects = [obj for obj in found if obj is not None]
+    return objects, keys, len(items) - len(missing)
+
+
+def model_points(
+    obj: SceneObject, count: int, seed: int, cache_dir: Path | None, key: str | None
+) -> np.ndarray:
+    """(count, 3) points sampled on the object's surface (``trimesh.sample.sample_surface``
+    with ``seed``), cached under the mesh's ``key`` when both are given."""
+    path = cache_dir / f"{key}.points-{count}-{seed}.npy" if cache_dir and key else None
+    if path is not None and path.is_file():
+        try:
+            return np.load(path, allow_pickle=False)
+        except (OSError, ValueError) as e:
+            logger.warning("scene cache %s unreadable (%s); sampling anew", path, e)
+    import trimesh
+
+    mesh = obj.mesh
+    tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
+    points, _ = trimesh.sample.sample_surface(tm, count, seed=seed)
+    points = np.asarray(points, dtype=np.float64)
+    if path is not None:
+        buf = io.BytesIO()
+        np.save(buf, points)
+        _write(path, buf.getvalue())
+    return points
