@@ -53,7 +53,7 @@ def _cell(values: list[float]) -> str:
     if not values:
         return "-"
     mean, sd = _spread(values)
-    return f"{mean:.1f} ± {sd:.1f}"
+    return f"{mean:.1f} ± {sd:.1f}" if len(values) > 1 else f"{mean:.1f}"  # one seed: no spread
 
 
 def summarise(root: Path) -> tuple[str, dict]:

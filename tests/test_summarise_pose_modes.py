@@ -63,5 +63,5 @@ def test_a_single_seed_has_no_spread(script, tmp_path):
     _write(tmp_path, "joint-points_s1", "occluded", _summary(0.01))  # a design after the dash
     text, data = script.summarise(tmp_path)
     value = _summary(0.02)["ALL"]["add_s_auc"]
-    assert f"| frozen | 3 | 16 | {value:.1f} ± 0.0 |" in text
+    assert f"| frozen | 3 | 16 | {value:.1f} |" in text  # no "± 0.0" as if measured
     assert list(data) == ["occluded"] and list(data["occluded"])[:2] == ["frozen", "joint-points"]
