@@ -234,7 +234,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     dc = DemoConfig()  # the defaults shown; the values come from DemoConfig (or .quick)
     d.add_argument("--out", type=Path, help=f"run folder (default {dc.out})")
-    d.add_argument("--quick", action="store_true", help="a first look (about a minute on 2 cores)")
+    d.add_argument(
+        "--quick", action="store_true", help="a first look (about half a minute on 2 cores)"
+    )
     d.add_argument("--root", type=Path, help="a YCB-Video root instead of synthetic data")
     d.add_argument("--train-list", type=Path, help="with --root (default image_sets/train.txt)")
     d.add_argument("--test-list", type=Path, help="with --root (default image_sets/test.txt)")

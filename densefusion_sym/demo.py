@@ -14,7 +14,7 @@ with the projected model points of the shipped joint model's estimates, else the
 trained here).
 
 Conventions: metres, 1-based class ids. Budgets are in epochs; the defaults fit in about
-17 minutes on a 2-core CPU, ``quick`` in about 1 (limits: 20 and 3).
+7 minutes on a 2-core CPU, ``quick`` in about half a minute (limits: 20 and 3).
 """
 
 from __future__ import annotations
@@ -92,7 +92,7 @@ class DemoConfig:
 
     @classmethod
     def quick(cls, **overrides) -> DemoConfig:
-        """A first look in about a minute: 24 frames, 1 epoch each, 128 points."""
+        """A first look in about half a minute: 24 frames, 1 epoch each, 128 points."""
         values = dict(frames=24, symnet_epochs=1, pose_epochs=1, points=128, model_points=200,
                       max_test_frames=6, overlays=2)  # fmt: skip
         return cls(**{**values, **overrides})
