@@ -15,6 +15,8 @@ Conventions: metres, model frame; the transforms and footprints of
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import hashlib
 import io
 import logging
@@ -26,6 +28,7 @@ from typing import TYPE_CHECKING, Union
 import numpy as np
 
 from ycb_tools import registry
+from ycb_tools.errors import YCBFormatError
 from ycb_tools.files import write_bytes_atomic
 from ycb_tools.mesh_files import MeshSource, load_source
 from ycb_tools.scene import MeshArrays, SceneObject
@@ -55,6 +58,7 @@ def default_cache_dir() -> Path | None:
     return Path(base) / "densefusion-sym" / "scene"
 
 
+@functools.cache
 def _versions() -> str:
     import importlib.metadata as md
 
@@ -80,8 +84,6 @@ def mesh_key(mesh: Mesh) -> str:
         try:
             h.update(mesh.path.read_bytes())
         except OSError as e:
-            from ycb_tools.errors import YCBFormatError
-
             raise YCBFormatError(mesh.path, f"cannot read mesh file ({e.strerror or e})") from None
         return h.hexdigest()
     for array, dtype in ((mesh.vertices, np.float64), (mesh.faces, np.int64)):
@@ -102,14 +104,7 @@ def prepare(name: str, class_id: int, mesh: Mesh) -> SceneObject:
     v = np.asarray(loaded.vertices, dtype=np.float64)
     f = np.asarray(loaded.faces, dtype=np.int64)
     arrays = MeshArrays(v.copy(), f.copy(), vertex_normals(v, f), is_closed_outward(v, f))
-    return _with_mesh(obj, arrays)
-
-
-def _with_mesh(obj: SceneObject, mesh: MeshArrays) -> SceneObject:
-    return SceneObject(
-        obj.name, obj.class_id, mesh, obj.stable_poses, obj.stable_probabilities,
-        obj.footprints, obj.radii, obj.hull_vertices,
-    )  # fmt: skip
+    return dataclasses.replace(obj, mesh=arrays)
 
 
 def to_npz(obj: SceneObject) -> bytes:
