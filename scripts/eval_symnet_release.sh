@@ -1,18 +1,20 @@
 #!/usr/bin/env bash
 # The figures of the SymmetryNet model card (README): the shipped weights (or CHECKPOINT) on
 # held-out rendered views of the 21 objects (three point-sampling seeds, the geometric
-# baseline on seed 0), the held-out-objects model on its three unseen objects, and the real
-# YCB-Video frames of ../shared/data/ycbv_mini. Run scripts/train_symnet_release.sh (and its
-# `holdout` variant) first; reports go to RUNS/eval/<name>/ (metrics.json, report.md).
+# baseline on seed 0), the held-out-objects model on its three unseen objects, and the 31
+# real development frames of YCB-Video (scripts/real_dev_root.sh, from $YCB_SHARED_DATA, default
+# ../shared/data: the script stops at once when they are absent). Run
+# scripts/train_symnet_release.sh (and its `holdout` variant) first; reports go to
+# RUNS/eval/<name>/ (metrics.json, report.md).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV=${VENV:-.venv}
 RUNS=${RUNS:-$HOME/.cache/densefusion-sym}
 CHECKPOINT=${CHECKPOINT:-symmetrynet/weights/symmetrynet_ycb.pt}
-SHARED=${YCB_SHARED_DATA:-../shared/data}
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} MKL_NUM_THREADS=${MKL_NUM_THREADS:-1}
 EVAL=("$VENV/bin/ycb-eval" symmetry)
 mkdir -p "$RUNS/eval"
+REAL=$(bash scripts/real_dev_root.sh "$RUNS/real_dev")  # first: stop before any work without it
 
 DATA=$RUNS/data_all
 "${EVAL[@]}" --root "$DATA" --list "$DATA/image_sets/test.txt" --checkpoint "$CHECKPOINT" \
@@ -31,9 +33,5 @@ if [ -f "$HOLDOUT/last.pt" ]; then  # with the shipped model's inference setting
         --baseline geometric --out "$RUNS/eval/holdout_objects" --seed 0
 fi
 
-REAL=$SHARED/ycbv_mini
-if [ -d "$REAL/data/0000" ]; then
-    ls "$REAL/data/0000" | sed -n 's/^\([0-9]*\)-color.png$/0000\/\1/p' > "$RUNS/eval/real.txt"
-    "${EVAL[@]}" --root "$REAL" --list "$RUNS/eval/real.txt" --checkpoint "$CHECKPOINT" \
-        --baseline geometric --out "$RUNS/eval/real"
-fi
+"${EVAL[@]}" --root "$REAL" --list "$REAL/image_sets/real.txt" --checkpoint "$CHECKPOINT" \
+    --baseline geometric --out "$RUNS/eval/real"
