@@ -1,4 +1,4 @@
-"""``ycb-tools``: the dataset commands (synth, check, align-meshes)."""
+"""``ycb-tools``: the dataset commands (synth, check, align-meshes, merge)."""
 
 from __future__ import annotations
 
@@ -44,6 +44,85 @@ def _align_meshes(args: argparse.Namespace) -> int:
     return 0
 
 
+def _merge(args: argparse.Namespace) -> int:
+    from ycb_tools.merge import merge_roots
+
+    check_output_folder(args.out, "--out")
+    result = merge_roots(args.roots, args.out)
+    frames, roots = len(result.frames), len(result.roots)
+    of = f"{roots} root{'s' if roots != 1 else ''}"
+    print(f"merged {frames} frames ({len(result.real)} real) of {of} into {result.out}")
+    print(f"lists: {result.frames_file} (every frame), {result.real_file} (real frames)")
+    return 0
+
+
+def _realism(args: argparse.Namespace) -> int:
+    import json
+
+    import cv2
+    import numpy as np
+
+    from ycb_tools.files import write_bytes_atomic
+    from ycb_tools.reader import YCBVideo, listed_frames
+    from ycb_tools.realism import add_objects, compare_to_real
+    from ycb_tools.render import Renderer
+    from ycb_tools.scene_cache import default_cache_dir, scene_objects
+    from ycb_tools.sensor import add_sensor_noise, xtion_depth
+    from ycb_tools.textures import textured_sources
+
+    check_output_folder(args.out, "--out")
+    dataset = YCBVideo(args.root)
+    names = listed_frames(dataset, args.list, args.frames)
+    points = args.points or dataset.root / "models"
+    sources = textured_sources(args.textures, dataset.class_names, points)
+    if not sources:
+        raise ValueError(f"--textures {args.textures}: no model folder of {args.root}'s classes")
+    items = [(s.name, dataset.class_names.index(s.name) + 1, s) for s in sources]
+    prepared, _, _ = scene_objects(items, default_cache_dir())
+    objects = {obj.class_id: obj for obj in prepared}
+    frames = [dataset.frame(n) for n in names]
+    height, width = frames[0].shape
+    models = {
+        "exact": lambda d, rgb, K, rng: d,
+        "simple": lambda d, rgb, K, rng: add_sensor_noise(d, K, rng),
+        "xtion": lambda d, rgb, K, rng: xtion_depth(d, K, rng, rgb=rgb),
+    }
+    with Renderer(width, height) as renderer:
+        add_objects(renderer, prepared)
+        report = compare_to_real(frames, renderer, objects, models, seed=args.seed)
+    summary = report.summary(dataset.class_names)
+    summary.update({"root": str(args.root), "list": str(args.list)})
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_bytes_atomic(args.out / "realism.json", (json.dumps(summary, indent=1) + "\n").encode())
+    if report.overlays:
+        picture = np.vstack(report.overlays)
+        ok, png = cv2.imencode(".png", cv2.cvtColor(picture, cv2.COLOR_RGB2BGR))
+        if ok:
+            write_bytes_atomic(args.out / "overlay.png", png.tobytes())
+    print(f"{summary['frames']} frames of {args.root}")
+    print("colour difference inside the GT masks (RGB 0-255, brightness matched):")
+    print(f"  {'object':24s} {'n':>3s} {'texture':>8s} {'random':>8s}   per pixel: texture random")
+    for name, o in summary["colour"]["objects"].items():
+        print(f"  {name:24s} {o['instances']:3d} {o['texture_mean']:8.1f} {o['random_mean']:8.1f}"
+              f"   {o['texture_pixel']:8.1f} {o['random_pixel']:8.1f}")  # fmt: skip
+    pooled = summary["colour"]["mean_of_objects"]
+    print(f"  {'mean of objects':28s} {pooled['texture_mean']:8.1f} {pooled['random_mean']:8.1f}"
+          f"   {pooled['texture_pixel']:8.1f} {pooled['random_pixel']:8.1f}")  # fmt: skip
+    print("depth inside the objects (holes: interior / 3 px edge band; noise mad/fine)")
+    for source, d in summary["depth"].items():
+        noise = "  ".join(
+            f"{b['z_m'][0]:.1f}-{b['z_m'][1]:.1f} m: "
+            + ("-" if b["mad_mm"] is None else f"{b['mad_mm']:.2f}/{b['fine_mm']:.2f}")
+            for b in d["noise"]
+        )
+        print(f"  {source:8s} holes {d['holes_interior']:.3f} / {d['holes_inner_band']:.3f}"
+              f"   {noise}")  # fmt: skip
+    print("sharpness (mean |Laplacian| inside the objects): " + ", ".join(
+        f"{k} {v:.1f}" for k, v in summary["sharpness"].items()))  # fmt: skip
+    print(f"wrote {args.out / 'realism.json'}")
+    return 0
+
+
 SYNTH_FLAGS = {
     "frames": "frames",
     "seed": "seed",
@@ -52,21 +131,34 @@ SYNTH_FLAGS = {
     "layout": "layout",
     "test_fraction": "test_fraction",
     "holdout_objects": "holdout_objects",
-    "sensor_noise": "sensor_noise",
     "width": "width",
     "height": "height",
     "camera": "camera",
     "fixed_colours": "fixed_colours",
+    "real_share": "real_share",
+    "camera_effects": "camera_effects",
+    "specular": "specular",
+    "mask_noise": "mask_noise",
+    "distractors": "distractors",
+    "walls": "walls",
 }
 """``ycb-tools synth`` flag (argparse dest) -> the :class:`ycb_tools.synth.SynthConfig` field it
-sets; each flag's default is the field's."""
+sets; each flag's default is the field's. (``--sensor-noise [MODEL]`` sets ``sensor_noise``
+and ``depth_model``; ``--appearance`` defaults to real with ``--textures``, else random.)"""
 
 
 def synth_values(args: argparse.Namespace) -> dict:
     """The SynthConfig values of the synth flags (tuples where the config holds tuples)."""
+    from ycb_tools.synth import SynthConfig
+
     values = {field: getattr(args, dest) for dest, field in SYNTH_FLAGS.items()}
     for field in ("objects_per_frame", "holdout_objects"):
         values[field] = tuple(values[field])
+    values["sensor_noise"] = args.sensor_noise is not None
+    values["depth_model"] = args.sensor_noise or SynthConfig.depth_model
+    values["appearance"] = args.appearance or (
+        "real" if getattr(args, "textures", None) else SynthConfig.appearance
+    )
     return values
 
 
@@ -80,6 +172,19 @@ def _synth(args: argparse.Namespace) -> int:
         raise ValueError("give --meshes or --classes, not both")
     check_output_folder(args.out, "--out")
     meshes = folder_sources(args.meshes) if args.meshes else ycb_sources(args.classes or None)
+    if args.points and not args.textures:
+        raise ValueError("--points goes with --textures (the points the meshes are checked on)")
+    if args.textures:
+        from ycb_tools.textures import textured_sources
+
+        found = textured_sources(args.textures, [m.name for m in meshes], args.points)
+        textured = {s.name: s for s in found}
+        plain = [m.name for m in meshes if m.name not in textured]
+        if not textured:
+            raise ValueError(f"--textures {args.textures}: no model folder of the run's objects")
+        if plain:
+            logger.warning("no textured model for %s: random appearance", ", ".join(plain))
+        meshes = [textured.get(m.name, m) for m in meshes]
     logger.info("start-up: imports %.2f s (CPU time of this process so far)", time.process_time())
 
     def progress(done: int, total: int) -> None:
@@ -99,9 +204,10 @@ def _synth(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from ycb_tools.synth import LAYOUTS, SynthConfig
+    from ycb_tools.sensor import DEPTH_MODELS
+    from ycb_tools.synth import APPEARANCES, LAYOUTS, SynthConfig
 
-    parser, sub = new_parser("ycb-tools", "dataset commands: synth, check, align-meshes")
+    parser, sub = new_parser("ycb-tools", "dataset commands: synth, check, align-meshes, merge")
 
     synth = sub.add_parser(
         "synth", help="render YCB meshes (or --meshes DIR) into a YCB-Video-format dataset"
@@ -127,7 +233,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--holdout-objects", nargs="*", default=d.holdout_objects,
         help="classes seen only in test frames",
     )  # fmt: skip
-    synth.add_argument("--sensor-noise", action="store_true", help="Kinect-like depth noise")
+    synth.add_argument(
+        "--sensor-noise",
+        nargs="?",
+        const="simple",
+        choices=DEPTH_MODELS,
+        help="depth holes and noise: 'simple' (the first model, the default of the bare flag) or "
+        "'xtion' (fitted to YCB-Video's real depth: edge holes, correlated noise, 1 mm steps)",
+    )
     synth.add_argument("--width", type=int, default=d.width)
     synth.add_argument("--height", type=int, default=d.height)
     synth.add_argument("--camera", default=d.camera, help="registry camera for intrinsics")
@@ -137,7 +250,69 @@ def build_parser() -> argparse.ArgumentParser:
         help="one colour per class and milder lighting, instead of random colours and texture "
         "per object per frame",
     )
+    synth.add_argument(
+        "--textures",
+        type=Path,
+        help="a YCB-Video models/ folder (NAME/textured_simple.obj or textured.obj + "
+        "texture_map.png): its objects are drawn with these meshes and textures",
+    )
+    synth.add_argument(
+        "--points",
+        type=Path,
+        help="folder of NAME/points.xyz the textured meshes must match (default: --textures)",
+    )
+    synth.add_argument(
+        "--appearance",
+        choices=APPEARANCES,
+        help="textured objects: their texture (real), random colours (random) or a share of "
+        "each (mixed, see --real-share); default real with --textures, else random",
+    )
+    synth.add_argument(
+        "--real-share",
+        type=float,
+        default=d.real_share,
+        help="with --appearance mixed: the share of textured instances shown textured",
+    )
+    synth.add_argument(
+        "--camera-effects",
+        action="store_true",
+        help="exposure, white balance, blur and noise on the colour images",
+    )
+    synth.add_argument(
+        "--specular",
+        type=float,
+        default=d.specular,
+        help="largest highlight strength (0-1; each frame draws one up to it)",
+    )
+    synth.add_argument(
+        "--mask-noise", action="store_true", help="imperfect labels, like a segmentation's"
+    )
+    synth.add_argument(
+        "--distractors",
+        type=int,
+        default=d.distractors,
+        help="up to N random shapes on the table around the objects (background)",
+    )
+    synth.add_argument("--walls", action="store_true", help="a wall behind the table")
     synth.set_defaults(run=_synth)
+
+    realism = sub.add_parser(
+        "realism",
+        help="draw real frames' objects at their GT poses with their textures: colour and "
+        "depth statistics against the real images, an overlay picture",
+    )
+    realism.add_argument("--root", type=Path, required=True, help="YCB-Video root (real frames)")
+    realism.add_argument("--list", type=Path, required=True, help="list file of its frames")
+    realism.add_argument(
+        "--textures", type=Path, required=True, help="YCB-Video models/ folder with textures"
+    )
+    realism.add_argument(
+        "--points", type=Path, help="folder of NAME/points.xyz (default: the root's models/)"
+    )
+    realism.add_argument("--out", type=Path, required=True, help="folder for realism.json")
+    realism.add_argument("--frames", type=int, default=0, help="the first N frames (0: all)")
+    realism.add_argument("--seed", type=int, default=0, help="random colours and depth models")
+    realism.set_defaults(run=_realism)
 
     check = sub.add_parser("check", help="check a YCB-Video root; exit 1 when there are problems")
     check.add_argument("root", type=Path, help="dataset root (holds data/, models/, ...)")
@@ -152,6 +327,16 @@ def build_parser() -> argparse.ArgumentParser:
     align.add_argument("--out", type=Path, required=True, help="JSON table to write")
     align.add_argument("--names", nargs="*", help="object names (default: all in --models)")
     align.set_defaults(run=_align_meshes)
+
+    merge = sub.add_parser(
+        "merge",
+        help="link the frames of several YCB-Video roots (and the first root's models/, "
+        "cameras/, classes.txt) into one root; lists its frames in image_sets/frames.txt and "
+        "its real frames in image_sets/real.txt",
+    )
+    merge.add_argument("roots", type=Path, nargs="+", metavar="ROOT", help="dataset roots")
+    merge.add_argument("--out", type=Path, required=True, help="merged root to write (links)")
+    merge.set_defaults(run=_merge)
     return parser
 
 

@@ -62,14 +62,17 @@ uniform mat4 projection;    // camera -> clip, w = camera z
 in vec3 in_position;
 in vec3 in_normal;
 in vec3 in_color;
+in vec2 in_uv;  // bound for textured meshes only
 out vec3 v_position;
 out vec3 v_normal;
 out vec3 v_color;
+out vec2 v_uv;
 void main() {
     vec4 p = model_view * vec4(in_position, 1.0);
     v_position = p.xyz;
     v_normal = normal_matrix * in_normal;
     v_color = in_color;
+    v_uv = in_uv;
     gl_Position = projection * p;
 }
 """
@@ -80,9 +83,14 @@ uniform vec3 light_dir;  // camera frame, unit, towards the light
 uniform float ambient;
 uniform vec3 light_color;  // RGB scale of all light, ambient included
 uniform float label;     // label / 255
+uniform bool textured;   // colour = texture(uv) * vertex colour
+uniform sampler2D texture_map;
+uniform float specular;  // Blinn-Phong highlight strength (0: Lambert only)
+uniform float shininess;
 in vec3 v_position;
 in vec3 v_normal;
 in vec3 v_color;
+in vec2 v_uv;
 layout(location = 0) out vec4 out_color;
 layout(location = 1) out float out_depth;
 layout(location = 2) out float out_label;
@@ -93,7 +101,13 @@ void main() {
     vec3 n = len > 0.0 ? v_normal / len : -normalize(v_position);
     if (dot(n, v_position) > 0.0) n = -n;
     float shade = ambient + (1.0 - ambient) * max(dot(n, light_dir), 0.0);
-    out_color = vec4(v_color * shade * light_color, 1.0);
+    vec3 albedo = textured ? texture(texture_map, v_uv).rgb * v_color : v_color;
+    vec3 color = albedo * shade * light_color;
+    if (specular > 0.0 && dot(n, light_dir) > 0.0) {
+        vec3 h = normalize(light_dir - normalize(v_position));  // the viewer is at the origin
+        color += specular * pow(max(dot(n, h), 0.0), shininess) * light_color;
+    }
+    out_color = vec4(color, 1.0);
     out_depth = v_position.z;
     out_label = label;
 }
@@ -207,6 +221,22 @@ def _check_colors(colors: np.ndarray, n_vertices: int) -> np.ndarray:
     return colors
 
 
+def _check_texture(uvs: np.ndarray, texture: np.ndarray, n_vertices: int):
+    uvs = np.asarray(uvs, dtype=np.float64)
+    if uvs.shape != (n_vertices, 2):
+        raise ValueError(f"uvs must be (V, 2) = ({n_vertices}, 2), got {uvs.shape}")
+    if not np.isfinite(uvs).all() or uvs.min() < 0 or uvs.max() > 1:
+        raise ValueError("uvs must be finite and in [0, 1]")
+    texture = np.asarray(texture)
+    if texture.ndim != 3 or texture.shape[2] != 3 or texture.dtype != np.uint8:
+        raise ValueError(
+            f"texture must be an (H, W, 3) uint8 RGB image, got {texture.shape} {texture.dtype}"
+        )
+    if min(texture.shape[:2]) < 1:
+        raise ValueError("texture is empty")
+    return uvs, texture
+
+
 @dataclass
 class _Mesh:
     vertex_buffer: moderngl.Buffer  # positions and normals, interleaved
@@ -216,6 +246,9 @@ class _Mesh:
     cover_vao: moderngl.VertexArray
     corners: np.ndarray  # (8, 3) bounding box corners, object frame
     cull: bool  # draw front faces only
+    texture: moderngl.Texture | None = None  # with mipmaps; None: vertex colours only
+    uv_buffer: moderngl.Buffer | None = None
+    use_texture: bool = False  # colour = texture * vertex colour (set_colors switches it)
 
 
 class Renderer:
@@ -275,6 +308,8 @@ class Renderer:
         colors: np.ndarray,
         cull_back_faces: bool | None = None,
         normals: np.ndarray | None = None,
+        uvs: np.ndarray | None = None,
+        texture: np.ndarray | None = None,
     ) -> None:
         """Upload a mesh under ``key`` (replacing any mesh of that key).
 
@@ -290,6 +325,13 @@ class Renderer:
                 :func:`is_closed_outward`.
             normals: (V, 3) the mesh's :func:`vertex_normals`, when already computed (they
                 are the costly part of an upload); default: computed here.
+            uvs: (V, 2) texture coordinates in [0, 1], origin at the texture's bottom-left
+                (the OBJ convention), with ``texture``.
+            texture: (H, W, 3) uint8 RGB image, row 0 at the top (as stored in a PNG). The
+                mesh is then drawn with ``texture(uv) * colors`` (white ``colors`` show the
+                texture as it is) until :meth:`set_colors` switches the texture off. It is
+                mipmapped and sampled trilinearly, so that a small object does not alias;
+                pre-shrink very large textures (a 4096 px atlas costs 64 MB a mesh).
         """
         try:
             key = operator.index(key)
@@ -311,6 +353,10 @@ class Renderer:
                 f"but there are {len(vertices)} vertices"
             )
         colors = _check_colors(colors, len(vertices))
+        if (uvs is None) != (texture is None):
+            raise ValueError("uvs and texture go together: give both or neither")
+        if uvs is not None and texture is not None:
+            uvs, texture = _check_texture(uvs, texture, len(vertices))
 
         if normals is None:
             normals = vertex_normals(vertices, faces)
@@ -336,14 +382,27 @@ class Renderer:
                 (vbo, "3f 3f", "in_position", "in_normal"),
                 (cbo, "3f", "in_color"),
             ]
+            tex = ubo = None
+            if uvs is not None and texture is not None:
+                ubo = self._ctx.buffer(uvs.astype(np.float32).tobytes())
+                layout.append((ubo, "2f", "in_uv"))
+                h, w = texture.shape[:2]
+                # GL's first texture row is v = 0, the image's bottom row
+                tex = self._ctx.texture((w, h), 3, np.ascontiguousarray(texture[::-1]).tobytes())
+                tex.build_mipmaps()
+                tex.filter = (self._ctx.LINEAR_MIPMAP_LINEAR, self._ctx.LINEAR)
+                tex.repeat_x = tex.repeat_y = False
             shade_vao = self._ctx.vertex_array(self._shade, layout, index_buffer=ibo)
             # the coverage shader ignores normals and colours, so their attributes are gone
             cover_vao = self._ctx.vertex_array(
                 self._cover, [(vbo, "3f 12x", "in_position")], index_buffer=ibo
             )
-        self._meshes[key] = _Mesh(vbo, cbo, ibo, shade_vao, cover_vao, corners, cull_back_faces)
+        self._meshes[key] = _Mesh(
+            vbo, cbo, ibo, shade_vao, cover_vao, corners, cull_back_faces, tex, ubo,
+            tex is not None,
+        )  # fmt: skip
 
-    def set_colors(self, key: int, colors: np.ndarray) -> None:
+    def set_colors(self, key: int, colors: np.ndarray, use_texture: bool = False) -> None:
         """Replace the vertex colours of mesh ``key`` in place, keeping its geometry.
 
         Much cheaper than :meth:`add_mesh` with the same vertices and faces (no normals, no
@@ -352,6 +411,8 @@ class Renderer:
         Args:
             key: a key given to :meth:`add_mesh`.
             colors: (V, 3) RGB in [0, 1], one per vertex of that mesh.
+            use_texture: draw the mesh's texture times ``colors`` (the mesh must have been
+                added with one); False: the colours alone.
         """
         try:
             mesh = self._meshes.get(operator.index(key))
@@ -360,8 +421,18 @@ class Renderer:
         if mesh is None:
             raise ValueError(f"unknown mesh key {key!r} (add it with add_mesh)")
         colors = _check_colors(colors, mesh.color_buffer.size // 12)
+        if use_texture and mesh.texture is None:
+            raise ValueError(f"mesh {key!r} has no texture (add it with uvs and texture)")
         with self._live():
             mesh.color_buffer.write(colors.astype(np.float32).tobytes())
+        mesh.use_texture = bool(use_texture)
+
+    def has_texture(self, key: int) -> bool:
+        """Whether mesh ``key`` was added with a texture."""
+        mesh = self._meshes.get(key)
+        if mesh is None:
+            raise ValueError(f"unknown mesh key {key!r} (add it with add_mesh)")
+        return mesh.texture is not None
 
     def _live(self):
         if self._ctx is None:
@@ -372,7 +443,8 @@ class Renderer:
         mesh = self._meshes.pop(key, None)
         if mesh is not None:
             buffers = (mesh.vertex_buffer, mesh.color_buffer, mesh.index_buffer)
-            for obj in (mesh.shade_vao, mesh.cover_vao, *buffers):
+            extra = [obj for obj in (mesh.texture, mesh.uv_buffer) if obj is not None]
+            for obj in (mesh.shade_vao, mesh.cover_vao, *buffers, *extra):
                 obj.release()
 
     # -- drawing -------------------------------------------------------------------------------
@@ -411,6 +483,10 @@ class Renderer:
         program["model_view"].write(_gl_matrix(pose))
         if program is self._shade:
             program["normal_matrix"].write(_gl_matrix(np.linalg.inv(pose[:3, :3]).T))
+            textured = mesh.use_texture and mesh.texture is not None
+            program["textured"].value = textured
+            if mesh.texture is not None and textured:
+                mesh.texture.use(location=0)
         ctx = self._ctx
         if mesh.cull:
             ctx.enable(ctx.CULL_FACE)
@@ -431,6 +507,8 @@ class Renderer:
         near: float = 0.05,
         far: float = 20.0,
         light_color: Sequence[float] | np.ndarray = (1, 1, 1),
+        specular: float = 0.0,
+        shininess: float = 32.0,
     ) -> RenderOutput:
         """Draw posed meshes in one pass.
 
@@ -445,6 +523,9 @@ class Renderer:
             near, far: clipping distances along z, metres.
             light_color: (3,) RGB scale in [0, 1] of the light, ambient included; the default
                 white leaves the colours as they are.
+            specular, shininess: a Blinn-Phong highlight ``specular * max(0, n . h) **
+                shininess * light_color`` added where the surface faces the light (``h`` halfway
+                between the light and the viewer); 0 (the default) draws Lambert shading alone.
         """
         projection = self._projection(K, near, far)
         checked = self._check_items(items)
@@ -460,9 +541,18 @@ class Renderer:
         if light_color.shape != (3,) or not ((0 <= light_color) & (light_color <= 1)).all():
             raise ValueError(f"light_color must be RGB in [0, 1], got {light_color!r}")
 
+        if not 0 <= specular <= 1 or not 1 <= shininess <= 1024:
+            raise ValueError(
+                f"specular must be in [0, 1] and shininess in [1, 1024], got {specular}, "
+                f"{shininess}"
+            )
+
         ctx, prog = self._live(), self._shade
         with ctx:
             prog["projection"].write(_gl_matrix(projection))
+            prog["specular"].value = float(specular)
+            prog["shininess"].value = float(shininess)
+            prog["texture_map"].value = 0
             prog["light_dir"].value = tuple(light / np.linalg.norm(light))
             prog["ambient"].value = float(ambient)
             prog["light_color"].value = tuple(float(c) for c in light_color)

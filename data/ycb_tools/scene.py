@@ -30,12 +30,16 @@ class MeshArrays:
         normals: (V, 3) unit vertex normals, or None (the renderer computes them).
         closed: whether the mesh is closed and outward-wound (back faces may be culled), or
             None (the renderer decides).
+        uvs: (V, 2) texture coordinates in [0, 1] (OBJ convention), or None: untextured.
+        texture: (H, W, 3) uint8 RGB texture image (row 0 at the top), with ``uvs``.
     """
 
     vertices: np.ndarray
     faces: np.ndarray
     normals: np.ndarray | None = None
     closed: bool | None = None
+    uvs: np.ndarray | None = None
+    texture: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

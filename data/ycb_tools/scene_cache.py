@@ -23,7 +23,7 @@ import logging
 import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Union
+from typing import TYPE_CHECKING, Any, Union
 
 import numpy as np
 
@@ -32,6 +32,7 @@ from ycb_tools.errors import YCBFormatError
 from ycb_tools.files import write_bytes_atomic
 from ycb_tools.mesh_files import MeshSource, load_source
 from ycb_tools.scene import MeshArrays, SceneObject
+from ycb_tools.textures import MAX_TEXTURE_SIZE
 
 if TYPE_CHECKING:
     import trimesh
@@ -81,10 +82,15 @@ def mesh_key(mesh: Mesh) -> str:
         h.update(f"{mesh.kind} {mesh.name}\n".encode())
         if mesh.kind == "ycb":
             h.update(registry.stl_to_model_translation(mesh.name).astype(np.float64).tobytes())
-        try:
-            h.update(mesh.path.read_bytes())
-        except OSError as e:
-            raise YCBFormatError(mesh.path, f"cannot read mesh file ({e.strerror or e})") from None
+        # a textured model is also keyed by its texture and the points it is checked against
+        extra = [p for p in (mesh.texture, mesh.points) if p is not None]
+        for path in (mesh.path, *extra):
+            try:
+                h.update(path.read_bytes())
+            except OSError as e:
+                raise YCBFormatError(path, f"cannot read file ({e.strerror or e})") from None
+        if mesh.kind == "textured":
+            h.update(f"textured {MAX_TEXTURE_SIZE} {mesh.points is not None}\n".encode())
         return h.hexdigest()
     for array, dtype in ((mesh.vertices, np.float64), (mesh.faces, np.int64)):
         a = np.ascontiguousarray(array, dtype=dtype)
@@ -99,6 +105,8 @@ def prepare(name: str, class_id: int, mesh: Mesh) -> SceneObject:
     from ycb_tools.render import is_closed_outward, vertex_normals
     from ycb_tools.scene import scene_object
 
+    if isinstance(mesh, MeshSource) and mesh.kind == "textured":
+        return _prepare_textured(name, class_id, mesh)
     loaded = load_source(mesh) if isinstance(mesh, MeshSource) else mesh
     obj = scene_object(name, class_id, loaded)
     v = np.asarray(loaded.vertices, dtype=np.float64)
@@ -107,13 +115,36 @@ def prepare(name: str, class_id: int, mesh: Mesh) -> SceneObject:
     return dataclasses.replace(obj, mesh=arrays)
 
 
+def _prepare_textured(name: str, class_id: int, source: MeshSource) -> SceneObject:
+    """:func:`prepare` of a textured model: the geometry of its welded mesh, the stored
+    (seam-split) vertices with their UVs and texture for drawing, each with the normal of its
+    welded vertex (so that seams do not show in the shading)."""
+    from ycb_tools.render import is_closed_outward, vertex_normals
+    from ycb_tools.scene import scene_object
+    from ycb_tools.textures import load_textured
+
+    model = load_textured(source)
+    obj = scene_object(name, class_id, model.welded)
+    wv = np.asarray(model.welded.vertices, dtype=np.float64)
+    wf = np.asarray(model.welded.faces, dtype=np.int64)
+    normals = vertex_normals(wv, wf)[model.weld]
+    arrays = MeshArrays(
+        model.vertices, model.faces, normals, is_closed_outward(wv, wf), model.uvs, model.texture
+    )
+    return dataclasses.replace(obj, mesh=arrays)
+
+
 def to_npz(obj: SceneObject) -> bytes:
     """A prepared object (its mesh :class:`MeshArrays` with normals) as ``.npz`` bytes."""
     mesh = obj.mesh
     assert isinstance(mesh, MeshArrays) and mesh.normals is not None and mesh.closed is not None
     buf = io.BytesIO()
+    textured: dict[str, Any] = {}
+    if mesh.uvs is not None and mesh.texture is not None:
+        textured = {"uvs": mesh.uvs, "texture": mesh.texture}
     np.savez(
         buf,
+        **textured,
         vertices=mesh.vertices,
         faces=mesh.faces,
         normals=mesh.normals,
@@ -131,7 +162,8 @@ def to_npz(obj: SceneObject) -> bytes:
 def from_npz(data, name: str, class_id: int) -> SceneObject:
     """The object of :func:`to_npz`'s bytes, loaded (``data``: a path or file object)."""
     with np.load(data, allow_pickle=False) as d:
-        mesh = MeshArrays(d["vertices"], d["faces"], d["normals"], bool(d["closed"]))
+        uvs, texture = (d["uvs"], d["texture"]) if "uvs" in d.files else (None, None)
+        mesh = MeshArrays(d["vertices"], d["faces"], d["normals"], bool(d["closed"]), uvs, texture)
         ends = np.cumsum(d["footprint_sizes"])[:-1]
         footprints = tuple(np.split(d["footprints"], ends))
         return SceneObject(

@@ -50,6 +50,13 @@ from ycb_tools.mesh_files import (
 )
 from ycb_tools.scene import MeshArrays, SceneObject, place_objects, sample_camera
 from ycb_tools.scene_cache import default_cache_dir, model_points, scene_objects
+from ycb_tools.sensor import (
+    DEPTH_MODELS,
+    add_sensor_noise,
+    camera_effects,
+    imperfect_labels,
+    xtion_depth,
+)
 
 if TYPE_CHECKING:  # imported where used: trimesh only where a mesh is loaded (a cached run
     import trimesh  # never needs it), OpenCV and the writer only in the rendering processes
@@ -78,6 +85,9 @@ MODEL_POINTS = 2620
 LAYOUTS = ("syn", "video")
 """The folder layouts synth writes (see :class:`SynthConfig`)."""
 
+APPEARANCES = ("real", "random", "mixed")
+"""How textured objects look (see :class:`SynthConfig`)."""
+
 
 @dataclass
 class SynthConfig:
@@ -98,12 +108,30 @@ class SynthConfig:
             box files and camera poses, ``frames_per_video`` frames a video).
         test_fraction: share of frames in ``image_sets/test.txt`` (held-out views).
         holdout_objects: class names seen only in test frames (generalisation split).
-        sensor_noise: add Kinect-like depth noise and holes.
+        sensor_noise: add depth noise and holes of the kind ``depth_model`` names.
+        depth_model: ``"simple"`` (:func:`ycb_tools.sensor.add_sensor_noise`, the first model)
+            or ``"xtion"`` (:func:`ycb_tools.sensor.xtion_depth`, fitted to real YCB-Video
+            depth: edge holes, correlated noise, millimetre steps).
         max_attempts: scenes tried for one frame before giving up with an error.
         fixed_colours: one colour per class (:func:`vertex_colors`) and the narrower lighting
             of the frame generator, instead of random colours and texture per object instance
             per frame (:func:`random_vertex_colors`) and :func:`random_lighting`. Depth,
             labels and poses are the same either way.
+        appearance: how objects with a texture (a YCB-Video textured model,
+            :mod:`ycb_tools.textures`) look: ``"real"`` their texture, ``"random"`` random
+            colours like untextured ones, ``"mixed"`` their texture with probability
+            ``real_share`` per object per frame (:func:`shows_texture`), random colours
+            otherwise. Objects without a texture always get random (or fixed) colours.
+        real_share: the share of textured instances drawn textured under ``"mixed"``.
+        camera_effects: exposure, white balance, blur and noise on the colour image
+            (:func:`ycb_tools.sensor.camera_effects`).
+        specular: the largest strength of a Blinn-Phong highlight on every surface; each
+            frame draws a strength up to it and a shininess of 8-64 (0: Lambert shading only).
+        mask_noise: write imperfect labels, like a segmentation network's
+            (:func:`ycb_tools.sensor.imperfect_labels`); poses and depth are unchanged.
+        distractors: up to this many random shapes (:mod:`ycb_tools.clutter`) on the table
+            around the objects, drawn as background (label 0).
+        walls: a wall behind the table in every frame, drawn as background.
     """
 
     frames: int = 100
@@ -124,6 +152,14 @@ class SynthConfig:
     sensor_noise: bool = False
     max_attempts: int = 200
     fixed_colours: bool = False
+    appearance: str = "random"
+    real_share: float = 0.5
+    depth_model: str = "simple"
+    camera_effects: bool = False
+    specular: float = 0.0
+    mask_noise: bool = False
+    distractors: int = 0
+    walls: bool = False
 
     def __post_init__(self) -> None:
         # element-wise conversions of the declared pairs, so still pairs
@@ -145,6 +181,17 @@ class SynthConfig:
             (self.layout in LAYOUTS, f"layout must be 'syn' or 'video': {self.layout}"),
             (0 <= self.test_fraction < 1, "test_fraction must be in [0, 1)"),
             (self.max_attempts >= 1, "max_attempts must be at least 1"),
+            (
+                self.appearance in APPEARANCES,
+                f"appearance must be one of {APPEARANCES}, got {self.appearance!r}",
+            ),
+            (0 <= self.real_share <= 1, f"real_share must be in [0, 1], got {self.real_share}"),
+            (
+                self.depth_model in DEPTH_MODELS,
+                f"depth_model must be one of {DEPTH_MODELS}, got {self.depth_model!r}",
+            ),
+            (0 <= self.specular <= 1, f"specular must be in [0, 1], got {self.specular}"),
+            (self.distractors >= 0, f"distractors must be >= 0, got {self.distractors}"),
         ]
         for ok, message in checks:
             if not ok:
@@ -287,6 +334,42 @@ def appearance_rng(cfg: SynthConfig, index: int, key: int) -> np.random.Generato
     return np.random.default_rng([cfg.seed, index, APPEARANCE_STREAM, key])
 
 
+MIX_STREAM = 2
+"""Third word of the seeds of :func:`shows_texture`'s draws."""
+
+REALISM_STREAM = 3
+"""Third word of the seed of :func:`realism_rng`."""
+
+DISTRACTOR_KEYS = 8
+"""Distractor meshes in the renderer (two of each shape), under keys -1 ... -8."""
+
+WALL_KEY = -100
+
+
+def realism_rng(cfg: SynthConfig, index: int) -> np.random.Generator:
+    """The generator of frame ``index``'s realism options (xtion depth, camera effects,
+    highlights, imperfect labels, distractors, walls): apart from the scene's and the
+    appearance's, so that none of them changes the scene or each other's absence."""
+    return np.random.default_rng([cfg.seed, index, REALISM_STREAM])
+
+
+def is_textured(obj: SceneObject) -> bool:
+    """Whether the object's mesh carries a texture."""
+    return getattr(obj.mesh, "texture", None) is not None
+
+
+def shows_texture(cfg: SynthConfig, index: int, obj: SceneObject) -> bool:
+    """Whether ``obj`` is drawn with its texture in frame ``index``: a textured object under
+    ``appearance`` "real", or under "mixed" when its own draw (independent of the scene and of
+    the colours) falls below ``real_share``."""
+    if not is_textured(obj) or cfg.appearance == "random":
+        return False
+    if cfg.appearance == "real":
+        return True
+    draw = np.random.default_rng([cfg.seed, index, MIX_STREAM, obj.class_id]).uniform()
+    return bool(draw < cfg.real_share)
+
+
 def object_colors(cfg: SynthConfig, index: int, obj: SceneObject) -> np.ndarray:
     """(V, 3) vertex colours of ``obj`` in frame ``index``: its class colour with
     ``cfg.fixed_colours``, else random ones of this object in this frame."""
@@ -298,37 +381,6 @@ def object_colors(cfg: SynthConfig, index: int, obj: SceneObject) -> np.ndarray:
 def frame_split(cfg: SynthConfig, index: int) -> str:
     """``"train"`` or ``"test"``: the first draw of the frame's generator."""
     return "test" if frame_rng(cfg, index).uniform() < cfg.test_fraction else "train"
-
-
-def add_sensor_noise(depth: np.ndarray, K: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Kinect-like depth: axial noise sigma(z) = 1.2 mm + 1.9 mm (z - 0.4)^2 (Nguyen et al.
-    2012), holes where the surface is seen at a grazing angle (> 70 degrees) or at depth edges
-    (> 2 cm jumps), and 0.5 % random dropouts. Input and output (H, W) metres, 0 = missing."""
-    out = depth.astype(np.float64)
-    valid = out > 0
-    rows, cols = np.mgrid[: out.shape[0], : out.shape[1]]
-    x = (cols - K[0, 2]) / K[0, 0] * out
-    y = (rows - K[1, 2]) / K[1, 1] * out
-    pts = np.stack([x, y, out], axis=-1)
-    du = np.gradient(pts, axis=1)
-    dv = np.gradient(pts, axis=0)
-    normal = np.cross(du, dv)
-    normal /= np.linalg.norm(normal, axis=-1, keepdims=True) + 1e-12
-    view = pts / (np.linalg.norm(pts, axis=-1, keepdims=True) + 1e-12)
-    cos = np.abs((normal * view).sum(-1))
-    grazing = cos < np.cos(np.deg2rad(70.0))
-    jump = np.maximum(np.abs(np.gradient(out, axis=0)), np.abs(np.gradient(out, axis=1)))
-    import cv2
-
-    edge = cv2.dilate((jump > 0.02).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-    drop = (grazing & (rng.uniform(size=out.shape) < 0.8)) | (
-        edge & (rng.uniform(size=out.shape) < 0.5)
-    )
-    drop |= rng.uniform(size=out.shape) < 0.005
-    sigma = 0.0012 + 0.0019 * (out - 0.4) ** 2
-    out = out + rng.normal(size=out.shape) * sigma
-    out[~valid | drop] = 0.0
-    return np.clip(out, 0, None).astype(np.float32)
 
 
 @dataclass
@@ -362,13 +414,27 @@ class _Context:
         for k, obj in enumerate(self.objects):
             mesh = obj.mesh
             colors = vertex_colors(obj.class_id, len(mesh.vertices))
-            normals = closed = None
+            normals = closed = uvs = texture = None
             if isinstance(mesh, MeshArrays):  # prepared: normals and closedness known
-                normals, closed = mesh.normals, mesh.closed
-            renderer.add_mesh(k + 1, mesh.vertices, mesh.faces, colors, closed, normals)
+                normals, closed, uvs, texture = mesh.normals, mesh.closed, mesh.uvs, mesh.texture
+            renderer.add_mesh(
+                k + 1, mesh.vertices, mesh.faces, colors, closed, normals, uvs, texture
+            )
         t1 = time.perf_counter()
         table_v, table_f = _table_grid()
         renderer.add_mesh(self.table_key, table_v, table_f, np.ones_like(table_v))
+        if self.cfg.distractors:
+            from ycb_tools.clutter import DISTRACTOR_SHAPES, distractor_meshes
+
+            shapes = distractor_meshes()
+            for j in range(DISTRACTOR_KEYS):
+                v, f = shapes[DISTRACTOR_SHAPES[j % len(DISTRACTOR_SHAPES)]]
+                renderer.add_mesh(-1 - j, v, f, np.ones_like(v))
+        if self.cfg.walls:
+            from ycb_tools.clutter import wall_mesh
+
+            v, f = wall_mesh()
+            renderer.add_mesh(WALL_KEY, v, f, np.ones_like(v))
         if times is not None:
             times.update({"meshes to GL": t1 - t0, "table": time.perf_counter() - t1})
 
@@ -431,6 +497,7 @@ def render_frame(ctx: _Context, index: int) -> Frame:
     lighting = None if cfg.fixed_colours else random_lighting(appearance_rng(cfg, index, 0))
     coloured: set[int] = set()  # objects recoloured for this frame
     n_table = len(_table_grid()[0])
+    extra = _Extras(cfg, index, renderer)
     for attempt in range(cfg.max_attempts):
         count = int(rng.integers(lo, hi + 1))
         placement = place_objects(rng, ctx.objects, candidates, count, cfg.scatter_radius)
@@ -444,14 +511,21 @@ def render_frame(ctx: _Context, index: int) -> Frame:
         T_cam_world = sample_camera(rng, centre, cfg.distance, cfg.elevation_deg)
         renderer.set_colors(ctx.table_key, _table_colors(rng, n_table))
         poses = [T_cam_world @ T for T in placement.T_world_obj]
+        footprints = [
+            (ctx.objects[k].hull_vertices @ T[:3, :3].T + T[:3, 3])[:, :2]
+            for k, T in zip(placement.objects, placement.T_world_obj, strict=True)
+        ]
         items = [
             (k + 1, T, ctx.objects[k].class_id)
             for k, T in zip(placement.objects, poses, strict=True)
         ]
-        if not cfg.fixed_colours:
-            for k in set(placement.objects) - coloured:
-                renderer.set_colors(k + 1, object_colors(cfg, index, ctx.objects[k]))
-                coloured.add(k)
+        for k in set(placement.objects) - coloured:
+            obj = ctx.objects[k]
+            if shows_texture(cfg, index, obj):
+                renderer.set_colors(k + 1, np.ones((len(obj.mesh.vertices), 3)), use_texture=True)
+            elif not cfg.fixed_colours or is_textured(obj):  # (a texture may be on)
+                renderer.set_colors(k + 1, object_colors(cfg, index, obj))
+            coloured.add(k)
         # drawn with fixed_colours or not, so that the frame generator's stream is the same
         light = np.array([rng.uniform(-0.8, 0.8), rng.uniform(-0.8, 0.8), -1.0])
         light, ambient = light / np.linalg.norm(light), float(rng.uniform(0.25, 0.5))
@@ -461,11 +535,13 @@ def render_frame(ctx: _Context, index: int) -> Frame:
             light, ambient, light_color = lighting.direction, lighting.ambient, lighting.color
         out = renderer.render(
             K,
-            [(ctx.table_key, T_cam_world, 0), *items],
+            [(ctx.table_key, T_cam_world, 0), *extra.items(T_cam_world, footprints), *items],
             light_dir=light,
             ambient=ambient,
             background=background,
             light_color=light_color,
+            specular=extra.specular,
+            shininess=extra.shininess,
         )
         counts = np.bincount(out.label.ravel(), minlength=256)
         ok = True
@@ -481,14 +557,22 @@ def render_frame(ctx: _Context, index: int) -> Frame:
                 break
         if not ok:
             continue
-        depth = add_sensor_noise(out.depth, K, rng) if cfg.sensor_noise else out.depth
+        depth, rgb, label = out.depth, out.rgb, out.label
+        if cfg.sensor_noise and cfg.depth_model == "simple":
+            depth = add_sensor_noise(depth, K, rng)
+        elif cfg.sensor_noise:
+            depth = xtion_depth(depth, K, extra.rng, rgb=rgb)
+        if cfg.camera_effects:
+            rgb = camera_effects(rgb, extra.rng)
+        if cfg.mask_noise:
+            label = imperfect_labels(label, extra.rng)
         order = sorted(range(len(items)), key=lambda j: items[j][2])
         poses_by_class = {items[j][2]: poses[j][:3, :4].copy() for j in order}
         frame = Frame(
             name=frame_name(cfg, index),
-            rgb=out.rgb,
+            rgb=rgb,
             depth=depth,
-            label=out.label,
+            label=label,
             K=K,
             poses=poses_by_class,
             depth_factor=registry.DEPTH_FACTOR,
@@ -508,6 +592,59 @@ def render_frame(ctx: _Context, index: int) -> Frame:
         f"frame {index}: no scene with every object at least {cfg.min_visible_fraction:.0%} "
         f"visible in {cfg.max_attempts} attempts; lower --min-visible or the object count"
     )
+
+
+class _Extras:
+    """Frame ``index``'s clutter and highlights, drawn from :func:`realism_rng`: once for the
+    frame the highlight, the distractors' count and colours and the wall's colour; at each
+    attempt the distractors' places (clear of that attempt's objects) and the wall's."""
+
+    def __init__(self, cfg: SynthConfig, index: int, renderer) -> None:
+        self.rng = realism_rng(cfg, index)
+        self.specular, self.shininess = 0.0, 32.0
+        if cfg.specular > 0:
+            self.specular = float(self.rng.uniform(0.0, cfg.specular))
+            self.shininess = float(np.exp(self.rng.uniform(np.log(8.0), np.log(64.0))))
+        self.count = 0
+        if cfg.distractors:
+            from ycb_tools.clutter import DISTRACTOR_SHAPES, distractor_meshes
+
+            self.count = int(self.rng.integers(0, cfg.distractors + 1))
+            shapes = distractor_meshes()
+            for j in range(DISTRACTOR_KEYS):
+                v = shapes[DISTRACTOR_SHAPES[j % len(DISTRACTOR_SHAPES)]][0]
+                renderer.set_colors(-1 - j, random_vertex_colors(v, self.rng))
+        self.walls = cfg.walls
+        if cfg.walls:
+            from ycb_tools.clutter import wall_mesh
+
+            v = wall_mesh()[0]
+            base = self.rng.uniform(0.3, 0.9, 3)
+            colours = np.clip(base * self.rng.uniform(0.9, 1.1, (len(v), 1)), 0, 1)
+            renderer.set_colors(WALL_KEY, colours)
+            self.wall_seed = int(self.rng.integers(2**31))
+
+    def items(
+        self, T_cam_world: np.ndarray, footprints: list[np.ndarray]
+    ) -> list[tuple[int, np.ndarray, int]]:
+        """The render items (key, pose, label 0) of an attempt's clutter, seen from
+        ``T_cam_world``, the distractors clear of the objects' ``footprints`` ((P, 2) table
+        points each)."""
+        items = []
+        if self.count:
+            from ycb_tools.clutter import DISTRACTOR_SHAPES, place_distractors
+
+            free = {s: [-1 - j for j in range(DISTRACTOR_KEYS) if j % len(DISTRACTOR_SHAPES) == i]
+                    for i, s in enumerate(DISTRACTOR_SHAPES)}  # fmt: skip
+            for shape, T in place_distractors(self.rng, self.count, footprints):
+                if free[shape]:
+                    items.append((free[shape].pop(), T_cam_world @ T, 0))
+        if self.walls:
+            from ycb_tools.clutter import wall_pose
+
+            T = wall_pose(np.random.default_rng(self.wall_seed), T_cam_world)
+            items.append((WALL_KEY, T_cam_world @ T, 0))
+        return items
 
 
 @dataclass(frozen=True)
@@ -629,7 +766,14 @@ def _prepare_output(out: Path, record: dict) -> None:
         old_cfg, new_cfg = dict(old.get("config", {})), dict(new["config"])
         old_cfg.pop("frames", None), new_cfg.pop("frames", None)
         old_cfg.setdefault("fixed_colours", True)  # synth.json from before the option
-        if old_cfg != new_cfg or old.get("classes") != new["classes"]:
+        for name, value in asdict(SynthConfig()).items():  # options added since
+            if name != "frames":
+                old_cfg.setdefault(name, json.loads(json.dumps(value)))
+        if (
+            old_cfg != new_cfg
+            or old.get("classes") != new["classes"]
+            or old.get("textured", []) != new.get("textured", [])
+        ):
             raise YCBFormatError(
                 existing, "the output folder holds a dataset made with other settings"
             )
@@ -717,7 +861,12 @@ def synthesize(
         raise ValueError(f"holdout objects {unknown} are not among the meshes {sorted(named)}")
     if cfg.holdout_objects and len(cfg.holdout_objects) >= len(named):
         raise ValueError("holdout_objects leaves no object for the training frames")
+    textured = sorted(
+        name for name, m in named.items() if isinstance(m, MeshSource) and m.kind == "textured"
+    )
     record: dict[str, Any] = {"config": asdict(cfg), "classes": sorted(named)}
+    if textured:
+        record["textured"] = textured
     _prepare_output(out, record)
     holdout = frozenset(class_names.index(n) + 1 for n in cfg.holdout_objects)
     todo = [i for i in range(cfg.frames) if not _meta_path(out, cfg, i).exists()]
