@@ -2,8 +2,11 @@
 the steady rate apart, and ``ycb-tools synth`` end to end (its wall time, as a user sees it),
 with a cold and a warm mesh cache.
 
+With ``--textures DIR`` (a YCB-Video models/ folder, ``--points`` its points.xyz folder) the
+objects are YCB-Video's textured models drawn with their textures (``--appearance real``).
+
 Usage: python benchmarks/bench_synth.py [--frames N] [--workers K] [--classes C] [--objects O]
-       [--json OUT]
+       [--textures DIR [--points DIR]] [--json OUT]
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from common import emit
 
 from ycb_tools import registry
 from ycb_tools.synth import SynthConfig, synthesize, ycb_sources
+from ycb_tools.textures import textured_sources
 
 _STEP = re.compile(r"([a-zA-Z][a-zA-Z ]*?) (\d+\.\d+) s")
 
@@ -41,11 +45,18 @@ def start_up_steps(log: str) -> dict[str, float]:
     return steps
 
 
-def _cli(out: Path, frames: int, workers: int, classes: int, objects: int, cache: Path):
+def _texture_flags(textures: Path | None, points: Path | None) -> list[str]:
+    if textures is None:
+        return []
+    return ["--textures", str(textures)] + ([] if points is None else ["--points", str(points)])
+
+
+def _cli(out: Path, frames: int, workers: int, classes: int, objects: int, cache: Path,
+         textures: list[str]):  # fmt: skip
     """``ycb-tools -v synth`` as a user runs it: (wall seconds, its log)."""
     argv = [sys.executable, "-m", "ycb_tools.cli", "-v", "synth", "--out", str(out),
             "--frames", str(frames), "--workers", str(workers),
-            "--objects", str(objects), str(objects)]  # fmt: skip
+            "--objects", str(objects), str(objects), *textures]  # fmt: skip
     if classes < len(registry.CLASS_NAMES):
         argv += ["--classes", *registry.CLASS_NAMES[:classes]]
     env = {**os.environ, "YCB_TOOLS_CACHE": str(cache)}
@@ -57,7 +68,14 @@ def _cli(out: Path, frames: int, workers: int, classes: int, objects: int, cache
     return seconds, done.stderr
 
 
-def run(frames: int = 60, workers: int = 2, classes: int = 21, objects: int = 5) -> dict:
+def run(
+    frames: int = 60,
+    workers: int = 2,
+    classes: int = 21,
+    objects: int = 5,
+    textures: Path | None = None,
+    points: Path | None = None,
+) -> dict:
     """Render ``frames`` frames of ``objects`` objects each, drawn from the first ``classes``
     YCB-Video objects, with ``workers`` processes, into temporary folders: the CLI with an
     empty mesh cache, the CLI again (the cache filled), then in this process for the rate.
@@ -72,14 +90,21 @@ def run(frames: int = 60, workers: int = 2, classes: int = 21, objects: int = 5)
     stamps: list[float] = []
     with tempfile.TemporaryDirectory() as tmp:
         base, cache = Path(tmp), Path(tmp) / "cache"
-        cold, _ = _cli(base / "cold", frames, workers, classes, objects, cache)
-        warm, log = _cli(base / "warm", frames, workers, classes, objects, cache)
-        cfg = SynthConfig(frames=frames, seed=0, objects_per_frame=(objects, objects))
+        flags = _texture_flags(textures, points)
+        cold, _ = _cli(base / "cold", frames, workers, classes, objects, cache, flags)
+        warm, log = _cli(base / "warm", frames, workers, classes, objects, cache, flags)
+        appearance = "random" if textures is None else "real"
+        cfg = SynthConfig(frames=frames, seed=0, objects_per_frame=(objects, objects),
+                          appearance=appearance)  # fmt: skip
+        sources = ycb_sources(registry.CLASS_NAMES[:classes])
+        if textures is not None:
+            textured = {t.name: t for t in textured_sources(textures, None, points)}
+            sources = [textured.get(m.name, m) for m in sources]
         start = time.perf_counter()
         synthesize(
             base / "ds",
             cfg,
-            ycb_sources(registry.CLASS_NAMES[:classes]),
+            sources,
             workers=workers,
             progress=lambda done, total: stamps.append(time.perf_counter()),
             cache_dir=cache,
@@ -94,6 +119,7 @@ def run(frames: int = 60, workers: int = 2, classes: int = 21, objects: int = 5)
         "classes": classes,
         "objects_per_frame": objects,
         "size": "640x480",
+        "appearance": appearance,
         "cli_seconds": warm,
         "cli_frames_per_second": frames / warm,
         "cli_seconds_cold_cache": cold,
@@ -112,9 +138,12 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--classes", type=int, default=21, help="first C YCB-Video objects")
     parser.add_argument("--objects", type=int, default=5, help="objects a frame")
+    parser.add_argument("--textures", type=Path, help="YCB-Video models/ folder with textures")
+    parser.add_argument("--points", type=Path, help="folder of NAME/points.xyz")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
-    emit(run(args.frames, args.workers, args.classes, args.objects), args.json)
+    result = run(args.frames, args.workers, args.classes, args.objects, args.textures, args.points)
+    emit(result, args.json)
 
 
 if __name__ == "__main__":

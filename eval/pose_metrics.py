@@ -233,6 +233,19 @@ def accuracy_curve(
 
 
 # --------------------------------------------------------------------------------------------
+# Rotation
+
+
+def rotation_error_deg(R_est, R_gt) -> float:
+    """Geodesic angle in degrees between two rotations (3, 3): the angle of R_est^T R_gt,
+    0..180, with no symmetry taken into account."""
+    R_est = _array(R_est, "R_est", (3, 3))
+    R_gt = _array(R_gt, "R_gt", (3, 3))
+    cos = (np.trace(R_est.T @ R_gt) - 1.0) / 2.0
+    return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+
+
+# --------------------------------------------------------------------------------------------
 # Per-class summary
 
 

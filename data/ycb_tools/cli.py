@@ -116,7 +116,7 @@ def _realism(args: argparse.Namespace) -> int:
             for b in d["noise"]
         )
         print(f"  {source:8s} holes {d['holes_interior']:.3f} / {d['holes_inner_band']:.3f}"
-              f"   {noise}")  # fmt: skip
+              f"  behind {d['behind']:.3f}   {noise}")  # fmt: skip
     print("sharpness (mean |Laplacian| inside the objects): " + ", ".join(
         f"{k} {v:.1f}" for k, v in summary["sharpness"].items()))  # fmt: skip
     print(f"wrote {args.out / 'realism.json'}")

@@ -15,3 +15,8 @@ class YCBFormatError(ValueError):
         self.path = str(path)
         self.problem = problem
         super().__init__(f"{self.path}: {problem}")
+
+    def __reduce__(self):
+        # rebuilt from (path, problem), so that it crosses process boundaries (a worker's
+        # error reaches the parent whole, instead of breaking the process pool)
+        return type(self), (self.path, self.problem)

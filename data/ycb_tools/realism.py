@@ -63,12 +63,15 @@ class DepthStats:
         interior, inner: [holes, pixels] in the object interiors and in the bands inside
             their edges (:func:`band_masks`; outside the edges the background is the real
             depth in every source, so it is not compared).
+        behind: [pixels more than :data:`OUTLIER` behind the object, valid pixels] of the
+            masks: background depth inside them (misregistration, mixed pixels).
         residuals: per bin of :data:`DEPTH_BINS`, the residuals (metres) of valid pixels, for
             ``mad``; fine: the same after the local median is removed.
     """
 
     interior: list[int] = field(default_factory=lambda: [0, 0])
     inner: list[int] = field(default_factory=lambda: [0, 0])
+    behind: list[int] = field(default_factory=lambda: [0, 0])
     residuals: list[list[np.ndarray]] = field(default_factory=lambda: [[] for _ in DEPTH_BINS[:-1]])
     fine: list[list[np.ndarray]] = field(default_factory=lambda: [[] for _ in DEPTH_BINS[:-1]])
 
@@ -92,6 +95,7 @@ class DepthStats:
         return {
             "holes_interior": frac(self.interior),
             "holes_inner_band": frac(self.inner),
+            "behind": frac(self.behind),
             "pixels": self.interior[1] + self.inner[1],
             "noise": bins,
         }
@@ -115,7 +119,9 @@ def depth_stats(
     import cv2
 
     stats = DepthStats() if stats is None else stats
-    residual = np.where((depth > 0) & (reference > 0), depth - reference, np.nan)
+    valid = (depth > 0) & (reference > 0)
+    residual = np.where(valid, depth - reference, np.nan)
+    far = np.nan_to_num(residual) > OUTLIER
     residual[np.abs(np.nan_to_num(residual)) >= OUTLIER] = np.nan
     smooth = _local_mean(residual, 7, cv2)  # holes and outliers do not count
     for c in class_ids:
@@ -123,6 +129,8 @@ def depth_stats(
         if not mask.any():
             continue
         interior, inner, _ = band_masks(mask)
+        stats.behind[0] += int(np.count_nonzero(mask & far))
+        stats.behind[1] += int(np.count_nonzero(mask & valid))
         for pair, region in ((stats.interior, interior), (stats.inner, inner)):
             pair[0] += int(np.count_nonzero(region & (depth == 0)))
             pair[1] += int(np.count_nonzero(region))
@@ -149,7 +157,8 @@ def merge_depth_stats(parts: Sequence[DepthStats]) -> DepthStats:
     """The pooled statistics of several :class:`DepthStats`."""
     total = DepthStats()
     for s in parts:
-        for mine, theirs in ((total.interior, s.interior), (total.inner, s.inner)):
+        pairs = ((total.interior, s.interior), (total.inner, s.inner), (total.behind, s.behind))
+        for mine, theirs in pairs:
             mine[0] += theirs[0]
             mine[1] += theirs[1]
         for i in range(len(DEPTH_BINS) - 1):

@@ -109,17 +109,23 @@ class XtionDepth:
         white_share: ... of which this share of the variance is independent per pixel, the
             rest correlated over ``noise_corr`` pixels (block matching smooths the noise).
         step: depth quantisation, metres (YCB-Video stores millimetres).
+        misregistration: the depth image is shifted against the colour image (and so the
+            labels) by up to this many pixels in a random direction, as a depth camera
+            registered to a colour camera is: along object edges the mask then holds
+            background depth (YCB-Video's real masks: 1.6 % of their valid pixels lie more
+            than 3 cm behind the object, most of them along the edges).
     """
 
+    misregistration: float = 4.0
     edge_jump: float = 0.01
     edge_width: float = 2.0
     field_size: float = 24.0
     grazing_deg: float = 75.0
-    grazing_drop: float = 0.8
+    grazing_drop: float = 0.6
     blob_fraction: float = 0.015
     blob_size: float = 16.0
     dark_drop: float = 0.6
-    dark_level: float = 0.12
+    dark_level: float = 0.06
     noise_a: float = 0.0008
     noise_b: float = 0.0018
     white_share: float = 0.1
@@ -143,16 +149,22 @@ def xtion_depth(
     model: XtionDepth | None = None,
     rgb: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Structured-light depth of an exact depth image (:class:`XtionDepth`): hole bands along
-    depth edges, holes at grazing angles, in random blobs and (given the colour image ``rgb``)
-    on dark surfaces, correlated noise growing with z^2, and quantisation. (H, W) metres in and
-    out, 0 = missing (kept missing)."""
+    """Structured-light depth of an exact depth image (:class:`XtionDepth`): misregistered
+    against the colour image by up to a few pixels, hole bands along depth edges, holes at
+    grazing angles, in random blobs and (given the colour image ``rgb``) on dark surfaces,
+    correlated noise growing with z^2, and quantisation. (H, W) metres in and out, 0 =
+    missing."""
     import cv2
 
     m = XtionDepth() if model is None else model
     z = depth.astype(np.float64)
-    valid = z > 0
     shape = z.shape
+    if m.misregistration > 0:
+        r, angle = m.misregistration * np.sqrt(rng.uniform()), rng.uniform(0, 2 * np.pi)
+        shift = np.float32([[1, 0, r * np.cos(angle)], [0, 1, r * np.sin(angle)]])
+        z = cv2.warpAffine(z, shift, (shape[1], shape[0]), flags=cv2.INTER_NEAREST,
+                           borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
+    valid = z > 0
     edges = depth_edges(z, m.edge_jump)
     distance = cv2.distanceTransform((~edges).astype(np.uint8), cv2.DIST_L2, 3)
     reach = m.edge_width * _smooth_field(rng, shape, m.field_size) ** 2

@@ -9,8 +9,9 @@ geometry (stable poses, hull, closedness, vertex normals) is computed on.
 
 Checks, each a one-line :class:`ycb_tools.errors.YCBFormatError` naming the file: a missing,
 empty or unreadable mesh or texture, a mesh without UVs or with UVs outside [0, 1], and a mesh
-that does not lie on the object's ``points.xyz`` (the median distance from the points to the
-nearest vertex above :data:`MAX_POINT_DISTANCE`; the message says by how much).
+that does not lie on the object's ``points.xyz`` (offset from them by more than
+:data:`MAX_POINT_OFFSET`, or farther than :data:`MAX_POINT_DISTANCE`; the message says by how
+much).
 
 Conventions: metres, the YCB-Video model frame (as stored); UV origin at the texture's
 bottom-left (OBJ); images RGB uint8, row 0 at the top.
@@ -36,6 +37,7 @@ logger = logging.getLogger(__name__)
 
 __all__ = [
     "MAX_POINT_DISTANCE",
+    "MAX_POINT_OFFSET",
     "MAX_TEXTURE_SIZE",
     "MESH_NAMES",
     "TEXTURE_NAME",
@@ -60,6 +62,10 @@ most a few hundred pixels of a 640 x 480 frame, and YCB-Video's own 4096 px atla
 MAX_POINT_DISTANCE = 0.005
 """Largest median distance (metres) from ``points.xyz`` to the nearest mesh vertex; YCB-Video's
 meshes lie 0.4-1.4 mm from their points (the vertex spacing)."""
+
+MAX_POINT_OFFSET = 0.002
+"""Largest translation (metres) between a mesh and its ``points.xyz``; YCB-Video's meshes are
+0.01-0.16 mm from theirs (a shift along a surface hides in the median distance, not here)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -164,19 +170,32 @@ def read_texture(path: str | Path, max_size: int = MAX_TEXTURE_SIZE) -> np.ndarr
 
 
 def check_points(vertices: np.ndarray, points: np.ndarray, path: Path, points_path: Path) -> float:
-    """The median distance (metres) from ``points`` (P, 3) to the nearest of ``vertices``
-    (V, 3); YCBFormatError naming the mesh ``path`` when it exceeds :data:`MAX_POINT_DISTANCE`."""
+    """Check that ``points`` (P, 3) lie on the mesh of ``vertices`` (V, 3): the translation
+    that best moves the points onto their nearest vertices (iterated closest points) must be
+    under :data:`MAX_POINT_OFFSET` and the median distance left under :data:`MAX_POINT_DISTANCE`.
+    Returns that median distance (metres); YCBFormatError naming the mesh ``path`` otherwise,
+    with both figures."""
     from scipy.spatial import cKDTree
 
-    distance = float(np.median(cKDTree(vertices).query(points)[0]))
-    if distance > MAX_POINT_DISTANCE:
+    tree = cKDTree(vertices)
+    offset = np.zeros(3)
+    for _ in range(10):
+        nearest = vertices[tree.query(points + offset)[1]]
+        offset += (nearest - (points + offset)).mean(0)
+    before = float(np.median(tree.query(points)[0]))
+    after = float(np.median(tree.query(points + offset)[0]))
+    shift = float(np.linalg.norm(offset))
+    if after > MAX_POINT_DISTANCE or shift > MAX_POINT_OFFSET:
+        xyz = ", ".join(f"{v * 1e3:+.1f}" for v in offset)
         raise YCBFormatError(
             path,
-            f"mesh does not match {points_path}: its points lie {distance * 1e3:.1f} mm (median) "
-            f"from the mesh's vertices, at most {MAX_POINT_DISTANCE * 1e3:.0f} mm expected "
-            "(another object, another frame or other units?)",
+            f"mesh does not match {points_path}: its points lie {before * 1e3:.1f} mm (median) "
+            f"from the mesh's vertices, the mesh is offset by {shift * 1e3:.1f} mm ({xyz}) from "
+            f"them and {after * 1e3:.1f} mm away after that offset; at most "
+            f"{MAX_POINT_OFFSET * 1e3:.0f} and {MAX_POINT_DISTANCE * 1e3:.0f} mm expected "
+            "(another object, another model frame or other units?)",
         )
-    return distance
+    return before
 
 
 def load_textured(source: MeshSource) -> TexturedModel:

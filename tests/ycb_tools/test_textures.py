@@ -219,7 +219,9 @@ def test_a_mesh_off_its_points_says_by_how_much(tmp_path: Path):
     folder = _write_model(tmp_path / "models" / "obj")
     pts = np.loadtxt(folder / "points.xyz") + [0.02, 0, 0]
     np.savetxt(folder / "points.xyz", pts)
-    with pytest.raises(YCBFormatError, match=r"lie 20\.0 mm \(median\)") as e:
+    with pytest.raises(
+        YCBFormatError, match=r"offset by 20\.0 mm \(-20\.0, [+-]0\.0, [+-]0\.0\)"
+    ) as e:
         load_textured(textured_sources(tmp_path / "models")[0])
     assert "textured_simple.obj" in str(e.value)
 
@@ -296,3 +298,63 @@ def test_real_frame_colours_match_the_textures(
         real = colour_difference(frame.rgb, textured.rgb, mask)["mean"]
         fake = colour_difference(frame.rgb, random.rgb, mask)["mean"]
         assert real < 30 and real < 0.6 * fake, (c, real, fake)
+
+
+# ------------------------------------------------------------ the commands
+
+
+def test_format_errors_cross_process_boundaries():
+    import pickle
+
+    e = pickle.loads(pickle.dumps(YCBFormatError("a/b.png", "texture is not a readable image")))
+    assert isinstance(e, YCBFormatError) and str(e) == "a/b.png: texture is not a readable image"
+    assert e.path == "a/b.png" and e.problem == "texture is not a readable image"
+
+
+def test_synth_names_a_bad_texture_with_workers(tmp_path: Path, renderer_available, capsys):
+    """The error of a rendering process reaches the command whole: exit 2, the file named."""
+    from ycb_tools.cli import main
+
+    models = tmp_path / "models"
+    folder = _write_model(models / "obj", texture=b"not a png")
+    meshes = tmp_path / "meshes"
+    meshes.mkdir()
+    (meshes / "obj.obj").write_bytes((folder / "textured_simple.obj").read_bytes())
+    (meshes / "other.obj").write_bytes((folder / "textured_simple.obj").read_bytes())
+    argv = ["synth", "--out", str(tmp_path / "out"), "--frames", "2", "--workers", "2",
+            "--meshes", str(meshes), "--textures", str(models)]  # fmt: skip
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "texture_map.png: texture is not a readable image" in err
+    assert not (tmp_path / "out" / "synth.json").exists()
+
+
+def test_synth_points_without_textures_is_refused(tmp_path: Path, capsys):
+    from ycb_tools.cli import main
+
+    assert main(["synth", "--out", str(tmp_path / "o"), "--points", str(tmp_path)]) == 2
+    assert "--points goes with --textures" in capsys.readouterr().err
+
+
+def test_realism_command_on_real_frames(
+    textured_models: Path, ycb_sample_root: Path, tmp_path: Path, renderer_available, capsys
+):
+    import json
+
+    from ycb_tools.cli import main
+
+    listing = tmp_path / "real.txt"
+    listing.write_text("0000/000001\n0000/000002\n")
+    out = tmp_path / "realism"
+    argv = ["realism", "--root", str(ycb_sample_root), "--list", str(listing),
+            "--textures", str(textured_models), "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    summary = json.loads((out / "realism.json").read_text())
+    assert summary["frames"] == 2 and (out / "overlay.png").exists()
+    objects = summary["colour"]["objects"]
+    assert set(objects) == {"009_gelatin_box", "025_mug", "061_foam_brick"}
+    assert all(o["texture_mean"] < o["random_mean"] for o in objects.values())
+    depth = summary["depth"]
+    assert set(depth) == {"sensor", "exact", "simple", "xtion"}
+    assert depth["exact"]["holes_interior"] == 0.0 and depth["sensor"]["holes_interior"] > 0
+    assert "colour difference" in capsys.readouterr().out
