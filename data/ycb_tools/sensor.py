@@ -23,12 +23,29 @@ __all__ = [
     "camera_effects",
     "depth_edges",
     "grazing_mask",
+    "steep_mask",
     "imperfect_labels",
     "xtion_depth",
 ]
 
 DEPTH_MODELS = ("simple", "xtion")
 """The depth models of ``ycb-tools synth --sensor-noise``."""
+
+
+def steep_mask(depth: np.ndarray, K: np.ndarray, max_angle_deg: float) -> np.ndarray:
+    """(H, W) bool: where the surface is seen more than ``max_angle_deg`` away from its
+    normal, as :func:`grazing_mask` finds it, in float32 without square roots (about 5 times
+    faster; a pixel at the threshold may fall either way)."""
+    z = depth.astype(np.float32)
+    h, w = z.shape
+    x = (np.arange(w, dtype=np.float32) - np.float32(K[0, 2])) / np.float32(K[0, 0]) * z
+    y = (np.arange(h, dtype=np.float32)[:, None] - np.float32(K[1, 2])) / np.float32(K[1, 1]) * z
+    xu, yu, zu = (np.gradient(a, axis=1) for a in (x, y, z))
+    xv, yv, zv = (np.gradient(a, axis=0) for a in (x, y, z))
+    nx, ny, nz = yu * zv - zu * yv, zu * xv - xu * zv, xu * yv - yu * xv
+    dot = nx * x + ny * y + nz * z
+    cos2 = np.float32(np.cos(np.deg2rad(max_angle_deg)) ** 2)
+    return dot * dot < cos2 * (nx * nx + ny * ny + nz * nz) * (x * x + y * y + z * z)
 
 
 def grazing_mask(depth: np.ndarray, K: np.ndarray, max_angle_deg: float) -> np.ndarray:
@@ -169,7 +186,7 @@ def xtion_depth(
     distance = cv2.distanceTransform((~edges).astype(np.uint8), cv2.DIST_L2, 3)
     reach = m.edge_width * _smooth_field(rng, shape, m.field_size) ** 2
     drop = distance < reach
-    grazing = grazing_mask(z, K, m.grazing_deg)
+    grazing = steep_mask(z, K, m.grazing_deg)
     drop |= grazing & (_smooth_field(rng, shape, 4.0) < m.grazing_drop)  # patches, not speckle
     if m.blob_fraction > 0:
         field = _smooth_field(rng, shape, m.blob_size)
@@ -202,7 +219,7 @@ def camera_effects(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     if sigma > 0.2:
         img = cv2.GaussianBlur(img, (0, 0), sigma)
     read, shot = rng.uniform(1.0, 8.0) / 255.0, rng.uniform(0.0, 0.02)
-    noise = rng.normal(size=img.shape).astype(np.float32)
+    noise = rng.standard_normal(size=img.shape, dtype=np.float32)
     img = img + noise * np.sqrt(read**2 + shot * np.clip(img, 0, 1)).astype(np.float32) * 0.5
     img = img + noise[..., :1] * (read * 0.5)  # a share common to the channels (luminance)
     return np.clip(np.round(img * 255.0), 0, 255).astype(np.uint8)
