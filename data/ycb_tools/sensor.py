@@ -178,9 +178,10 @@ def xtion_depth(
     shape = z.shape
     if m.misregistration > 0:
         r, angle = m.misregistration * np.sqrt(rng.uniform()), rng.uniform(0, 2 * np.pi)
-        shift = np.float32([[1, 0, r * np.cos(angle)], [0, 1, r * np.sin(angle)]])
-        z = cv2.warpAffine(z, shift, (shape[1], shape[0]), flags=cv2.INTER_NEAREST,
-                           borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
+        shift = np.array([[1, 0, r * np.cos(angle)], [0, 1, r * np.sin(angle)]], np.float32)
+        moved = cv2.warpAffine(z, shift, (shape[1], shape[0]), flags=cv2.INTER_NEAREST,
+                               borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
+        z = np.asarray(moved, dtype=np.float64)
     valid = z > 0
     edges = depth_edges(z, m.edge_jump)
     distance = cv2.distanceTransform((~edges).astype(np.uint8), cv2.DIST_L2, 3)
