@@ -167,6 +167,42 @@ def test_synth_flags_reach_the_config(fake_synthesize: list, tmp_path: Path):
     assert cfg.layout == "video" and cfg.sensor_noise is True and cfg.fixed_colours is False
 
 
+def test_realism_flags_reach_the_config(fake_synthesize: list, tmp_path: Path):
+    argv = ["synth", "--out", str(tmp_path / "ds"), "--classes", "024_bowl", "--frames", "1"]
+    flags = ["--sensor-noise", "xtion", "--camera-effects", "--specular", "0.3", "--mask-noise",
+             "--distractors", "4", "--walls"]  # fmt: skip
+    assert main([*argv, *flags]) == 0
+    assert main(argv) == 0
+    cfg, plain = fake_synthesize
+    assert cfg.sensor_noise and cfg.depth_model == "xtion" and cfg.camera_effects
+    assert (cfg.specular, cfg.mask_noise, cfg.distractors, cfg.walls) == (0.3, True, 4, True)
+    assert not plain.sensor_noise and plain.depth_model == "simple" and plain.distractors == 0
+
+
+def test_appearance_is_real_with_textures(fake_synthesize: list, tmp_path: Path):
+    models = tmp_path / "models" / "024_bowl"
+    models.mkdir(parents=True)
+    (models / "textured_simple.obj").write_text("v 0 0 0\n")
+    (models / "texture_map.png").write_bytes(b"png")
+    argv = ["synth", "--out", str(tmp_path / "ds"), "--classes", "024_bowl", "--frames", "1"]
+    textures = ["--textures", str(tmp_path / "models")]
+    assert main([*argv, *textures]) == 0
+    assert main([*argv, *textures, "--appearance", "mixed", "--real-share", "0.25"]) == 0
+    assert main(argv) == 0
+    real, mixed, plain = fake_synthesize
+    assert real.appearance == "real" and plain.appearance == "random"
+    assert (mixed.appearance, mixed.real_share) == ("mixed", 0.25)
+
+
+def test_synth_textures_without_the_run_s_objects(tmp_path: Path, capsys):
+    (tmp_path / "models" / "other").mkdir(parents=True)
+    (tmp_path / "models" / "other" / "textured.obj").write_text("v 0 0 0\n")
+    argv = ["synth", "--out", str(tmp_path / "ds"), "--classes", "024_bowl",
+            "--textures", str(tmp_path / "models")]  # fmt: skip
+    assert main(argv) == 2
+    assert "no model folder of the run's objects" in capsys.readouterr().err
+
+
 def test_synth_prints_the_summary(fake_synthesize: list, tmp_path: Path, capsys):
     out = tmp_path / "ds"
     assert main(["synth", "--out", str(out), "--frames", "2", "--classes", "024_bowl"]) == 0

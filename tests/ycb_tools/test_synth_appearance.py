@@ -115,6 +115,14 @@ def test_textured_runs_resume(runs, sources, tmp_path: Path):
     assert result.written == 1 and _digest(root) == _digest(runs["mixed"])
 
 
+def test_textured_datasets_pass_the_check(runs):
+    from ycb_tools.check import check_dataset
+
+    for name in ("real", "mixed"):
+        report = check_dataset(runs[name])
+        assert report.ok and report.frames == FRAMES, report.problems
+
+
 def test_synth_json_records_the_textured_objects(runs):
     record = json.loads((runs["real"] / "synth.json").read_text())
     assert record["textured"] == sorted(CLASSES)
