@@ -41,11 +41,12 @@ SETTINGS = {
     "real + xtion depth": ["--sensor-noise", "xtion"],
     "real + camera effects + highlights": ["--camera-effects", "--specular", "0.4"],
     "real + distractors + walls": ["--distractors", "6", "--walls"],
+    "real + shadows": ["--shadows"],
     "real + imperfect masks": ["--mask-noise"],
     "real + all but masks": ["--sensor-noise", "xtion", "--camera-effects", "--specular", "0.4",
-                             "--distractors", "6", "--walls"],
+                             "--distractors", "6", "--walls", "--shadows"],
     "real + all": ["--sensor-noise", "xtion", "--camera-effects", "--specular", "0.4",
-                   "--distractors", "6", "--walls", "--mask-noise"],
+                   "--distractors", "6", "--walls", "--shadows", "--mask-noise"],
 }  # fmt: skip
 
 

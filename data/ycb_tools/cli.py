@@ -141,6 +141,7 @@ SYNTH_FLAGS = {
     "mask_noise": "mask_noise",
     "distractors": "distractors",
     "walls": "walls",
+    "shadows": "shadows",
 }
 """``ycb-tools synth`` flag (argparse dest) -> the :class:`ycb_tools.synth.SynthConfig` field it
 sets; each flag's default is the field's. (``--sensor-noise [MODEL]`` sets ``sensor_noise``
@@ -294,6 +295,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="up to N random shapes on the table around the objects (background)",
     )
     synth.add_argument("--walls", action="store_true", help="a wall behind the table")
+    synth.add_argument("--shadows", action="store_true", help="the light casts shadows")
     synth.set_defaults(run=_synth)
 
     realism = sub.add_parser(

@@ -168,7 +168,8 @@ def merge_depth_stats(parts: Sequence[DepthStats]) -> DepthStats:
 
 
 def colour_difference(real: np.ndarray, rendered: np.ndarray, mask: np.ndarray) -> dict:
-    """How far a rendered object's colours are from the real image inside ``mask``.
+    """How far a rendered object's colours are from the real image inside ``mask``: ``real``
+    and ``rendered`` (H, W, 3) uint8 RGB, ``mask`` (H, W) bool.
 
     Returns:
         ``mean``: distance between the two mean RGB colours (0-255 scale); ``pixel``: the mean
@@ -195,8 +196,9 @@ DepthModel = Callable[[np.ndarray, np.ndarray, np.ndarray, np.random.Generator],
 
 
 def sharpness(rgb: np.ndarray, mask: np.ndarray) -> float | None:
-    """Mean absolute Laplacian of the grey image inside ``mask`` (0-255 scale): fine detail
-    and noise together, the more the sharper and noisier."""
+    """Mean absolute Laplacian of the grey image of ``rgb`` (H, W, 3) uint8 inside ``mask``
+    (H, W) bool (0-255 scale): fine detail and noise together, the more the sharper and
+    noisier."""
     import cv2
 
     if not mask.any():
@@ -206,8 +208,9 @@ def sharpness(rgb: np.ndarray, mask: np.ndarray) -> float | None:
 
 
 def overlay(real: np.ndarray, rendered: np.ndarray, label: np.ndarray) -> np.ndarray:
-    """(H, 3 W, 3) uint8: the real image, the rendering, and the two blended inside the
-    rendered objects with their outlines in yellow."""
+    """(H, 3 * W, 3) uint8: the real image and the rendering (each (H, W, 3) uint8), and the
+    two blended inside the rendered objects of ``label`` (H, W) with their outlines in
+    yellow."""
     import cv2
 
     blend = real.copy()

@@ -87,6 +87,10 @@ uniform bool textured;   // colour = texture(uv) * vertex colour
 uniform sampler2D texture_map;
 uniform float specular;  // Blinn-Phong highlight strength (0: Lambert only)
 uniform float shininess;
+uniform bool shadows;    // light hidden where the shadow map holds a nearer surface
+uniform mat4 light_matrix;  // camera -> the shadow map's clip space
+uniform float shadow_bias;  // in the shadow map's depth units
+uniform sampler2DShadow shadow_map;
 in vec3 v_position;
 in vec3 v_normal;
 in vec3 v_color;
@@ -100,12 +104,20 @@ void main() {
     // flipped, so the inside of an open mesh is lit like its outside
     vec3 n = len > 0.0 ? v_normal / len : -normalize(v_position);
     if (dot(n, v_position) > 0.0) n = -n;
-    float shade = ambient + (1.0 - ambient) * max(dot(n, light_dir), 0.0);
+    float lit = 1.0;
+    if (shadows) {
+        vec4 q = light_matrix * vec4(v_position, 1.0);
+        vec3 s = q.xyz * 0.5 + 0.5;
+        // steeper to the light, more bias (against self-shadowing stripes)
+        float slope = 1.0 + 4.0 * (1.0 - abs(dot(n, light_dir)));
+        lit = texture(shadow_map, vec3(s.xy, s.z - shadow_bias * slope));
+    }
+    float shade = ambient + (1.0 - ambient) * max(dot(n, light_dir), 0.0) * lit;
     vec3 albedo = textured ? texture(texture_map, v_uv).rgb * v_color : v_color;
     vec3 color = albedo * shade * light_color;
     if (specular > 0.0 && dot(n, light_dir) > 0.0) {
         vec3 h = normalize(light_dir - normalize(v_position));  // the viewer is at the origin
-        color += specular * pow(max(dot(n, h), 0.0), shininess) * light_color;
+        color += specular * pow(max(dot(n, h), 0.0), shininess) * light_color * lit;
     }
     out_color = vec4(color, 1.0);
     out_depth = v_position.z;
@@ -207,6 +219,22 @@ def is_closed_outward(vertices: np.ndarray, faces: np.ndarray) -> bool:
     return bool(volume > 0)
 
 
+SHADOW_MAP_SIZE = 2048
+"""Pixels a side of the shadow map (a 2 m table: 1 mm a texel)."""
+
+SHADOW_BIAS = 0.002
+"""Metres a surface must lie behind the light's nearest one to be in its shadow."""
+
+
+def _light_rotation(light: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation whose rows are the axes of a view looking along ``-light`` (unit)."""
+    z = -light
+    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    return np.stack([x, np.cross(z, x), z])
+
+
 def _gl_matrix(m: np.ndarray) -> bytes:
     """A row-major numpy matrix as GLSL's column-major float32 bytes."""
     return np.ascontiguousarray(m.T, dtype=np.float32).tobytes()
@@ -297,6 +325,7 @@ class Renderer:
             self._color_fbo = ctx.framebuffer([self._color])
             self._coverage = ctx.texture(size, 1, dtype="f1")
             self._cover_fbo = ctx.framebuffer([self._coverage])
+            self._shadow_map = None  # made at the first render with shadows
 
     # -- meshes --------------------------------------------------------------------------------
 
@@ -509,6 +538,7 @@ class Renderer:
         light_color: Sequence[float] | np.ndarray = (1, 1, 1),
         specular: float = 0.0,
         shininess: float = 32.0,
+        shadows: bool = False,
     ) -> RenderOutput:
         """Draw posed meshes in one pass.
 
@@ -526,6 +556,9 @@ class Renderer:
             specular, shininess: a Blinn-Phong highlight ``specular * max(0, n . h) **
                 shininess * light_color`` added where the surface faces the light (``h`` halfway
                 between the light and the viewer); 0 (the default) draws Lambert shading alone.
+            shadows: cast shadows: the light is a directional one along ``light_dir``, and a
+                surface it cannot see past the items (a :data:`SHADOW_MAP_SIZE` shadow map over
+                all of them, filtered 2 x 2) gets the ambient light alone.
         """
         projection = self._projection(K, near, far)
         checked = self._check_items(items)
@@ -553,9 +586,13 @@ class Renderer:
             prog["specular"].value = float(specular)
             prog["shininess"].value = float(shininess)
             prog["texture_map"].value = 0
+            prog["shadow_map"].value = 1  # its own unit, sampled only with shadows
             prog["light_dir"].value = tuple(light / np.linalg.norm(light))
             prog["ambient"].value = float(ambient)
             prog["light_color"].value = tuple(float(c) for c in light_color)
+            prog["shadows"].value = bool(shadows)
+            if shadows:
+                self._draw_shadow_map(checked, light / np.linalg.norm(light))
             self._fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
             if background.any():
                 self._color_fbo.clear(*background, 0.0)
@@ -576,6 +613,41 @@ class Renderer:
             depth=depth.reshape(size)[::-1].copy(),
             label=labels.reshape(size)[::-1].copy(),
         )
+
+    def _draw_shadow_map(self, checked, light: np.ndarray) -> None:
+        """Draw the items' depth as the light sees them (an orthographic view along -light
+        bounding all their boxes) into the shadow map, and give the shading program the
+        map, its camera-to-map matrix and bias. In a current context."""
+        ctx, prog = self._ctx, self._cover
+        if self._shadow_map is None:
+            size = (SHADOW_MAP_SIZE, SHADOW_MAP_SIZE)
+            self._shadow_map = ctx.depth_texture(size)
+            self._shadow_map.compare_func = "<="
+            self._shadow_map.filter = (ctx.LINEAR, ctx.LINEAR)
+            self._shadow_map.repeat_x = self._shadow_map.repeat_y = False
+            self._shadow_fbo = ctx.framebuffer(depth_attachment=self._shadow_map)
+        view = np.eye(4)
+        view[:3, :3] = _light_rotation(light)  # rows: the light's axes, z along -light
+        corners = np.concatenate(
+            [m.corners @ (view[:3, :3] @ pose[:3, :3]).T + view[:3, :3] @ pose[:3, 3]
+             for m, pose, _ in checked]
+        )  # fmt: skip
+        lo, hi = corners.min(0) - 0.01, corners.max(0) + 0.01
+        ortho = np.diag([2 / (hi[0] - lo[0]), 2 / (hi[1] - lo[1]), 2 / (hi[2] - lo[2]), 1.0])
+        ortho[:3, 3] = -(hi + lo) / (hi - lo)
+        light_matrix = ortho @ view
+        self._shadow_fbo.clear(depth=1.0)
+        self._shadow_fbo.use()
+        ctx.enable_only(ctx.DEPTH_TEST)  # both faces: closed meshes need no culling here
+        prog["projection"].write(_gl_matrix(ortho))
+        for mesh, pose, _ in checked:
+            prog["model_view"].write(_gl_matrix(view @ pose))
+            mesh.cover_vao.render()
+        shade = self._shade
+        self._shadow_map.use(location=1)
+        shade["light_matrix"].write(_gl_matrix(light_matrix))
+        # depth runs over hi - lo metres in [0, 1]: SHADOW_BIAS metres in those units
+        shade["shadow_bias"].value = float(SHADOW_BIAS / (hi[2] - lo[2]))
 
     def _box(self, mesh: _Mesh, pose: np.ndarray, K: np.ndarray, near: float):
         """GL viewport (x, y, w, h) holding the item's projection, or None if empty; the
@@ -639,6 +711,9 @@ class Renderer:
         with ctx:
             for key in list(self._meshes):
                 self._drop_mesh(key)
+            if self._shadow_map is not None:
+                self._shadow_fbo.release()
+                self._shadow_map.release()
         ctx.release()
         self._ctx = None
 

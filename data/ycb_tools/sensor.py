@@ -207,9 +207,10 @@ def xtion_depth(
 
 
 def camera_effects(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """A colour camera's image of a perfect one: exposure (a gain of 0.7-1.5), white balance
-    (up to +-8 % per channel), defocus or motion blur (a Gaussian of sigma 0-1.2 px) and sensor
-    noise (sigma 1-8 / 255, partly growing with brightness), then 8-bit rounding."""
+    """A colour camera's image (H, W, 3) uint8 of a perfect one ``rgb`` (H, W, 3) uint8:
+    exposure (a gain of 0.7-1.5), white balance (up to +-8 % per channel), defocus or motion
+    blur (a Gaussian of sigma 0-1.2 px) and sensor noise (sigma 1-8 / 255, partly growing with
+    brightness), then 8-bit rounding."""
     import cv2
 
     img = rgb.astype(np.float32) / 255.0
@@ -227,7 +228,8 @@ def camera_effects(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 
 def imperfect_labels(label: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Labels like a segmentation network's: each object's mask grown or shrunk by 0-3 pixels
+    """Labels (H, W) uint8 like a segmentation network's, of ``label`` (H, W) uint8: each
+    object's mask grown or shrunk by 0-3 pixels
     and its outline made ragged (a random-blob mask flips the pixels within 2 px of it)."""
     import cv2
 

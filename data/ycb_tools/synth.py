@@ -132,6 +132,7 @@ class SynthConfig:
         distractors: up to this many random shapes (:mod:`ycb_tools.clutter`) on the table
             around the objects, drawn as background (label 0).
         walls: a wall behind the table in every frame, drawn as background.
+        shadows: the frame's light casts shadows (objects on the table and on each other).
     """
 
     frames: int = 100
@@ -160,6 +161,7 @@ class SynthConfig:
     mask_noise: bool = False
     distractors: int = 0
     walls: bool = False
+    shadows: bool = False
 
     def __post_init__(self) -> None:
         # element-wise conversions of the declared pairs, so still pairs
@@ -542,6 +544,7 @@ def render_frame(ctx: _Context, index: int) -> Frame:
             light_color=light_color,
             specular=extra.specular,
             shininess=extra.shininess,
+            shadows=cfg.shadows,
         )
         counts = np.bincount(out.label.ravel(), minlength=256)
         ok = True

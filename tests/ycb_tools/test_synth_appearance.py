@@ -162,7 +162,13 @@ def realism_runs(tmp_path_factory, sources, renderer_available) -> dict[str, Pat
         "plain": _run(base / "plain", sources, appearance="real", layout="video"),
         "sensor": _run(base / "sensor", sources, appearance="real", layout="video", **sensor),
         "clutter": _run(
-            base / "clutter", sources, appearance="real", layout="video", distractors=6, walls=True
+            base / "clutter",
+            sources,
+            appearance="real",
+            layout="video",
+            distractors=6,
+            walls=True,
+            shadows=True,
         ),
     }
 
@@ -207,3 +213,5 @@ def test_distractors_and_walls_stand_above_the_table(realism_runs):
 def test_realism_options_are_recorded(realism_runs):
     cfg = json.loads((realism_runs["sensor"] / "synth.json").read_text())["config"]
     assert cfg["depth_model"] == "xtion" and cfg["camera_effects"] and cfg["mask_noise"]
+    cfg = json.loads((realism_runs["clutter"] / "synth.json").read_text())["config"]
+    assert cfg["shadows"] and cfg["walls"] and cfg["distractors"] == 6

@@ -358,3 +358,50 @@ def test_realism_command_on_real_frames(
     assert set(depth) == {"sensor", "exact", "simple", "xtion"}
     assert depth["exact"]["holes_interior"] == 0.0 and depth["sensor"]["holes_interior"] > 0
     assert "colour difference" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------ shadows
+
+
+@pytest.fixture(scope="module")
+def shadow_scene(renderer_available):
+    """A grey floor 1.2 m away facing the camera, a red 10 cm box 10 cm in front of it, lit
+    from the upper right (towards the light: +x, -y, and the camera's side)."""
+    from ycb_tools.clutter import distractor_meshes
+
+    K640 = registry.DEFAULT_CAMERA.K
+    r = render.Renderer(640, 480)
+    floor = np.array([[-0.5, -0.5, 0], [0.5, -0.5, 0], [0.5, 0.5, 0], [-0.5, 0.5, 0.0]])
+    r.add_mesh(1, floor, np.array([[0, 1, 2], [0, 2, 3]]), np.full((4, 3), 0.8), False)
+    bv, bf = distractor_meshes()["box"]
+    r.add_mesh(2, bv, bf, np.tile([[0.9, 0.2, 0.2]], (len(bv), 1)))
+    P1, P2 = np.eye(4), np.eye(4)
+    P1[2, 3] = 1.2
+    P2[:3, :3] = np.diag([0.1, 0.1, 0.1])
+    P2[:3, 3] = [0, 0, 1.0]
+    items = [(1, P1, 1), (2, P2, 2)]
+    light = (0.4, -0.3, -1.0)
+    plain = r.render(K640, items, light_dir=light, ambient=0.3)
+    shadowed = r.render(K640, items, light_dir=light, ambient=0.3, shadows=True)
+    again = r.render(K640, items, light_dir=light, ambient=0.3)
+    yield plain, shadowed, again
+    r.release()
+
+
+def test_shadows_change_only_the_shadowed_colours(shadow_scene):
+    plain, shadowed, again = shadow_scene
+    assert (plain.rgb == again.rgb).all()  # shadows off after a shadowed render: as before
+    assert (plain.depth == shadowed.depth).all() and (plain.label == shadowed.label).all()
+    changed = (plain.rgb != shadowed.rgb).any(-1)
+    assert (plain.label[changed] == 1).all()  # only the floor darkens (nothing shades the box)
+
+
+def test_the_box_casts_its_shadow_away_from_the_light(shadow_scene):
+    plain, shadowed, _ = shadow_scene
+    dark = (shadowed.label == 1) & (shadowed.rgb.sum(-1) < plain.rgb.sum(-1) - 30)
+    rows, cols = np.nonzero(dark)
+    assert 3000 < len(rows) < 20000
+    box_rows, box_cols = np.nonzero(plain.label == 2)
+    assert cols.mean() < box_cols.mean() and rows.mean() > box_rows.mean()  # lower left
+    # in the shadow the floor has the ambient light alone: 0.8 * 0.3 of white
+    assert np.abs(np.median(shadowed.rgb[dark], axis=0) - 0.8 * 0.3 * 255).max() <= 2
