@@ -292,6 +292,9 @@ class Renderer:
         RendererUnavailable: no OpenGL 3.3 context through EGL (or no moderngl).
     """
 
+    _shadow_map: moderngl.Texture | None
+    _shadow_fbo: moderngl.Framebuffer | None
+
     def __init__(self, width: int = 640, height: int = 480):
         if int(width) != width or int(height) != height or width < 1 or height < 1:
             raise ValueError(f"width and height must be positive integers, got {width}x{height}")
@@ -325,7 +328,7 @@ class Renderer:
             self._color_fbo = ctx.framebuffer([self._color])
             self._coverage = ctx.texture(size, 1, dtype="f1")
             self._cover_fbo = ctx.framebuffer([self._coverage])
-            self._shadow_map = None  # made at the first render with shadows
+            self._shadow_map = self._shadow_fbo = None  # made by the first shadowed render
 
     # -- meshes --------------------------------------------------------------------------------
 
@@ -619,13 +622,15 @@ class Renderer:
         bounding all their boxes) into the shadow map, and give the shading program the
         map, its camera-to-map matrix and bias. In a current context."""
         ctx, prog = self._ctx, self._cover
-        if self._shadow_map is None:
+        if self._shadow_map is None or self._shadow_fbo is None:
             size = (SHADOW_MAP_SIZE, SHADOW_MAP_SIZE)
-            self._shadow_map = ctx.depth_texture(size)
-            self._shadow_map.compare_func = "<="
-            self._shadow_map.filter = (ctx.LINEAR, ctx.LINEAR)
-            self._shadow_map.repeat_x = self._shadow_map.repeat_y = False
-            self._shadow_fbo = ctx.framebuffer(depth_attachment=self._shadow_map)
+            shadow_map = ctx.depth_texture(size)
+            shadow_map.compare_func = "<="
+            shadow_map.filter = (ctx.LINEAR, ctx.LINEAR)
+            shadow_map.repeat_x = shadow_map.repeat_y = False
+            self._shadow_map = shadow_map
+            self._shadow_fbo = ctx.framebuffer(depth_attachment=shadow_map)
+        shadow_map, shadow_fbo = self._shadow_map, self._shadow_fbo
         view = np.eye(4)
         view[:3, :3] = _light_rotation(light)  # rows: the light's axes, z along -light
         corners = np.concatenate(
@@ -636,15 +641,15 @@ class Renderer:
         ortho = np.diag([2 / (hi[0] - lo[0]), 2 / (hi[1] - lo[1]), 2 / (hi[2] - lo[2]), 1.0])
         ortho[:3, 3] = -(hi + lo) / (hi - lo)
         light_matrix = ortho @ view
-        self._shadow_fbo.clear(depth=1.0)
-        self._shadow_fbo.use()
+        shadow_fbo.clear(depth=1.0)
+        shadow_fbo.use()
         ctx.enable_only(ctx.DEPTH_TEST)  # both faces: closed meshes need no culling here
         prog["projection"].write(_gl_matrix(ortho))
         for mesh, pose, _ in checked:
             prog["model_view"].write(_gl_matrix(view @ pose))
             mesh.cover_vao.render()
         shade = self._shade
-        self._shadow_map.use(location=1)
+        shadow_map.use(location=1)
         shade["light_matrix"].write(_gl_matrix(light_matrix))
         # depth runs over hi - lo metres in [0, 1]: SHADOW_BIAS metres in those units
         shade["shadow_bias"].value = float(SHADOW_BIAS / (hi[2] - lo[2]))
@@ -711,9 +716,9 @@ class Renderer:
         with ctx:
             for key in list(self._meshes):
                 self._drop_mesh(key)
-            if self._shadow_map is not None:
-                self._shadow_fbo.release()
-                self._shadow_map.release()
+            for obj in (self._shadow_fbo, self._shadow_map):
+                if obj is not None:
+                    obj.release()
         ctx.release()
         self._ctx = None
 
