@@ -187,7 +187,8 @@ def _sym_row(name: str, summary: dict) -> str:
 
 
 def summary_table(pose: dict[str, dict], symmetry: dict[str, dict]) -> str:
-    """Markdown: the pose table of every model side by side, then the symmetry table."""
+    """Markdown: the pose table of every model side by side, each model's rotation errors and
+    random-rotation control (ALL), then the symmetry table."""
     models = list(pose)
     head = "| object | " + " | ".join(
         f"{m}: ADD-S AUC | {m}: ADD(-S) AUC | {m}: <2cm" for m in models
@@ -206,6 +207,19 @@ def summary_table(pose: dict[str, dict], symmetry: dict[str, dict]) -> str:
         lines.append(f"| {key} | " + " | ".join(cells) + f" | {first[key]['n']} |")
     if any(first[k]["n"] < FEW_INSTANCES for k in keys):
         lines += ["", FEW_NOTE]
+    lines += ["", "Rotation and the random-rotation control (ALL; ADD AUC and the rotation "
+              "errors over the classes outside the symmetric list):", "",
+              "| model | ADD AUC | rotation error, median (deg) | within 45 deg | "
+              "control ADD-S AUC | control ADD(-S) AUC |", "|---|---|---|---|---|---|"]  # fmt: skip
+    for m in models:
+        e = pose[m].get(ALL_KEY, {})
+        cells = [
+            "-" if e.get(k) is None else (f"{e[k]:.0f}" if k == "rotation_median_deg" else
+                                          f"{e[k]:.1f}")
+            for k in ("add_auc_asymmetric", "rotation_median_deg", "rotation_lt_45deg",
+                      "control_add_s_auc", "control_add_or_s_auc")
+        ]  # fmt: skip
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
     sym = ["| symmetry predictor | reflection AP | reflection best-F1 | rotation AP | "
            "rotation best-F1 |", "|---|---|---|---|---|"]  # fmt: skip
     sym += [_sym_row(name, s) for name, s in symmetry.items()]

@@ -29,6 +29,7 @@ from __future__ import annotations
 import json
 import logging
 import time
+import zlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,7 +38,14 @@ import numpy as np
 
 from densefusion_sym.estimator import ObjectPose, PoseEstimator
 from symmetrynet.geometry import symmetry_from_dict
-from ycb_eval.pose_metrics import PoseRecord, add, add_s, summarize
+from ycb_eval.pose_metrics import (
+    PoseRecord,
+    add,
+    add_s,
+    random_rotation_control,
+    rotation_error_deg,
+    summarize,
+)
 from ycb_tools import registry
 from ycb_tools.errors import YCBFormatError
 from ycb_tools.frame import Frame
@@ -90,7 +98,9 @@ def frame_records(
     frame: Frame, found: Sequence[ObjectPose], model_points: Callable[[int], np.ndarray]
 ) -> list[PoseRecord]:
     """One :class:`PoseRecord` per GT object of ``frame`` (its meta's order): ADD and ADD-S in
-    metres of the class's best estimate, ``inf`` when the class was missed.
+    metres of the class's best estimate, its rotation error, and the random-rotation control
+    (a uniformly random rotation at the estimate's translation, :func:`control_rng`); ``inf``
+    when the class was missed.
 
     Args:
         frame: the frame with its GT poses.
@@ -99,14 +109,34 @@ def frame_records(
     """
     best = best_estimates(found)
     records = []
+    inf = np.inf
     for class_id in frame.class_ids:
         est = best.get(class_id)
         if est is None:
-            records.append(PoseRecord(class_id, np.inf, np.inf, frame.name))
+            records.append(PoseRecord(class_id, inf, inf, frame.name, inf, inf, inf))
             continue
-        args = (est.R, est.t, frame.R(class_id), frame.t(class_id), model_points(class_id))
-        records.append(PoseRecord(class_id, add(*args), add_s(*args), frame.name))
+        R_gt, t_gt, points = frame.R(class_id), frame.t(class_id), model_points(class_id)
+        args = (est.R, est.t, R_gt, t_gt, points)
+        rng = control_rng(frame.name, class_id)
+        control = random_rotation_control(est.t, R_gt, t_gt, points, rng)
+        records.append(
+            PoseRecord(
+                class_id, add(*args), add_s(*args), frame.name, rotation_error_deg(est.R, R_gt),
+                *control,
+            )
+        )  # fmt: skip
     return records
+
+
+CONTROL_SEED = 20190615
+"""First word of the random-rotation control's seeds (:func:`control_rng`)."""
+
+
+def control_rng(frame_name: str, class_id: int) -> np.random.Generator:
+    """The generator of the random-rotation control of one instance: fixed by the frame's
+    normalised name and the class id, so that a frame scores the same in any list."""
+    name = normalize_frame_name(frame_name).encode()
+    return np.random.default_rng([CONTROL_SEED, zlib.crc32(name), class_id])
 
 
 # --------------------------------------------------------------------------------------------

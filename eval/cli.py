@@ -44,7 +44,7 @@ def _non_negative(value: str) -> int:
 def _pose(args: argparse.Namespace) -> int:
     from densefusion_sym.evaluate import evaluate_poses, evaluate_results
     from ycb_eval.bop import bop_rows, format_bop_csv
-    from ycb_eval.pose_metrics import format_table
+    from ycb_eval.pose_metrics import format_rotation_table, format_table
     from ycb_eval.report import write_pose_report
     from ycb_tools import registry
     from ycb_tools.clikit import check_output_folder
@@ -85,6 +85,7 @@ def _pose(args: argparse.Namespace) -> int:
     symmetric = registry.symmetric_class_list(args.symmetric_list).class_ids
     write_pose_report(args.out, ev.summary, ev.records, symmetric, class_names=ev.class_names)
     print(format_table(ev.summary), end="")
+    print(format_rotation_table(ev.summary), end="")
     print(f"report: {args.out} (metrics.json, report.md, accuracy_*.png)")
     return 0
 

@@ -33,6 +33,14 @@ LT_2CM_THRESHOLD = 0.02
 ALL_KEY = "ALL"
 MEAN_KEY = "MEAN"
 _METRIC_KEYS = ("add_auc", "add_s_auc", "add_or_s_auc", "add_s_lt_2cm")
+_EXTRA_KEYS = (
+    "add_auc_asymmetric",
+    "rotation_median_deg",
+    "rotation_lt_45deg",
+    "control_add_s_auc",
+    "control_add_or_s_auc",
+)
+"""Scores that a summary entry may lack (None): see :func:`summarize`."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -236,6 +244,19 @@ def accuracy_curve(
 # Rotation
 
 
+def random_rotation_control(
+    t_est, R_gt, t_gt, points, rng: np.random.Generator
+) -> tuple[float, float]:
+    """(ADD, ADD-S) in metres of a uniformly random rotation at the estimated translation
+    ``t_est`` (3,), against the GT pose R_gt (3, 3), t_gt (3,) with model points (N, 3): what
+    an estimator that gets only the translation right would score. Draws one rotation from
+    ``rng`` (scipy's uniform rotations)."""
+    from scipy.spatial.transform import Rotation
+
+    R = Rotation.random(random_state=rng).as_matrix()
+    return add(R, t_est, R_gt, t_gt, points), add_s(R, t_est, R_gt, t_gt, points)
+
+
 def rotation_error_deg(R_est, R_gt) -> float:
     """Geodesic angle in degrees between two rotations (3, 3): the angle of R_est^T R_gt,
     0..180, with no symmetry taken into account."""
@@ -258,25 +279,45 @@ class PoseRecord:
         add: ADD in metres, ``inf`` when the object was missed.
         add_s: ADD-S in metres, ``inf`` when the object was missed.
         frame: the frame's name ("" when not known).
+        rotation_deg: :func:`rotation_error_deg` of the estimate, ``inf`` when missed,
+            ``nan`` when not measured.
+        control_add, control_add_s: ADD and ADD-S in metres of the random-rotation control
+            (:func:`random_rotation_control`), ``inf`` when missed, ``nan`` when not measured.
     """
 
     class_id: int
     add: float
     add_s: float
     frame: str = ""
+    rotation_deg: float = float("nan")
+    control_add: float = float("nan")
+    control_add_s: float = float("nan")
 
 
 def _scores(records: Sequence[PoseRecord], symmetric_ids: Collection[int]) -> dict:
-    adds = np.array([r.add for r in records], dtype=np.float64)
-    adis = np.array([r.add_s for r in records], dtype=np.float64)
+    def column(name: str) -> np.ndarray:
+        return np.array([getattr(r, name) for r in records], dtype=np.float64)
+
+    adds, adis = column("add"), column("add_s")
     symmetric = np.array([r.class_id in symmetric_ids for r in records], dtype=bool)
     add_or_s = np.where(symmetric, adis, adds)
+    rotation = column("rotation_deg")[~symmetric]
+    rotation = np.minimum(rotation[~np.isnan(rotation)], 180.0)  # a missed object: the worst
+    c_add, c_adis = column("control_add"), column("control_add_s")
+    measured = not np.isnan(c_adis).any()
     return {
         "n": len(records),
         "add_auc": auc(adds),
         "add_s_auc": auc(adis),
         "add_or_s_auc": auc(add_or_s),
         "add_s_lt_2cm": lt_2cm(adis),
+        # the classes outside symmetric_ids (None where there are none, or not measured)
+        "n_asymmetric": int((~symmetric).sum()),
+        "add_auc_asymmetric": auc(adds[~symmetric]) if (~symmetric).any() else None,
+        "rotation_median_deg": float(np.median(rotation)) if len(rotation) else None,
+        "rotation_lt_45deg": float(np.mean(rotation < 45.0) * 100) if len(rotation) else None,
+        "control_add_s_auc": auc(c_adis) if measured else None,
+        "control_add_or_s_auc": auc(np.where(symmetric, c_adis, c_add)) if measured else None,
     }
 
 
@@ -298,7 +339,13 @@ def summarize(
         instance pooled into one curve) and ``"MEAN"`` (the mean over the classes of each
         score). Each entry is ``{"n": int, "add_auc": %, "add_s_auc": %, "add_or_s_auc": %,
         "add_s_lt_2cm": %}``; ``n`` is the number of instances (for ``"MEAN"`` too: the
-        number of classes is ``len(summary) - 2``).
+        number of classes is ``len(summary) - 2``). Each entry also has, over its instances
+        of the classes outside ``symmetric_ids`` (``n_asymmetric`` of them), their pooled
+        ``add_auc_asymmetric``, the median rotation error ``rotation_median_deg`` and the
+        share within 45 degrees ``rotation_lt_45deg`` (%), and over all its instances the
+        random-rotation control's ``control_add_s_auc`` and ``control_add_or_s_auc``; each
+        of these is None where it has no instance or the records did not measure it (for
+        ``"MEAN"``: the mean over the classes that have it).
     """
     records = list(records)
     if not records:
@@ -325,6 +372,10 @@ def summarize(
     mean: dict = {"n": len(records)}
     for key in _METRIC_KEYS:
         mean[key] = float(np.mean([entry[key] for entry in per_class]))
+    mean["n_asymmetric"] = summary[ALL_KEY]["n_asymmetric"]
+    for key in _EXTRA_KEYS:
+        values = [entry[key] for entry in per_class if entry[key] is not None]
+        mean[key] = float(np.mean(values)) if values else None
     summary[MEAN_KEY] = mean
     return summary
 
@@ -344,6 +395,39 @@ def score_cell(value: float, n: int) -> str:
     has fewer than :data:`FEW_INSTANCES` instances."""
     text = f"{value:.1f}"
     return text if n >= FEW_INSTANCES else f"({text})"
+
+
+def _optional_cell(value, n: int) -> str:
+    return "-" if value is None else score_cell(float(value), n)
+
+
+def format_rotation_table(summary: Mapping[str, Mapping]) -> str:
+    """A Markdown table of what ADD-S forgives: per class and pooled, ADD AUC, the median
+    rotation error (degrees) and the share within 45 degrees (%) over the classes outside the
+    symmetric list ("-" for a symmetric class), and the random-rotation control's ADD-S and
+    ADD(-S) AUC (a random rotation at the estimated translation: an estimate that is no
+    better than it has learnt only the translation). Rows as :func:`format_table`; a summary
+    without rotation figures (older ``metrics.json``) gives "-" cells."""
+    names = [k for k in summary if k not in (ALL_KEY, MEAN_KEY)]
+    totals = [k for k in (ALL_KEY, MEAN_KEY) if k in summary]
+    lines = [
+        "| object | ADD AUC | rotation error, median (deg) | within 45 deg | "
+        "control ADD-S AUC | control ADD(-S) AUC | n |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for name in names + totals:
+        e = summary[name]
+        n = int(e["n"])
+        rot = e.get("rotation_median_deg")
+        cells = [
+            _optional_cell(e.get("add_auc_asymmetric"), n),
+            "-" if rot is None else (f"{rot:.0f}" if n >= FEW_INSTANCES else f"({rot:.0f})"),
+            _optional_cell(e.get("rotation_lt_45deg"), n),
+            _optional_cell(e.get("control_add_s_auc"), n),
+            _optional_cell(e.get("control_add_or_s_auc"), n),
+        ]
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {n} |")
+    return "\n".join(lines) + "\n"
 
 
 def format_table(summary: Mapping[str, Mapping]) -> str:

@@ -27,6 +27,7 @@ from ycb_eval.pose_metrics import (
     PoseRecord,
     accuracy_curve,
     auc,
+    format_rotation_table,
     format_table,
 )
 from ycb_tools import registry
@@ -118,9 +119,11 @@ def write_pose_report(
     class_names: Sequence[str] | None = None,
     title: str = "YCB-Video pose evaluation",
 ) -> dict[str, Path]:
-    """Write ``metrics.json`` (the summary), ``report.md`` (title and
-    :func:`~ycb_eval.pose_metrics.format_table`), ``records.json`` (every instance: frame,
-    class, ADD and ADD-S in metres, null when missed), ``accuracy_add_s.png`` and
+    """Write ``metrics.json`` (the summary), ``report.md`` (title,
+    :func:`~ycb_eval.pose_metrics.format_table` and
+    :func:`~ycb_eval.pose_metrics.format_rotation_table`), ``records.json`` (every instance:
+    frame, class, ADD and ADD-S in metres, the rotation error in degrees and the control's ADD
+    and ADD-S, null when missed or not measured), ``accuracy_add_s.png`` and
     ``accuracy_add_or_s.png`` (accuracy-threshold curves 0..0.1 m, ALL and each class).
 
     Args:
@@ -160,7 +163,11 @@ def write_pose_report(
         f"# {title}\n\n"
         f"{len(records)} GT instances; AUC of accuracy over thresholds 0-10 cm (%); "
         f"ALL pools every instance, MEAN averages the classes; ADD(-S) uses ADD-S for: "
-        f"{sym_names}.\n\n{format_table(summary)}"
+        f"{sym_names}.\n\n{format_table(summary)}\n"
+        "Rotation and the random-rotation control: ADD AUC and the rotation errors over the "
+        "classes outside that list; the control puts a uniformly random rotation (fixed seed) "
+        "at each estimated translation and scores it alike.\n\n"
+        f"{format_rotation_table(summary)}"
     )
     files[REPORT_MD] = md.encode()
     files[RECORDS_JSON] = _json_bytes({"instances": [_record(r, label) for r in records]})
@@ -169,14 +176,21 @@ def write_pose_report(
 
 
 def _record(r: PoseRecord, label) -> dict:
-    """One instance for ``records.json``: distances in metres, null when missed."""
-    missed = not np.isfinite(r.add_s)
+    """One instance for ``records.json``: distances in metres and the rotation error in
+    degrees, null when missed (or, for the rotation and the control, not measured)."""
+
+    def value(x: float) -> float | None:
+        return float(x) if np.isfinite(x) else None
+
     return {
         "frame": r.frame,
         "class_id": int(r.class_id),
         "name": label(int(r.class_id)),
-        "add": None if missed else float(r.add),
-        "add_s": None if missed else float(r.add_s),
+        "add": value(r.add),
+        "add_s": value(r.add_s),
+        "rotation_deg": value(r.rotation_deg),
+        "control_add": value(r.control_add),
+        "control_add_s": value(r.control_add_s),
     }
 
 

@@ -1,5 +1,5 @@
 """The table of scripts/compare_pose_modes.sh: mean and spread over seeds of each mode's pose
-scores on each test split.
+scores on each test split, with the rotation errors and the random-rotation control.
 
 Reads ``RUNS/<mode>_s<seed>/eval_<split>/metrics.json`` (``ycb-eval pose`` summaries) and
 writes a Markdown report (and the same figures as JSON beside it): per split, ALL (every
@@ -33,6 +33,16 @@ SPLITS = {
     "real": "real YCB-Video frames (GT masks)",
 }
 METRICS = (("add_s_auc", "ADD-S AUC"), ("add_or_s_auc", "ADD(-S) AUC"), ("add_s_lt_2cm", "<2cm"))
+ROTATION = (
+    ("add_auc_asymmetric", "ADD AUC"),
+    ("rotation_median_deg", "rotation error, median (deg)"),
+    ("rotation_lt_45deg", "within 45 deg"),
+    ("control_add_s_auc", "control ADD-S AUC"),
+    ("control_add_or_s_auc", "control ADD(-S) AUC"),
+)
+"""ALL figures of the second table: the classes outside the symmetric list (ADD AUC and the
+rotation errors) and the random-rotation control (``ycb-eval pose``'s ``metrics.json``; "-"
+for summaries written before it had them)."""
 FEW = 10
 
 
@@ -95,6 +105,18 @@ def summarise(root: Path) -> tuple[str, dict]:
                 entry[key] = {"ALL": all_v, "SYM": sym_v}
             lines.append(row)
             data[split][mode] = entry
+        lines += ["", "Rotation (ALL, the classes outside the symmetric list) and the "
+                  "random-rotation control (ALL):", ""]  # fmt: skip
+        lines += ["| mode | " + " | ".join(label for _, label in ROTATION) + " |",
+                  "|" + "---|" * (1 + len(ROTATION))]  # fmt: skip
+        for mode, summaries in table.items():
+            cells = []
+            for key, _ in ROTATION:
+                values = [v[key] for v in (s["ALL"] for s in summaries.values())
+                          if v.get(key) is not None]  # fmt: skip
+                cells.append(_cell(values))
+                data[split][mode][key] = values
+            lines.append(f"| {mode} | " + " | ".join(cells) + " |")
         lines += ["", f"ADD-S AUC per class (* fewer than {FEW} instances):", ""]
         modes = list(table)
         lines += ["| object | n | " + " | ".join(modes) + " |", "|" + "---|" * (2 + len(modes))]

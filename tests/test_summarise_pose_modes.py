@@ -65,3 +65,21 @@ def test_a_single_seed_has_no_spread(script, tmp_path):
     value = _summary(0.02)["ALL"]["add_s_auc"]
     assert f"| frozen | 3 | 16 | {value:.1f} |" in text  # no "± 0.0" as if measured
     assert list(data) == ["occluded"] and list(data["occluded"])[:2] == ["frozen", "joint-points"]
+
+
+def test_the_rotation_table_over_seeds(script, tmp_path):
+    sym = registry.symmetric_class_list("posecnn").class_ids
+    for seed, rot in ((0, 30.0), (1, 90.0)):
+        records = [PoseRecord(2, 0.02, 0.01, "", rot, 0.08, 0.03)] * 10
+        records += [PoseRecord(13, 0.02, 0.01, "", 170.0, 0.02, 0.01)] * 2  # symmetric: no rot
+        _write(tmp_path, f"joint_s{seed}", "views", summarize(records, sym))
+    _write(tmp_path, "none_s0", "views", _summary(0.02))  # no rotation figures: "-"
+    text, data = script.summarise(tmp_path)
+    entry = data["views"]["joint"]
+    assert entry["rotation_median_deg"] == [30.0, 90.0]
+    assert entry["rotation_lt_45deg"] == [100.0, 0.0]
+    assert "| joint | " in text and "60.0 ± 42.4" in text  # the median's mean ± sd
+    # the older summary has its ADD AUC, and "-" for what it did not measure
+    none_row = next(line for line in text.splitlines() if line.startswith("| none | ") and
+                    line.count("|") == 7)  # fmt: skip
+    assert none_row.endswith("| - | - | - | - |") and "| none | - |" not in none_row

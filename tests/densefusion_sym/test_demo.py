@@ -111,6 +111,18 @@ def test_summary_table_known_answer():
     assert "| p | 50.0 | 25.0 | 100.0 | 0.0 |" in lines
 
 
+def test_summary_table_has_each_models_rotation_and_control():
+    plain = {"add_s_auc": 90.0, "add_or_s_auc": 80.0, "add_s_lt_2cm": 70.0, "n": 20}
+    full = {**plain, "add_auc_asymmetric": 60.0, "rotation_median_deg": 123.4,
+            "rotation_lt_45deg": 5.0, "control_add_s_auc": 85.0,
+            "control_add_or_s_auc": 40.0}  # fmt: skip
+    pose = {"a": {"ALL": full, "MEAN": full}, "b": {"ALL": plain, "MEAN": plain}}
+    empty = {"reflection": {"ap": 0.0, "best_f1": 0.0}, "rotation": {"ap": 0.0, "best_f1": 0.0}}
+    lines = summary_table(pose, {"p": empty}).splitlines()
+    assert "| a | 60.0 | 123 | 5.0 | 85.0 | 40.0 |" in lines
+    assert "| b | - | - | - | - | - |" in lines  # a summary without these figures
+
+
 def test_summary_table_marks_a_class_one_model_lacks():
     entry = {"add_s_auc": 1.0, "add_or_s_auc": 2.0, "add_s_lt_2cm": 3.0, "n": 1}
     pose = {"a": {"x": entry, "ALL": entry, "MEAN": entry}, "b": {"ALL": entry, "MEAN": entry}}

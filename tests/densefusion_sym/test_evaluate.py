@@ -7,10 +7,12 @@ import math
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from densefusion_sym.estimator import ObjectPose
 from densefusion_sym.evaluate import (
     best_estimates,
+    control_rng,
     evaluate_poses,
     evaluate_results,
     frame_records,
@@ -141,6 +143,27 @@ def test_frame_records_are_inf_for_a_missed_class(ycb_sample_root):
     assert records[0].add == pytest.approx(0.01) and records[0].add_s <= records[0].add + 1e-12
     assert all(math.isinf(r.add) and math.isinf(r.add_s) for r in records[1:])
     assert {r.frame for r in records} == {frame.name}
+
+
+def test_frame_records_measure_rotation_and_the_random_rotation_control(ycb_sample_root):
+    """A right rotation has rotation error 0; the control puts a random rotation at the same
+    translation, fixed by the frame and class (the same in any run or list)."""
+    dataset = YCBVideo(ycb_sample_root)
+    frame = dataset.frame("0000/000001")
+    c = frame.class_ids[0]  # 009_gelatin_box: a box, no rotation symmetry
+    turned = Rotation.from_euler("z", 30, degrees=True).as_matrix()
+    right = ObjectPose(c, "", frame.R(c), frame.t(c), IDENTITY_Q, 1.0)
+    wrong = ObjectPose(c, "", frame.R(c) @ turned, frame.t(c), IDENTITY_Q, 1.0)
+    points = dataset.model_points
+    (a, *missed), (b, *_) = (frame_records(frame, [p], points) for p in (right, wrong))
+    assert a.rotation_deg == pytest.approx(0.0, abs=1e-4)
+    assert b.rotation_deg == pytest.approx(30.0, abs=1e-4)
+    assert a.control_add == b.control_add and a.control_add_s == b.control_add_s
+    assert a.add_s < 1e-6 < 0.005 < a.control_add_s <= a.control_add  # random: off the box
+    again = frame_records(frame, [right], dataset.model_points)[0]
+    assert again.control_add == a.control_add
+    assert all(math.isinf(r.rotation_deg) and math.isinf(r.control_add_s) for r in missed)
+    assert control_rng("0000/000001", c).uniform() == control_rng("data/0000/000001", c).uniform()
 
 
 # --------------------------------------------------------------------------------------------

@@ -18,8 +18,11 @@ from ycb_eval.pose_metrics import (
     add_s,
     add_s_batch,
     auc,
+    format_rotation_table,
     format_table,
     lt_2cm,
+    random_rotation_control,
+    rotation_error_deg,
     score_cell,
     summarize,
 )
@@ -360,6 +363,73 @@ def test_summarize_custom_names_and_errors():
         summarize([], ())
     with pytest.raises(ValueError, match="reserved"):
         summarize(records, (), class_names=["ALL", "mug"])
+
+
+def test_rotation_error_deg():
+    R = SciRotation.from_euler("xyz", [10, 20, 30], degrees=True).as_matrix()
+    turn = SciRotation.from_rotvec([0, 0, np.deg2rad(75)]).as_matrix()
+    assert rotation_error_deg(R, R) == pytest.approx(0.0, abs=1e-5)
+    assert rotation_error_deg(R, R @ turn) == pytest.approx(75.0)
+    assert rotation_error_deg(np.eye(3), np.diag([1.0, -1.0, -1.0])) == pytest.approx(180.0)
+    with pytest.raises(ValueError, match="R_est must have shape"):
+        rotation_error_deg(np.eye(4), np.eye(3))
+
+
+def test_random_rotation_control_is_what_translation_alone_scores():
+    rng = np.random.default_rng(0)
+    sphere = rng.normal(size=(2000, 3))
+    sphere = 0.05 * sphere / np.linalg.norm(sphere, axis=1, keepdims=True)
+    rod = np.stack([np.linspace(-0.1, 0.1, 200), np.zeros(200), np.zeros(200)], 1)
+    t = np.array([0.0, 0.0, 0.8])
+    a_sphere = random_rotation_control(t, np.eye(3), t, sphere, np.random.default_rng(5))
+    a_rod = random_rotation_control(t, np.eye(3), t, rod, np.random.default_rng(5))
+    assert a_sphere[1] < 0.004 < 0.02 < a_sphere[0]  # a sphere forgives any rotation in ADD-S
+    assert a_rod[1] > 0.01  # a rod does not
+    assert a_rod == random_rotation_control(t, np.eye(3), t, rod, np.random.default_rng(5))
+
+
+def test_summarize_rotation_and_control_over_the_asymmetric_classes():
+    inf = math.inf
+    records = [
+        PoseRecord(1, 0.01, 0.005, "", 10.0, 0.05, 0.02),
+        PoseRecord(1, 0.02, 0.01, "", 50.0, 0.06, 0.03),
+        PoseRecord(1, inf, inf, "", inf, inf, inf),  # missed: the worst rotation
+        PoseRecord(13, 0.03, 0.01, "", 170.0, 0.04, 0.01),  # the bowl: symmetric
+    ]
+    s = summarize(records, (13,))
+    can, bowl, pooled = s["002_master_chef_can"], s["024_bowl"], s["ALL"]
+    assert can["rotation_median_deg"] == 50.0 and can["rotation_lt_45deg"] == pytest.approx(100 / 3)
+    assert bowl["rotation_median_deg"] is None and bowl["add_auc_asymmetric"] is None
+    assert pooled["rotation_median_deg"] == 50.0 and pooled["n_asymmetric"] == 3
+    assert pooled["add_auc_asymmetric"] == pytest.approx(auc([0.01, 0.02, inf]))
+    assert pooled["control_add_s_auc"] == pytest.approx(auc([0.02, 0.03, inf, 0.01]))
+    assert pooled["control_add_or_s_auc"] == pytest.approx(auc([0.05, 0.06, inf, 0.01]))
+    assert s["MEAN"]["rotation_median_deg"] == 50.0  # the classes that have one
+    assert s["MEAN"]["control_add_s_auc"] == pytest.approx(
+        (can["control_add_s_auc"] + bowl["control_add_s_auc"]) / 2
+    )
+    # records without rotation figures (e.g. older results) have none
+    plain = summarize([PoseRecord(1, 0.01, 0.01)], ())
+    assert plain["ALL"]["rotation_median_deg"] is None
+    assert plain["ALL"]["control_add_s_auc"] is None and plain["MEAN"]["control_add_s_auc"] is None
+
+
+def test_format_rotation_table():
+    records = [PoseRecord(1, 0.01, 0.005, "", 20.0, 0.05, 0.02)] * 10 + [
+        PoseRecord(13, 0.03, 0.01, "", 170.0, 0.04, 0.01)
+    ]
+    s = summarize(records, (13,))
+    lines = format_rotation_table(s).splitlines()
+    assert lines[0].startswith("| object | ADD AUC | rotation error, median (deg) |")
+    can = s["002_master_chef_can"]
+    assert lines[2] == (
+        f"| 002_master_chef_can | {can['add_auc_asymmetric']:.1f} | 20 | 100.0 | "
+        f"{can['control_add_s_auc']:.1f} | {can['control_add_or_s_auc']:.1f} | 10 |"
+    )
+    assert lines[3].startswith("| 024_bowl | - | - | - | (")  # symmetric, and 1 instance
+    assert lines[4].startswith("| ALL |") and lines[5].startswith("| MEAN |")
+    old = {"ALL": {"n": 3, "add_s_auc": 1.0}}  # a summary written before these figures
+    assert format_rotation_table(old).splitlines()[2] == "| ALL | - | - | - | - | - | 3 |"
 
 
 def test_format_table():

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ycb_eval.pose_metrics import PoseRecord, format_table, summarize
+from ycb_eval.pose_metrics import PoseRecord, format_rotation_table, format_table, summarize
 from ycb_eval.report import write_pose_report, write_symmetry_report
 from ycb_eval.symmetry_eval import symmetry_summary
 from ycb_eval.symmetry_metrics import MatchRecords
@@ -58,10 +58,12 @@ def test_pose_report_files(tmp_path: Path):
     assert len(instances) == len(records) == 19
     first, missed = instances[0], instances[-1]
     assert first == {"frame": "", "class_id": 1, "name": "002_master_chef_can",
-                     "add": records[0].add, "add_s": records[0].add_s}  # fmt: skip
+                     "add": records[0].add, "add_s": records[0].add_s, "rotation_deg": None,
+                     "control_add": None, "control_add_s": None}  # not measured here  # fmt: skip
     assert missed["class_id"] == 13 and missed["add"] is None and missed["add_s"] is None
     md = (out / "report.md").read_text()
     assert md.startswith("# YCB-Video pose evaluation\n") and format_table(summary) in md
+    assert format_rotation_table(summary) in md
     assert "024_bowl" in md and "061_foam_brick" in md
     for name in ("accuracy_add_s.png", "accuracy_add_or_s.png"):
         w, h = _png_size(out / name)
