@@ -191,6 +191,7 @@ class PoseEstimator:
             obs = observe_object(
                 rgb, depth, K, mask.astype(bool), self.config.num_points, self.config.crop_size,
                 np.random.default_rng(seed), min_points=min_points,
+                depth_gate=self.config.depth_gate,
             )  # fmt: skip
             observed.append((result, obs))
         if not observed:

@@ -288,6 +288,6 @@ class PoseTask:
 def _datasets(cfg: TrainConfig) -> tuple[PoseDataset, PoseDataset | None]:
     sample = SampleConfig(
         num_points=cfg.num_points, num_model_points=cfg.num_model_points,
-        crop_size=cfg.crop_size, min_points=cfg.min_points,
+        crop_size=cfg.crop_size, min_points=cfg.min_points, depth_gate=cfg.depth_gate,
     )  # fmt: skip
     return make_datasets(cfg.data, cfg.train_list, cfg.val_list, sample)

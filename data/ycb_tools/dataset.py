@@ -47,6 +47,8 @@ class SampleConfig:
             the crop and each point's pixel stay, so every point keeps its colour); 0 = off.
         max_reflections: reflection slots in the padded GT symmetry arrays.
         max_rotations: rotation slots in the padded GT symmetry arrays.
+        depth_gate: > 0: only the mask's points within this many metres of its median depth
+            (:func:`ycb_tools.observation.gate_depth`); 0 = all of them.
     """
 
     num_points: int = 1000
@@ -58,8 +60,11 @@ class SampleConfig:
     roll_deg: float = 0.0
     max_reflections: int = registry.MAX_REFLECTIONS
     max_rotations: int = registry.MAX_ROTATIONS
+    depth_gate: float = 0.0
 
     def __post_init__(self) -> None:
+        if self.depth_gate < 0:
+            raise ValueError(f"depth_gate must be >= 0 metres, got {self.depth_gate}")
         if self.num_points < 1:
             raise ValueError(f"num_points must be >= 1, got {self.num_points}")
         if self.min_points < 1:
@@ -260,6 +265,7 @@ class PoseDataset(Dataset):
                 rng,
                 min_points=cfg.min_points,
                 jitter=self.augment and cfg.color_jitter,
+                depth_gate=cfg.depth_gate,
             )
         except ValueError as e:
             raise ValueError(f"{frame.name}: class {class_id}: {e}") from None

@@ -113,6 +113,19 @@ class Observation:
     box: tuple[int, int, int, int]
 
 
+def gate_depth(depth: np.ndarray, mask: np.ndarray, gate: float) -> np.ndarray:
+    """(H, W) bool: the pixels of ``mask`` (H, W) with valid ``depth`` (H, W) metres within
+    ``gate`` metres of the median depth of those pixels (``gate`` 0: all of them). A real
+    mask holds the background's depth along its edges (misregistered depth, mixed pixels):
+    on YCB-Video's real frames the depth inside a GT mask can span half a metre, and those
+    far points pull a pose estimate tens of centimetres back."""
+    valid = mask & (depth > 0)
+    if gate <= 0 or not valid.any():
+        return valid
+    median = float(np.median(depth[valid]))
+    return valid & (np.abs(depth - median) < gate)
+
+
 def observe_object(
     rgb: np.ndarray,
     depth: np.ndarray,
@@ -123,12 +136,15 @@ def observe_object(
     rng: np.random.Generator,
     min_points: int = 50,
     jitter: bool = False,
+    depth_gate: float = 0.0,
 ) -> Observation:
     """Sample ``num_points`` points from valid depth inside ``mask`` (wrap-padded when fewer)
     and cut the DenseFusion-rounded crop of the mask's box, resized to ``crop_size``.
 
     Args:
         rgb: (H, W, 3) uint8; depth: (H, W) metres, 0 = missing; mask: (H, W) bool.
+        depth_gate: > 0: only points within this many metres of the mask's median depth
+            (:func:`gate_depth`), unless fewer than ``min_points`` are left (then all).
 
     Raises:
         ValueError: fewer than ``min_points`` valid depth pixels in the mask.
@@ -136,6 +152,10 @@ def observe_object(
     rows, cols = np.nonzero(mask & (depth > 0))
     if len(rows) < min_points:
         raise ValueError(f"{len(rows)} valid depth points in the mask, fewer than {min_points}")
+    if depth_gate > 0:
+        gated = np.nonzero(gate_depth(depth, mask, depth_gate))
+        if len(gated[0]) >= min_points:
+            rows, cols = gated
     pick = rng.permutation(len(rows))[:num_points]
     if len(pick) < num_points:
         pick = np.pad(pick, (0, num_points - len(pick)), mode="wrap")

@@ -69,6 +69,29 @@ def test_real_frames_joint_within_2cm(ycb_sample_root):
         assert len(errors) == 3 and max(errors.values()) < 0.02, (name, errors)
 
 
+def test_the_depth_gate_on_real_frames(shared_data: Path):
+    """The cracker box of real frame 0001/000001: its GT mask holds depth up to half a metre
+    apart; with the estimator's 0.1 m depth gate (the default) the shipped joint model puts it
+    within 4 cm ADD-S (measured 3.4 cm), with every point 11.3 cm."""
+    from dataclasses import replace
+
+    real = shared_data / "ycbv_real_dev"
+    if not (real / "data").is_dir():
+        pytest.skip(f"real dev frames not found at {real}")
+    dataset = YCBVideo(real)  # frames here; model points from ycbv_mini
+    mini = YCBVideo(shared_data / "ycbv_mini")
+    frame = dataset.frame("0001/000001")
+    cid = 2  # 003_cracker_box
+    joint = PoseEstimator.pretrained("joint")
+    assert joint.config.depth_gate == 0.1
+    errors = []
+    for gate in (0.1, 0.0):
+        joint.config = replace(joint.config, depth_gate=gate)
+        (pose,) = joint.estimate(frame.rgb, frame.depth, None, frame.K, [(cid, frame.label == cid)])
+        errors.append(add_s(pose.R, pose.t, frame.R(cid), frame.t(cid), mini.model_points(cid)))
+    assert errors[0] < 0.04 < 0.08 < errors[1], errors
+
+
 @pytest.fixture(scope="module")
 def rendered(render_dataset, tmp_path_factory) -> Path:
     """Four frames of five objects, rendered with a seed no training set used."""

@@ -10,6 +10,7 @@ from ycb_tools.observation import (
     IMAGENET_STD,
     check_inputs,
     crop_box,
+    gate_depth,
     jitter_colors,
     observe_object,
 )
@@ -236,3 +237,30 @@ def test_jitter_changes_only_the_crop():
     plain, jittered = _observe(), _observe(jitter=True)
     np.testing.assert_array_equal(plain.points, jittered.points)
     assert not np.array_equal(plain.img, jittered.img)
+
+
+def test_the_depth_gate_keeps_the_points_near_the_median():
+    depth = np.full((40, 40), 0.8)
+    depth[:, :4] = 1.4  # background depth inside the mask along one edge
+    depth[0, 10] = 0.0
+    mask = np.zeros((40, 40), bool)
+    mask[:, :20] = True
+    gated = gate_depth(depth, mask, 0.1)
+    assert gated[:, 4:20].sum() == 16 * 40 - 1 and not gated[:, :4].any() and not gated[0, 10]
+    assert (gate_depth(depth, mask, 0.0) == (mask & (depth > 0))).all()
+
+
+def test_observe_object_samples_inside_the_gate_unless_too_few_remain():
+    rng = np.random.default_rng(0)
+    rgb = np.zeros((40, 40, 3), np.uint8)
+    depth = np.full((40, 40), 0.8)
+    depth[:, :4] = 1.4
+    mask = np.zeros((40, 40), bool)
+    mask[:, :20] = True
+    Kq = np.array([[100.0, 0, 20], [0, 100.0, 20], [0, 0, 1]])
+    plain = observe_object(rgb, depth, Kq, mask, 500, 32, rng, depth_gate=0.0)
+    gated = observe_object(rgb, depth, Kq, mask, 500, 32, rng, depth_gate=0.1)
+    assert plain.points[:, 2].max() == pytest.approx(1.4) and gated.points[:, 2].max() < 0.81
+    # a gate that would leave fewer than min_points keeps them all
+    few = observe_object(rgb, depth, Kq, mask, 500, 32, rng, min_points=700, depth_gate=0.1)
+    assert few.points[:, 2].max() == pytest.approx(1.4)
