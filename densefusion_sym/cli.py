@@ -26,6 +26,8 @@ def train_flags() -> tuple:
         Flag("--sym-weight", "schedule.sym_weight", "lambda of the SymmetryNet loss"),
         Flag("--model-points", "num_model_points", "model points in the loss"),
         Flag("--refine-iterations", "refine_iterations", "refiner iterations"),
+        Flag("--depth-gate", "depth_gate", "use only the mask's points within this many "
+             "metres of its median depth (0: all)"),
         Flag("--refine-start-epoch", "schedule.refine_start_epoch",
              "train the refiner from this epoch (-1: when under the refine margin)",
              resumable=True),
