@@ -23,10 +23,15 @@ CLASSES = ("003_cracker_box", "006_mustard_bottle", "035_power_drill", "037_scis
 
 
 def can_it_learn(
-    out: Path, frames: int = 12, epochs: int = 40, seed: int = 0, points: int = 500
+    out: Path,
+    frames: int = 12,
+    epochs: int = 40,
+    seed: int = 0,
+    points: int = 500,
+    lr: float = 3e-4,
 ) -> dict:
     """Render ``frames`` frames of :data:`CLASSES` (2-3 a frame), train plain DenseFusion on
-    all of them for ``epochs`` epochs (batch 8, lr 3e-4), and score it on the same frames.
+    all of them for ``epochs`` epochs (batch 8, Adam at ``lr``), and score it on the same frames.
 
     Returns:
         ``rotation_median_deg`` (the frames' median rotation error), ``add_s_auc``,
@@ -47,7 +52,7 @@ def can_it_learn(
     run = out / "run"
     train_cfg = TrainConfig(
         data=str(data), train_list=str(listing), out=str(run), sym="none", epochs=epochs,
-        batch_size=8, lr=3e-4, seed=seed, num_points=points, num_model_points=points,
+        batch_size=8, lr=lr, seed=seed, num_points=points, num_model_points=points,
         device="cpu", max_val_samples=0,
     )  # fmt: skip
     train(train_cfg)
@@ -66,6 +71,7 @@ def can_it_learn(
         "samples": total["n"],
         "frames": frames,
         "epochs": epochs,
+        "lr": lr,
         "seconds": time.perf_counter() - start,
     }
 
@@ -76,11 +82,12 @@ def main() -> int:
     parser.add_argument("--frames", type=int, default=12)
     parser.add_argument("--epochs", type=int, default=40)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--lr", type=float, default=3e-4)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         out = args.out or Path(tmp)
         out.mkdir(parents=True, exist_ok=True)
-        result = can_it_learn(out, args.frames, args.epochs, args.seed)
+        result = can_it_learn(out, args.frames, args.epochs, args.seed, lr=args.lr)
         (out / "result.json").write_text(json.dumps(result, indent=1) + "\n")
     sys.stdout.write(json.dumps(result, indent=1) + "\n")
     return 0
