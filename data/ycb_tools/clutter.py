@@ -9,6 +9,8 @@ into the OpenCV camera.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 __all__ = [
@@ -68,14 +70,21 @@ def _sphere(subdivisions: int = 2) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(s.vertices) + [0, 0, 0.5], np.asarray(s.faces, dtype=np.int64)
 
 
+def _frozen(mesh: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    for a in mesh:
+        a.setflags(write=False)  # shared by every caller (cached)
+    return mesh
+
+
+@functools.cache
 def distractor_meshes() -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Shape name -> (V, 3) vertices and (F, 3) faces of a unit shape standing on z = 0,
-    about 1 across, closed and outward-wound."""
+    about 1 across, closed and outward-wound; made once per process, read-only."""
     return {
-        "box": _box(),
-        "cylinder": _cylinder(32, 0.5),
-        "sphere": _sphere(),
-        "cone": _cylinder(32, 0.0),
+        "box": _frozen(_box()),
+        "cylinder": _frozen(_cylinder(32, 0.5)),
+        "sphere": _frozen(_sphere()),
+        "cone": _frozen(_cylinder(32, 0.0)),
     }
 
 
@@ -126,9 +135,10 @@ def place_distractors(
     return placed
 
 
+@functools.cache
 def wall_mesh(width: float = 3.0, height: float = 2.0, cells: int = 12):
     """(V, 3) vertices and (F, 3) faces of a wall: a ``width`` x ``height`` grid in the x-z
-    plane, x centred, z from 0 up, facing -y (its front seen from y < 0)."""
+    plane, x centred, z from 0 up, facing -y (its front seen from y < 0); cached, read-only."""
     gx = np.linspace(-width / 2, width / 2, cells + 1)
     gz = np.linspace(0, height, cells + 1)
     xx, zz = np.meshgrid(gx, gz)
@@ -138,7 +148,7 @@ def wall_mesh(width: float = 3.0, height: float = 2.0, cells: int = 12):
     faces = np.concatenate(
         [np.stack([a, a + cells + 2, a + 1], 1), np.stack([a, a + cells + 1, a + cells + 2], 1)]
     )
-    return vertices, faces
+    return _frozen((vertices, faces))
 
 
 def wall_pose(rng: np.random.Generator, T_cam_world: np.ndarray) -> np.ndarray:

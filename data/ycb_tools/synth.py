@@ -426,12 +426,12 @@ class _Context:
         table_v, table_f = _table_grid()
         renderer.add_mesh(self.table_key, table_v, table_f, np.ones_like(table_v))
         if self.cfg.distractors:
-            from ycb_tools.clutter import DISTRACTOR_SHAPES, distractor_meshes
+            from ycb_tools.clutter import distractor_meshes
 
             shapes = distractor_meshes()
-            for j in range(DISTRACTOR_KEYS):
-                v, f = shapes[DISTRACTOR_SHAPES[j % len(DISTRACTOR_SHAPES)]]
-                renderer.add_mesh(-1 - j, v, f, np.ones_like(v))
+            for key, shape in _distractor_keys():
+                v, f = shapes[shape]
+                renderer.add_mesh(key, v, f, np.ones_like(v))
         if self.cfg.walls:
             from ycb_tools.clutter import wall_mesh
 
@@ -597,6 +597,15 @@ def render_frame(ctx: _Context, index: int) -> Frame:
     )
 
 
+def _distractor_keys() -> list[tuple[int, str]]:
+    """(renderer key, shape) of the :data:`DISTRACTOR_KEYS` distractor meshes, the shapes in
+    turn (two of each)."""
+    from ycb_tools.clutter import DISTRACTOR_SHAPES
+
+    n = len(DISTRACTOR_SHAPES)
+    return [(-1 - j, DISTRACTOR_SHAPES[j % n]) for j in range(DISTRACTOR_KEYS)]
+
+
 class _Extras:
     """Frame ``index``'s clutter and highlights, drawn from :func:`realism_rng`: once for the
     frame the highlight, the distractors' count and colours and the wall's colour; at each
@@ -610,13 +619,12 @@ class _Extras:
             self.shininess = float(np.exp(self.rng.uniform(np.log(8.0), np.log(64.0))))
         self.count = 0
         if cfg.distractors:
-            from ycb_tools.clutter import DISTRACTOR_SHAPES, distractor_meshes
+            from ycb_tools.clutter import distractor_meshes
 
             self.count = int(self.rng.integers(0, cfg.distractors + 1))
             shapes = distractor_meshes()
-            for j in range(DISTRACTOR_KEYS):
-                v = shapes[DISTRACTOR_SHAPES[j % len(DISTRACTOR_SHAPES)]][0]
-                renderer.set_colors(-1 - j, random_vertex_colors(v, self.rng))
+            for key, shape in _distractor_keys():
+                renderer.set_colors(key, random_vertex_colors(shapes[shape][0], self.rng))
         self.walls = cfg.walls
         if cfg.walls:
             from ycb_tools.clutter import wall_mesh
@@ -635,10 +643,11 @@ class _Extras:
         points each)."""
         items = []
         if self.count:
-            from ycb_tools.clutter import DISTRACTOR_SHAPES, place_distractors
+            from ycb_tools.clutter import place_distractors
 
-            free = {s: [-1 - j for j in range(DISTRACTOR_KEYS) if j % len(DISTRACTOR_SHAPES) == i]
-                    for i, s in enumerate(DISTRACTOR_SHAPES)}  # fmt: skip
+            free: dict[str, list[int]] = {}
+            for key, shape in _distractor_keys():
+                free.setdefault(shape, []).append(key)
             for shape, T in place_distractors(self.rng, self.count, footprints):
                 if free[shape]:
                     items.append((free[shape].pop(), T_cam_world @ T, 0))
