@@ -6,11 +6,12 @@ frames, with GT masks.
 
 Each setting renders ``--frames`` frames of the 21 objects per seed (``ycb-tools synth``; the
 scenes are the same across settings but for the clutter, which can change a frame's attempts),
-then both models are scored on every frame. Besides ADD-S AUC, ADD(-S) AUC and <2cm, each row
-has the median rotation error of the 16 classes outside PoseCNN's symmetric list and the
-random-rotation control: the same estimates with a uniformly random rotation (fixed seed) at
-the estimated translation, scored alike. Writes DIR/gap.md and DIR/gap.json; renders and
-evaluations are kept in DIR and reused when present.
+then both models are scored on every frame (``ycb-eval pose``'s scores). Besides ADD-S AUC,
+ADD(-S) AUC and <2cm, each row has the median rotation error of the 16 classes outside
+PoseCNN's symmetric list and the random-rotation control: the same estimates with a uniformly
+random rotation (seeded by frame and class) at the estimated translation, scored alike.
+Writes DIR/gap.md and DIR/gap.json; renders and evaluations are kept in DIR and reused when
+present.
 """
 
 from __future__ import annotations
@@ -21,13 +22,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
-from scipy.spatial.transform import Rotation
-
 from densefusion_sym.estimator import PoseEstimator
-from densefusion_sym.evaluate import best_estimates, evaluate_poses
-from ycb_eval.pose_metrics import add, add_s, auc, lt_2cm, rotation_error_deg
-from ycb_tools import registry
+from densefusion_sym.evaluate import evaluate_poses
 from ycb_tools.reader import YCBVideo
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -66,44 +62,19 @@ def render(setting: str, flags: list[str], seed: int, frames: int, out: Path) ->
     return root, listing
 
 
-def score(estimator: PoseEstimator, root: Path, listing: Path, seed: int = 0) -> dict:
-    """The figures of one model on one root: pooled AUCs, <2cm, rotation errors, control."""
-    ev = evaluate_poses(estimator, root, listing)
-    dataset = YCBVideo(root)
-    symmetric = registry.symmetric_class_list("posecnn").class_ids
-    rng = np.random.default_rng(seed)
-    rows = []
-    for name, found in ev.estimates.items():
-        frame = dataset.frame(name)
-        best = best_estimates(found)
-        for c in frame.class_ids:
-            pts = dataset.model_points(c)
-            R_gt, t_gt = frame.R(c), frame.t(c)
-            R_rand = Rotation.random(random_state=rng).as_matrix()
-            est = best.get(c)
-            if est is None:
-                rows.append((c, np.inf, np.inf, np.inf, np.inf, np.nan))
-                continue
-            rows.append((
-                c,
-                add(est.R, est.t, R_gt, t_gt, pts),
-                add_s(est.R, est.t, R_gt, t_gt, pts),
-                add(R_rand, est.t, R_gt, t_gt, pts),
-                add_s(R_rand, est.t, R_gt, t_gt, pts),
-                rotation_error_deg(est.R, R_gt),
-            ))  # fmt: skip
-    cls = np.array([r[0] for r in rows])
-    sym = np.isin(cls, list(symmetric))
-    a, s, ra, rs, rot = (np.array([r[i] for r in rows], dtype=np.float64) for i in range(1, 6))
+def score(estimator: PoseEstimator, root: Path, listing: Path) -> dict:
+    """The pooled figures of one model on one root, from ``ycb-eval pose``'s summary: AUCs,
+    <2cm, the rotation errors and the random-rotation control."""
+    total = evaluate_poses(estimator, root, listing).summary["ALL"]
     return {
-        "n": len(rows),
-        "add_s_auc": auc(s),
-        "add_or_s_auc": auc(np.where(sym, s, a)),
-        "lt_2cm": lt_2cm(s),
-        "rot_median_deg": float(np.nanmedian(rot[~sym])),
-        "rot_within_45": float(np.mean(rot[~sym] < 45) * 100),
-        "control_add_s_auc": auc(rs),
-        "control_add_or_s_auc": auc(np.where(sym, rs, ra)),
+        "n": total["n"],
+        "add_s_auc": total["add_s_auc"],
+        "add_or_s_auc": total["add_or_s_auc"],
+        "lt_2cm": total["add_s_lt_2cm"],
+        "rot_median_deg": total["rotation_median_deg"],
+        "rot_within_45": total["rotation_lt_45deg"],
+        "control_add_s_auc": total["control_add_s_auc"],
+        "control_add_or_s_auc": total["control_add_or_s_auc"],
     }
 
 
