@@ -10,7 +10,7 @@ from densefusion_sym.config import TrainConfig
 from densefusion_sym.model import DenseFusionSym
 from densefusion_sym.symfeatures import summary_size
 from symmetrynet.engine.checkpoint import checkpoint_contents, dataclass_from_dict, load_checkpoint
-from symmetrynet.model import ModelConfig, SymmetryNet
+from symmetrynet.model import FEATURE_DIM, ModelConfig, SymmetryNet
 from symmetrynet.predictor import CHECKPOINT_KIND as SYMNET_KIND
 
 CHECKPOINT_KIND = "densefusion_sym"
@@ -38,6 +38,9 @@ def build_model(
         size = summary_size(m.num_reflections, m.num_rotations, m.max_order)
         cfg.network.sym_input = size if cfg.sym_features in ("summary", "both") else 0
         cfg.network.sym_point_input = size if cfg.sym_features in ("points", "both") else 0
+        if cfg.sym_features == "embedding":
+            cfg.network.sym_point_input = FEATURE_DIM
     else:
         cfg.network.sym_input = cfg.network.sym_point_input = 0
-    return DenseFusionSym(cfg.network, cfg.sym, symnet).to(device)
+    embedding = cfg.sym != "none" and cfg.sym_features == "embedding"
+    return DenseFusionSym(cfg.network, cfg.sym, symnet, embedding).to(device)

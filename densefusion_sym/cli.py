@@ -12,6 +12,7 @@ def train_flags() -> tuple:
     """``dfsym train``'s own flags, each bound to its field of
     :class:`densefusion_sym.config.TrainConfig`."""
     from densefusion_sym.model import SYM_FEATURES, SYM_MODES
+    from densefusion_sym.posenet import OUTPUTS, ROTATIONS
     from symmetrynet.engine.clikit import Flag
     from ycb_tools import registry
 
@@ -19,11 +20,21 @@ def train_flags() -> tuple:
         Flag("--sym", "sym", "symmetry features: none (plain DenseFusion), a frozen "
              "SymmetryNet, or SymmetryNet trained jointly", choices=SYM_MODES),
         Flag("--sym-features", "sym_features", "symmetry features: each point's own, the "
-             "summary vector (the paper's), or both", choices=SYM_FEATURES),
+             "summary vector (the paper's), both, or (a control) SymmetryNet's hidden "
+             "per-point features", choices=SYM_FEATURES),
         Flag("--symnet", "symnet_checkpoint", "symnet train checkpoint (frozen; joint: init)"),
         Flag("--points", "num_points", "points per object"),
         Flag("--crop-size", "crop_size", "side of the RGB crop"),
         Flag("--sym-weight", "schedule.sym_weight", "lambda of the SymmetryNet loss"),
+        Flag("--output", "network.output", "what the estimator's points predict: their model "
+             "coordinates, fitted by least squares, or their own poses (DenseFusion)",
+             choices=OUTPUTS),
+        Flag("--rotation", "network.rotation", "rotation parametrisation of the pose output",
+             choices=ROTATIONS),
+        Flag("--no-centre", "network.centre", "the estimator sees absolute camera coordinates "
+             "(DenseFusion), not the cloud minus its mean", negate=True),
+        Flag("--rotation-weight", "schedule.rotation_weight", "weight of a rotation-only loss "
+             "term (the pose output; 0: none)"),
         Flag("--model-points", "num_model_points", "model points in the loss"),
         Flag("--refine-iterations", "refine_iterations", "refiner iterations"),
         Flag("--depth-gate", "depth_gate", "use only the mask's points within this many "

@@ -27,6 +27,10 @@ class ScheduleConfig:
         refine_start_epoch: start the refiner at this epoch whatever the distance (-1 = only by
             the margin, as released; short runs never reach the margin).
         sym_weight: lambda of the SymmetryNet loss in mode "joint".
+        rotation_weight: weight of a rotation-only term added to the estimator loss: every
+            point's rotation scored in the model frame, mean_j |R_i x_j - R_gt x_j| (nearest
+            point for symmetric classes), averaged over the points without confidences, so
+            that the translation error does not drown the rotation's (0 = DenseFusion's loss).
     """
 
     w: float = 0.015
@@ -36,6 +40,7 @@ class ScheduleConfig:
     w_rate: float = 0.3
     refine_start_epoch: int = -1
     sym_weight: float = 1.0
+    rotation_weight: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.w > 0:
@@ -46,8 +51,9 @@ class ScheduleConfig:
         for name in ("lr_rate", "w_rate"):
             if not 0 < getattr(self, name) <= 1:
                 raise ValueError(f"{name} must be in (0, 1], got {getattr(self, name)}")
-        if self.sym_weight < 0:
-            raise ValueError(f"sym_weight must be >= 0, got {self.sym_weight}")
+        for name in ("sym_weight", "rotation_weight"):
+            if not 0 <= getattr(self, name) < math.inf:
+                raise ValueError(f"{name} must be >= 0 and finite, got {getattr(self, name)}")
 
 
 @dataclass
@@ -59,7 +65,9 @@ class TrainConfig:
         sym: "none", "frozen" or "joint" (see :mod:`densefusion_sym.model`).
         sym_features: with symmetry features on, which: "points" (every point's own slot
             features: the default, measurably better), "summary" (the summary vector, the
-            paper's design) or "both".
+            paper's design), "both", or "embedding" (a control: each point's hidden
+            SymmetryNet feature in place of its symmetry outputs, to tell a gain of the
+            symmetry predictions from one of a second point network).
         symnet_checkpoint: a ``symnet train`` checkpoint: the fixed provider in mode "frozen"
             (required), the starting weights in mode "joint" (optional).
         epochs, batch_size, lr: Adam, DenseFusion's lr 1e-4.
@@ -145,8 +153,11 @@ def train_config_from_dict(d: dict) -> TrainConfig:
     d = dict(d)
     # checkpoints written before sym_features existed all used the summary
     d.setdefault("sym_features", "summary")
+    # and before the network's output and centring options, DenseFusion's per-point poses of
+    # the absolute cloud
+    network = {"output": "pose", "centre": False, **d.pop("network", {})}
     parts = {
-        "network": dataclass_from_dict(PoseNetConfig, d.pop("network", {})),
+        "network": dataclass_from_dict(PoseNetConfig, network),
         "schedule": dataclass_from_dict(ScheduleConfig, d.pop("schedule", {})),
         "symnet_model": dataclass_from_dict(ModelConfig, d.pop("symnet_model", {})),
         "symnet_loss": dataclass_from_dict(LossConfig, d.pop("symnet_loss", {})),

@@ -119,3 +119,16 @@ def pose_distance(
 ) -> torch.Tensor:
     """(B,) ADD / ADD-S of one pose per sample (R (B, 3, 3), t (B, 3)); the refiner's loss."""
     return point_distances(pose.R[:, None], pose.t[:, None], model_points, target, symmetric)[:, 0]
+
+
+def rotation_distances(
+    R: torch.Tensor,
+    R_gt: torch.Tensor,
+    model_points: torch.Tensor,
+    symmetric: torch.Tensor,
+) -> torch.Tensor:
+    """(B, N) rotation-only distance of every point's rotation, metres: mean_j |R_i x_j -
+    R_gt x_j| (ADD in the model frame, translations left out), the nearest rotated GT point
+    where ``symmetric``. R (B, N, 3, 3), R_gt (B, 3, 3), model_points (B, M, 3)."""
+    rotated = model_points @ R_gt.transpose(-1, -2)
+    return point_distances(R, torch.zeros_like(R[..., 0]), model_points, rotated, symmetric)

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from densefusion_sym.pose import Pose, quaternion_rotation, select
+from densefusion_sym.pose import Pose, select
 from densefusion_sym.posenet import PoseNet, PoseNetConfig, PoseOutput, PoseRefineNet
 from densefusion_sym.symfeatures import (
     SymmetryPointFeatures,
@@ -32,10 +32,33 @@ from densefusion_sym.symfeatures import (
 from symmetrynet.model import PointPredictions, SymmetryNet
 
 SYM_MODES = ("none", "frozen", "joint")
-SYM_FEATURES = ("points", "summary", "both")
+SYM_FEATURES = ("points", "summary", "both", "embedding")
 """How SymmetryNet's predictions enter the pose networks: every point's own slot features
 through a per-point MLP (the default), the summary vector through an MLP (the paper's
-design), or both."""
+design), both, or (a control) every point's hidden SymmetryNet feature instead of the
+symmetry outputs (:attr:`~symmetrynet.model.PointPredictions.feature`)."""
+
+
+@dataclass
+class PointEmbedding:
+    """SymmetryNet's per-point hidden features as the pose networks' per-point input (the
+    ``"embedding"`` design): the same in every frame, since they are not geometric.
+
+    Attributes:
+        feature: (B, N, F).
+    """
+
+    feature: torch.Tensor
+
+    def in_frame(self, R: torch.Tensor) -> PointEmbedding:
+        return self
+
+    def detach(self) -> PointEmbedding:
+        return PointEmbedding(self.feature.detach())
+
+    def vector(self) -> torch.Tensor:
+        """(B, N, F)."""
+        return self.feature
 
 
 @dataclass
@@ -48,8 +71,8 @@ class EstimatorOutput:
         best: (B,) that point's index.
         symmetry: SymmetryNet's point-wise predictions, or None (mode "none").
         summary: their summary, or None (also when the networks take no summary).
-        point_features: every point's symmetry features, or None (also when the networks
-            take none per point).
+        point_features: every point's symmetry features (or SymmetryNet's hidden features,
+            design "embedding"), or None (also when the networks take none per point).
     """
 
     dense: PoseOutput
@@ -57,13 +80,22 @@ class EstimatorOutput:
     best: torch.Tensor
     symmetry: PointPredictions | None
     summary: SymmetrySummary | None
-    point_features: SymmetryPointFeatures | None = None
+    point_features: SymmetryPointFeatures | PointEmbedding | None = None
 
 
 class DenseFusionSym(nn.Module):
     """The pose estimator, its refiner and (unless mode "none") SymmetryNet."""
 
-    def __init__(self, config: PoseNetConfig, sym: str, symnet: SymmetryNet | None = None):
+    def __init__(
+        self,
+        config: PoseNetConfig,
+        sym: str,
+        symnet: SymmetryNet | None = None,
+        embedding: bool = False,
+    ):
+        """``embedding``: the per-point input is SymmetryNet's hidden feature of each point
+        (``config.sym_point_input`` = :data:`~symmetrynet.model.FEATURE_DIM`), not its
+        symmetry outputs."""
         super().__init__()
         if sym not in SYM_MODES:
             raise ValueError(f"sym must be one of {SYM_MODES}, got {sym!r}")
@@ -75,7 +107,7 @@ class DenseFusionSym(nn.Module):
                 "PoseNetConfig.sym_input or sym_point_input must be set when symmetry features "
                 "are on"
             )
-        self.sym = sym
+        self.sym, self.embedding = sym, embedding
         self.posenet = PoseNet(config)
         self.refiner = PoseRefineNet(config)
         self.symnet = symnet
@@ -98,7 +130,8 @@ class DenseFusionSym(nn.Module):
     ) -> EstimatorOutput:
         """img (B, 3, S, S), points (B, N, 3), choose (B, N), class_index (B,) 0-based.
         ``matches``: also compute SymmetryNet's counterpart heat maps (its training loss)."""
-        pred = summary = features = None
+        pred = summary = None
+        features: SymmetryPointFeatures | PointEmbedding | None = None
         vector = per_point = None
         cfg = self.posenet.config
         if self.symnet is not None:
@@ -109,12 +142,15 @@ class DenseFusionSym(nn.Module):
                     summary = summarize(points, pred, all_points)
                     vector = summary.vector()
                 if cfg.sym_point_input:
-                    features = all_points
+                    if self.embedding:
+                        assert pred.feature is not None
+                        features = PointEmbedding(pred.feature)
+                    else:
+                        features = all_points
                     per_point = features.vector()
         dense = self.posenet(img, points, choose, class_index, vector, per_point)
         best = dense.confidence.argmax(dim=1)
-        R = quaternion_rotation(select(dense.quaternion, best))
-        pose = Pose(R, select(dense.translation, best))
+        pose = Pose(select(dense.R, best), select(dense.translation, best))
         return EstimatorOutput(dense, pose, best, pred, summary, features)
 
     def refine_step(

@@ -23,10 +23,18 @@ from dataclasses import dataclass
 from typing import cast
 
 import torch
+from pytorch_kinematics.transforms import matrix_to_quaternion, rotation_6d_to_matrix
 from torch import nn
 
+from densefusion_sym.correspondence import weighted_kabsch
 from densefusion_sym.pose import Pose, quaternion_rotation
 from symmetrynet.model import ColorEncoder
+
+ROTATIONS = ("quaternion", "6d")
+"""Rotation parametrisations of the estimator's head, with their widths in :data:`WIDTH`."""
+WIDTH = {"quaternion": 4, "6d": 6}
+OUTPUTS = ("pose", "coordinates")
+"""What the estimator's points predict: their own poses, or their model coordinates."""
 
 
 @dataclass
@@ -40,6 +48,22 @@ class PoseNetConfig:
         sym_feature: width of the symmetry-feature MLP's output.
         sym_point_input: length of each point's symmetry features; 0 = none per point.
         sym_point_feature: width of the per-point symmetry MLP's output.
+        rotation: with ``output="pose"``, what the rotation head gives per point:
+            "quaternion" (4 numbers, DenseFusion) or "6d" (two columns of the matrix,
+            Gram-Schmidt orthonormalised: the continuous representation of Zhou et al. 2019).
+        output: "coordinates" (every point regresses its position on the model, metres, and
+            the pose is the confidence-weighted least-squares fit of those coordinates to the
+            points; the rotation head gives the coordinates, there is no translation head; see
+            :mod:`densefusion_sym.correspondence`) or "pose" (every point regresses a rotation
+            and a translation offset and the most confident point's pose is the estimate:
+            DenseFusion's design). Measured on the can-it-learn frames
+            (``scripts/can_it_learn.py``, 40 epochs): median rotation error 19 degrees against
+            45-74 for "pose". Checkpoints saved before the option are "pose".
+        centre: the geometry branch sees the cloud minus its mean (as the refiner sees it in
+            the estimate's frame) instead of absolute camera coordinates; the translation
+            stays in the camera frame. In a bfloat16 forward an absolute coordinate of 0.5-1 m
+            is rounded to 4 mm (8 mm beyond), a centred one (within 0.15 m) to 1 mm.
+            Checkpoints saved before the option are not centred.
     """
 
     num_objects: int = 21
@@ -48,8 +72,15 @@ class PoseNetConfig:
     sym_feature: int = 128
     sym_point_input: int = 0
     sym_point_feature: int = 64
+    rotation: str = "quaternion"
+    output: str = "coordinates"
+    centre: bool = True
 
     def __post_init__(self) -> None:
+        if self.rotation not in ROTATIONS:
+            raise ValueError(f"rotation must be one of {ROTATIONS}, got {self.rotation!r}")
+        if self.output not in OUTPUTS:
+            raise ValueError(f"output must be one of {OUTPUTS}, got {self.output!r}")
         if self.num_objects < 1:
             raise ValueError(f"num_objects must be >= 1, got {self.num_objects}")
         if self.sym_input < 0 or self.sym_feature < 1:
@@ -73,20 +104,26 @@ class PoseOutput:
     """Dense predictions of :class:`PoseNet` for the selected class of each sample.
 
     Attributes:
-        quaternion: (B, N, 4) unit wxyz rotations (sign not standardised).
+        R: (B, N, 3, 3) rotations.
+        quaternion: (B, N, 4) unit wxyz rotations (sign not standardised); with the 6D head,
+            those of ``R``.
         translation: (B, N, 3) metres: each point plus its predicted offset.
         confidence: (B, N) in (0, 1).
         embedding: (B, N, C) per-point colour embedding (the refiner reuses it).
+        coordinates: (B, N, 3) each point's predicted model coordinates, metres, with
+            ``output="coordinates"`` (then every point carries the one fitted pose), else None.
     """
 
+    R: torch.Tensor
     quaternion: torch.Tensor
     translation: torch.Tensor
     confidence: torch.Tensor
     embedding: torch.Tensor
+    coordinates: torch.Tensor | None = None
 
     def rotation(self) -> torch.Tensor:
         """(B, N, 3, 3)."""
-        return quaternion_rotation(self.quaternion)
+        return self.R
 
 
 def _conv(cin: int, cout: int) -> nn.Linear:
@@ -169,8 +206,9 @@ class PoseNet(nn.Module):
             else None
         )
         width = 1408 + cfg.sym_dim + cfg.sym_point_dim
-        self.rot_head = _head(width, 4 * k)
-        self.trans_head = _head(width, 3 * k)
+        coordinates = cfg.output == "coordinates"
+        self.rot_head = _head(width, (3 if coordinates else WIDTH[cfg.rotation]) * k)
+        self.trans_head = None if coordinates else _head(width, 3 * k)
         self.conf_head = _head(width, k)
         self.relu = nn.ReLU(True)
 
@@ -191,7 +229,8 @@ class PoseNet(nn.Module):
         b, n = points.shape[:2]
         _check_class(class_index, self.config.num_objects, b)
         emb = self.color(img, choose).transpose(1, 2)  # (B, N, C)
-        x = self.relu(self.conv1(points))
+        geometry = points - points.mean(dim=1, keepdim=True) if self.config.centre else points
+        x = self.relu(self.conv1(geometry))
         e = self.relu(self.e_conv1(emb))
         feat1 = torch.cat([x, e], dim=-1)  # 128
         x = self.relu(self.conv2(x))
@@ -210,11 +249,24 @@ class PoseNet(nn.Module):
         # Each point's feature is [feat1, feat2, (point symmetry), pooled, (symmetry)]: 1408 +
         # sym_point_dim + sym_dim channels, fed to the heads without repeating the shared part.
         local, glob = torch.cat(per_point, dim=-1), torch.cat(shared, dim=-1)
-        q = _widen(_pick(_split_head(self.rot_head, local, glob), class_index, 4))
-        q = q / torch.linalg.vector_norm(q, dim=-1, keepdim=True).clamp_min(1e-8)
-        offset = _widen(_pick(_split_head(self.trans_head, local, glob), class_index, 3))
         conf = _widen(_pick(_split_head(self.conf_head, local, glob), class_index, 1)[..., 0])
-        return PoseOutput(q, points + offset, torch.sigmoid(conf), emb)
+        confidence = torch.sigmoid(conf)
+        if self.trans_head is None:
+            coords = _widen(_pick(_split_head(self.rot_head, local, glob), class_index, 3))
+            R, t = weighted_kabsch(coords, points.to(coords.dtype), confidence.detach())
+            dense_R, dense_t = R[:, None].expand(b, n, 3, 3), t[:, None].expand(b, n, 3)
+            q = matrix_to_quaternion(R)[:, None].expand(b, n, 4)
+            return PoseOutput(dense_R, q, dense_t, confidence, emb, coords)
+        width = WIDTH[self.config.rotation]
+        r = _widen(_pick(_split_head(self.rot_head, local, glob), class_index, width))
+        if self.config.rotation == "6d":
+            R = rotation_6d_to_matrix(r)
+            q = matrix_to_quaternion(R)
+        else:
+            q = r / torch.linalg.vector_norm(r, dim=-1, keepdim=True).clamp_min(1e-8)
+            R = quaternion_rotation(q)
+        offset = _widen(_pick(_split_head(self.trans_head, local, glob), class_index, 3))
+        return PoseOutput(R, q, points + offset, confidence, emb)
 
 
 class PoseRefineNet(nn.Module):

@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
+from functools import cache
 
 import numpy as np
 import torch
@@ -20,9 +21,11 @@ from torch.utils.data import DataLoader
 
 from densefusion_sym.build import CHECKPOINT_KIND, build_model
 from densefusion_sym.config import TrainConfig, train_config_from_dict
-from densefusion_sym.loss import pose_distance, pose_loss
+from densefusion_sym.correspondence import symmetric_coordinate_errors, symmetry_group
+from densefusion_sym.loss import pose_distance, pose_loss, rotation_distances
 from densefusion_sym.model import DenseFusionSym
 from densefusion_sym.pose import Pose
+from densefusion_sym.posenet import PoseOutput
 from symmetrynet.engine.distributed import Context, gather
 from symmetrynet.engine.fit import EpochEnd, run_training
 from symmetrynet.engine.fit import train_step as engine_step
@@ -40,6 +43,49 @@ def symmetric_mask(class_ids: torch.Tensor, list_name: str) -> torch.Tensor:
     """(B,) bool: which 1-based class ids are on the registry's symmetric list."""
     ids = registry.symmetric_class_list(list_name).class_ids
     return torch.isin(class_ids, torch.tensor(sorted(ids), device=class_ids.device))
+
+
+@cache
+def class_groups(list_name: str, num_objects: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each class's proper symmetry group for the coordinate loss: (K, G, 4, 4) float32 model-
+    frame motions and (K, G) bool valid, K = ``num_objects`` (0-based class index), padded with
+    the identity. Classes on the registry's symmetric list get the group of their annotated
+    symmetries (:func:`~densefusion_sym.correspondence.symmetry_group`), the others only the
+    identity (as ADD treats them)."""
+    ids = registry.symmetric_class_list(list_name).class_ids
+    groups = []
+    for index in range(num_objects):
+        s = registry.symmetries(index + 1) if index + 1 in ids and index < 21 else None
+        if s is None:
+            groups.append(np.eye(4)[None])
+            continue
+        groups.append(symmetry_group(
+            s.reflection_points, s.reflection_normals, s.rotation_points, s.rotation_axes,
+            s.rotation_orders,
+        ))  # fmt: skip
+    size = max(len(g) for g in groups)
+    out = np.tile(np.eye(4), (num_objects, size, 1, 1))
+    valid = np.zeros((num_objects, size), dtype=bool)
+    for k, g in enumerate(groups):
+        out[k, : len(g)], valid[k, : len(g)] = g, True
+    return torch.from_numpy(out).float(), torch.from_numpy(valid)
+
+
+def coordinate_loss(
+    output: PoseOutput, batch: Batch, cfg: TrainConfig, w: float
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The estimator loss of ``output="coordinates"``: DenseFusion's confidence-weighted form
+    mean_i (e_i c_i - w log c_i) over every point's model-coordinate error e_i (metres; under
+    the symmetry of its class that fits the sample best). Returns the loss and (B,) the mean
+    coordinate error of each sample (detached)."""
+    assert output.coordinates is not None
+    groups, valid = class_groups(cfg.symmetric_list, cfg.network.num_objects)
+    cls = (batch.class_id - 1).cpu()
+    group, ok = groups[cls].to(batch.points.device), valid[cls].to(batch.points.device)
+    observed = (batch.points - batch.t[:, None]) @ batch.R  # R^T (p - t), rows
+    err = symmetric_coordinate_errors(output.coordinates, observed, group, ok)  # (B, N)
+    c = output.confidence.clamp_min(1e-8)
+    return (err * c - w * torch.log(c)).mean(), err.detach().mean(dim=1)
 
 
 class Schedule:
@@ -108,11 +154,25 @@ class DenseFusionSymWithLoss(nn.Module):
             with autocast(cfg.amp, device):
                 output = model(batch.img, points, batch.choose, cls, matches=True)
             output = float32(output)
-            pl = pose_loss(
-                output.dense.rotation(), output.dense.translation, output.dense.confidence,
-                batch.model_points, batch.target, symmetric, self.schedule.w,
-            )  # fmt: skip
-            total = parts["pose"] = pl.loss
+            if output.dense.coordinates is not None:
+                total, err = coordinate_loss(output.dense, batch, cfg, self.schedule.w)
+                parts["pose"], parts["coordinates"] = total, err.mean()
+                distance = pose_distance(
+                    output.pose.detach(), batch.model_points, batch.target, symmetric
+                )
+            else:
+                pl = pose_loss(
+                    output.dense.rotation(), output.dense.translation, output.dense.confidence,
+                    batch.model_points, batch.target, symmetric, self.schedule.w,
+                )  # fmt: skip
+                total = parts["pose"] = pl.loss
+                distance = pl.distance
+            if cfg.schedule.rotation_weight > 0:
+                d = rotation_distances(
+                    output.dense.rotation(), batch.R, batch.model_points, symmetric
+                )
+                parts["rotation"] = d.mean()
+                total = total + cfg.schedule.rotation_weight * parts["rotation"]
             if model.sym == "joint" and cfg.schedule.sym_weight > 0:
                 m, loss_cfg = cfg.symnet_model, cfg.symnet_loss
                 targets = build_targets(
@@ -122,7 +182,7 @@ class DenseFusionSymWithLoss(nn.Module):
                 sym = symmetry_loss(points, output.symmetry, targets, loss_cfg, m.explicit_normals)
                 parts["sym"] = sym["total"]
                 total = total + cfg.schedule.sym_weight * sym["total"]
-            parts["dis"] = pl.distance.detach().mean()
+            parts["dis"] = distance.detach().mean()
         else:
             with torch.no_grad(), autocast(cfg.amp, device):
                 output = model(batch.img, points, batch.choose, cls)

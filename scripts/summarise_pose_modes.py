@@ -23,7 +23,9 @@ from pathlib import Path
 from ycb_tools import registry
 
 MODES = tuple(
-    f"{mode}{design}" for mode in ("none", "frozen", "joint") for design in ("", "-points", "-both")
+    f"{mode}{design}"
+    for mode in ("none", "frozen", "joint")
+    for design in ("", "-points", "-both", "-embedding")
 )
 """Run-folder prefixes in table order: the mode, then the symmetry-feature design if not the
 summary vector (``scripts/compare_pose_modes.sh``)."""

@@ -100,6 +100,8 @@ class PointPredictions:
         rot_axis: (B, N, Ma, 3) unit axis directions.
         rot_order: (B, N, Ma, R) order logits.
         rot_match: (B, Ma, N, J) logits that P_j lies on the orbit of P_i, or None.
+        feature: (B, N, :data:`FEATURE_DIM`) each point's last hidden feature, the input of
+            the output layer (what a pose network can take instead of the symmetry outputs).
     """
 
     type_logits: torch.Tensor
@@ -114,6 +116,11 @@ class PointPredictions:
     rot_axis: torch.Tensor
     rot_order: torch.Tensor
     rot_match: torch.Tensor | None
+    feature: torch.Tensor | None = None
+
+
+FEATURE_DIM = 128
+"""Width of :attr:`PointPredictions.feature` (the last hidden layer of the point head)."""
 
 
 def _conv_bn(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
@@ -167,7 +174,7 @@ class SymmetryNet(nn.Module):
         self.fuse = _mlp([fused_in, 256])
         self.global_feat = nn.Conv1d(256, cfg.global_dim, 1)
         self.pool_score = nn.Conv1d(256, cfg.global_dim, 1)
-        self.head = _mlp([256 + cfg.global_dim, 512, 256, 128])
+        self.head = _mlp([256 + cfg.global_dim, 512, 256, FEATURE_DIM])
         mr, ma, r = cfg.num_reflections, cfg.num_rotations, cfg.max_order
         self.sizes = {
             "type": 4,
@@ -184,7 +191,7 @@ class SymmetryNet(nn.Module):
         if cfg.counterparts:
             self.sizes.update({"ref_embed": 2 * cfg.embed_dim * mr})
             self.sizes.update({"rot_embed": 2 * cfg.embed_dim * ma})
-        self.out = nn.Conv1d(128, sum(self.sizes.values()), 1)
+        self.out = nn.Conv1d(FEATURE_DIM, sum(self.sizes.values()), 1)
 
     def forward(
         self, img: torch.Tensor, points: torch.Tensor, choose: torch.Tensor, matches: bool = True
@@ -242,6 +249,7 @@ class SymmetryNet(nn.Module):
             rot_axis=rot_axis,
             rot_order=parts["rot_order"].reshape(b, n, ma, cfg.max_order),
             rot_match=rot_match,
+            feature=feat.transpose(1, 2),
         )
 
     def _embeddings(self, embed: torch.Tensor, slots: int) -> tuple[torch.Tensor, torch.Tensor]:

@@ -9,7 +9,7 @@ from densefusion_sym.build import build_model
 from densefusion_sym.config import TrainConfig
 from densefusion_sym.posenet import PoseNetConfig
 from symmetrynet.engine.checkpoint import load_checkpoint
-from symmetrynet.model import ModelConfig
+from symmetrynet.model import FEATURE_DIM, ModelConfig
 from symmetrynet.predictor import CHECKPOINT_KIND as SYMNET_KIND
 
 
@@ -22,7 +22,8 @@ def _cfg(sym: str, ckpt: str = "", features: str = "summary") -> TrainConfig:
 
 
 @pytest.mark.parametrize(
-    "features, summary, per_point", [("points", 0, 92), ("summary", 92, 0), ("both", 92, 92)]
+    "features, summary, per_point",
+    [("points", 0, 92), ("summary", 92, 0), ("both", 92, 92), ("embedding", 0, FEATURE_DIM)],
 )
 def test_sym_features_choose_the_inputs(features: str, summary: int, per_point: int):
     """The default design is each point's own features; the summary is the paper's."""
@@ -32,6 +33,7 @@ def test_sym_features_choose_the_inputs(features: str, summary: int, per_point: 
     assert (cfg.network.sym_input, cfg.network.sym_point_input) == (summary, per_point)
     assert (model.posenet.sym_mlp is not None) == bool(summary)
     assert (model.refiner.sym_point_mlp is not None) == bool(per_point)
+    assert model.embedding == (features == "embedding")
 
 
 def test_mode_none_has_no_symmetry_input():

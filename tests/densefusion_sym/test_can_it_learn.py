@@ -1,10 +1,12 @@
-"""The can-it-learn test of orientation (scripts/can_it_learn.py): plain DenseFusion trained on
-12 rendered frames of four objects whose shape fixes their rotation must bring the median
-rotation error on those frames under 10 degrees in 40 epochs (about 1.5 CPU minutes).
+"""The can-it-learn test of orientation (scripts/can_it_learn.py): the estimator (default
+network: model-coordinate outputs on a centred cloud, no symmetry features) trained on 12
+rendered frames of four objects whose shape fixes their rotation must bring the median rotation
+error on those frames under 10 degrees in 80 epochs (under 2 CPU minutes), and its ADD-S AUC
+must stand well above the random-rotation control.
 
-It fails today (measured: 73.7 degrees, 43 % within 45; the training distance falls from
-about 14 to 8 cm): the pose network learns rotation far too slowly. It is marked as an
-expected failure, strictly, so that the change that fixes rotation turns it into a plain test.
+Measured (this 2-core CPU): 7.2 degrees, every instance within 45, ADD-S AUC 92.4 against 75.9
+for the control, 103 s. DenseFusion's per-point poses (``--output pose --no-centre``) stay at
+45-74 degrees in 40 epochs and reach 11 only at 120.
 """
 
 from __future__ import annotations
@@ -28,18 +30,14 @@ def result(tmp_path_factory) -> dict:
     assert spec and spec.loader
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    return module.can_it_learn(tmp_path_factory.mktemp("can_it_learn"), frames=12, epochs=40)
+    return module.can_it_learn(tmp_path_factory.mktemp("can_it_learn"), frames=12, epochs=80)
 
 
 def test_training_runs_and_lowers_the_distance(result):
-    """(A plain test: should the run itself fail, this fails, not the expected failure.)"""
     assert result["samples"] >= 24
     assert result["last_distance"] < result["first_distance"]
 
 
-@pytest.mark.xfail(
-    strict=True, reason="issue 23: the pose network does not learn rotation yet (73.7 deg)"
-)
 def test_rotation_is_learnt_on_the_training_frames(result):
     assert result["rotation_median_deg"] < 10.0
     assert result["add_s_auc"] > result["control_add_s_auc"] + 10

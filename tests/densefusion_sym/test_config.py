@@ -61,7 +61,8 @@ def test_train_config_messages(values, message):
         ({"refine_margin": -0.01}, "refine_margin must be > 0 metres, got -0.01"),
         ({"lr_rate": 1.5}, "lr_rate must be in (0, 1], got 1.5"),
         ({"w_rate": 0.0}, "w_rate must be in (0, 1], got 0.0"),
-        ({"sym_weight": -1.0}, "sym_weight must be >= 0, got -1.0"),
+        ({"sym_weight": -1.0}, "sym_weight must be >= 0 and finite, got -1.0"),
+        ({"rotation_weight": float("inf")}, "rotation_weight must be >= 0 and finite, got inf"),
     ],
     ids=lambda v: next(iter(v)) if isinstance(v, dict) else None,
 )
@@ -107,9 +108,14 @@ def test_dict_round_trip_keeps_every_field_and_type():
 
 
 def test_from_dict_fills_missing_parts_with_defaults():
+    """Missing parts get their defaults, but a network saved before the output and centring
+    options is DenseFusion's (per-point poses of the absolute cloud), as it was trained."""
     back = train_config_from_dict({"sym": "none", "epochs": 4})
-    assert back.epochs == 4 and back.network == PoseNetConfig()
+    assert back.epochs == 4 and back.network == PoseNetConfig(output="pose", centre=False)
     assert back.schedule == ScheduleConfig()
+    saved = TrainConfig(sym="none").to_dict()
+    assert train_config_from_dict(saved).network == PoseNetConfig()
+    assert PoseNetConfig().output == "coordinates" and PoseNetConfig().centre
 
 
 def test_a_config_saved_before_sym_features_existed_is_the_summary_design():

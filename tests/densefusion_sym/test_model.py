@@ -132,3 +132,27 @@ def test_inconsistent_modes_are_refused(mode, with_symnet, sym_input, match, sma
     symnet = SymmetryNet(small_sym) if with_symnet else None
     with pytest.raises(ValueError, match=match):
         DenseFusionSym(PoseNetConfig(num_objects=2, sym_input=sym_input), mode, symnet)
+
+
+def test_embedding_design_feeds_symmetrynet_hidden_features(net_inputs, small_sym):
+    """The "embedding" control: PoseNet's per-point input is SymmetryNet's last hidden feature
+    of each point (FEATURE_DIM wide), the same in the refiner's frame; the networks run."""
+    from densefusion_sym.model import PointEmbedding
+    from symmetrynet.model import FEATURE_DIM
+
+    torch.manual_seed(2)
+    cfg = PoseNetConfig(num_objects=2, sym_point_input=FEATURE_DIM)
+    symnet = SymmetryNet(small_sym)
+    model = DenseFusionSym(cfg, "frozen", symnet, embedding=True).eval()
+    img, points, choose = net_inputs(2, 30)
+    cls = torch.tensor([0, 1])
+    with torch.no_grad():
+        output = model(img, points, choose, cls)
+        assert isinstance(output.point_features, PointEmbedding)
+        feature = symnet(img, points, choose, matches=False).feature
+        assert feature is not None and feature.shape == (2, 30, FEATURE_DIM)
+        torch.testing.assert_close(output.point_features.vector(), feature)
+        rotated = output.point_features.in_frame(output.pose.R).vector()
+        torch.testing.assert_close(rotated, feature)
+        _, pose = model.estimate(img, points, choose, cls, iterations=2)
+    assert torch.isfinite(pose.R).all() and torch.isfinite(pose.t).all()

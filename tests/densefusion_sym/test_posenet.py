@@ -5,16 +5,18 @@ from __future__ import annotations
 import pytest
 import torch
 
+from densefusion_sym.pose import quaternion_rotation
 from densefusion_sym.posenet import PoseNet, PoseNetConfig, PoseRefineNet
 from densefusion_sym.symfeatures import summary_size
 
 SYM_INPUT = summary_size(3, 1, 10)
 
 
+@pytest.mark.parametrize("output", ["coordinates", "pose"])
 @pytest.mark.parametrize("b", [1, 4])
 @pytest.mark.parametrize("sym_input", [0, SYM_INPUT])
-def test_output_shapes(b: int, sym_input: int, device: str, net_inputs):
-    cfg = PoseNetConfig(num_objects=5, sym_input=sym_input)
+def test_output_shapes(b: int, sym_input: int, output: str, device: str, net_inputs):
+    cfg = PoseNetConfig(num_objects=5, sym_input=sym_input, output=output)
     net, ref = PoseNet(cfg).to(device), PoseRefineNet(cfg).to(device)
     img, points, choose = (x.to(device) for x in net_inputs(b, 50))
     cls = torch.arange(b, device=device) % 5
@@ -30,9 +32,10 @@ def test_output_shapes(b: int, sym_input: int, device: str, net_inputs):
     torch.testing.assert_close(residual.R @ residual.R.transpose(1, 2), eye, atol=1e-5, rtol=0)
 
 
-def test_per_sample_head_selection_equals_single_samples(net_inputs):
+@pytest.mark.parametrize("output", ["coordinates", "pose"])
+def test_per_sample_head_selection_equals_single_samples(output: str, net_inputs):
     torch.manual_seed(0)
-    cfg = PoseNetConfig(num_objects=4, sym_input=SYM_INPUT)
+    cfg = PoseNetConfig(num_objects=4, sym_input=SYM_INPUT, output=output)
     net, ref = PoseNet(cfg).eval(), PoseRefineNet(cfg).eval()
     img, points, choose = net_inputs(4, 40)
     cls = torch.tensor([3, 0, 2, 1])
@@ -44,8 +47,10 @@ def test_per_sample_head_selection_equals_single_samples(net_inputs):
             sl = slice(i, i + 1)
             single = net(img[sl], points[sl], choose[sl], cls[sl], sym[sl])
             torch.testing.assert_close(batched.quaternion[sl], single.quaternion, atol=1e-5, rtol=0)
+            # the fitted pose's float32 SVD differs by about 1 micrometre batched or alone
+            atol = 1e-5 if output == "coordinates" else 1e-6
             torch.testing.assert_close(
-                batched.translation[sl], single.translation, atol=1e-6, rtol=0
+                batched.translation[sl], single.translation, atol=atol, rtol=0
             )
             torch.testing.assert_close(batched.confidence[sl], single.confidence, atol=1e-6, rtol=0)
             single_r = ref(points[sl], single.embedding, cls[sl], sym[sl])
@@ -81,7 +86,8 @@ def test_split_first_head_layer_equals_the_released_layout(sym_input: int, net_i
     """The heads' first layer applied to the per-sample part once: the same outputs and the
     same gradients as the layer over the repeated 1408 (+ symmetry) channels."""
     torch.manual_seed(1)
-    net = PoseNet(PoseNetConfig(num_objects=3, sym_input=sym_input)).double()
+    cfg = PoseNetConfig(num_objects=3, sym_input=sym_input, output="pose", centre=False)
+    net = PoseNet(cfg).double()
     img, points, choose = (t.double() if t.is_floating_point() else t for t in net_inputs(2, 30))
     cls = torch.tensor([2, 0])
     sym = torch.rand(2, sym_input, dtype=torch.float64) if sym_input else None
@@ -160,3 +166,61 @@ def test_per_point_symmetry_features(summary: bool, net_inputs):
         net(img, points, choose, cls, sym)
     with pytest.raises(ValueError, match=r"symmetry_points must be \(2, 20, 7\)"):
         ref(points, out.embedding, cls, sym, per_point[:, :10])
+
+
+# --------------------------------------------------------------------------------------------
+# The estimator's options: 6D rotations, a centred cloud, model coordinates
+
+
+def test_6d_head_gives_rotations_and_their_quaternions(net_inputs):
+    torch.manual_seed(0)
+    net = PoseNet(PoseNetConfig(num_objects=3, output="pose", rotation="6d")).double()
+    img, points, choose = (t.double() if t.is_floating_point() else t for t in net_inputs(2, 20))
+    out = net(img, points, choose, torch.tensor([0, 2]))
+    eye = torch.eye(3, dtype=torch.float64).expand(2, 20, 3, 3)
+    torch.testing.assert_close(out.R @ out.R.transpose(-1, -2), eye, atol=1e-10, rtol=0)
+    torch.testing.assert_close(torch.linalg.det(out.R), torch.ones(2, 20, dtype=torch.float64))
+    torch.testing.assert_close(quaternion_rotation(out.quaternion), out.R, atol=1e-10, rtol=0)
+
+
+@pytest.mark.parametrize("output", ["pose", "coordinates"])
+def test_centred_cloud_makes_the_pose_follow_a_shifted_cloud(output: str, net_inputs):
+    """With ``centre``, moving the cloud moves the translation by the same amount and leaves
+    the rotation and confidences as they were; without it, the outputs change."""
+    img, points, choose = (t.double() if t.is_floating_point() else t for t in net_inputs(2, 30))
+    cls = torch.tensor([1, 0])
+    shift = torch.tensor([0.1, -0.05, 0.3], dtype=torch.float64)
+    for centre in (True, False):
+        torch.manual_seed(0)
+        net = PoseNet(PoseNetConfig(num_objects=2, centre=centre, output=output)).double()
+        a, b = net(img, points, choose, cls), net(img, points + shift, choose, cls)
+        same = torch.allclose(b.R, a.R, atol=1e-9) and torch.allclose(
+            b.translation, a.translation + shift, atol=1e-9
+        )
+        assert same == centre, centre
+        if centre:
+            torch.testing.assert_close(b.confidence, a.confidence, atol=1e-12, rtol=0)
+
+
+def test_coordinates_head_gives_the_weighted_fit_of_its_coordinates(net_inputs):
+    """``output="coordinates"``: every point carries the confidence-weighted least-squares pose
+    of its predicted model coordinates onto the points, and no translation head exists."""
+    from densefusion_sym.correspondence import weighted_kabsch
+
+    torch.manual_seed(0)
+    net = PoseNet(PoseNetConfig(num_objects=3, output="coordinates")).double()
+    assert net.trans_head is None
+    img, points, choose = (t.double() if t.is_floating_point() else t for t in net_inputs(2, 25))
+    out = net(img, points, choose, torch.tensor([2, 1]))
+    assert out.coordinates is not None and out.coordinates.shape == (2, 25, 3)
+    R, t = weighted_kabsch(out.coordinates, points, out.confidence)
+    torch.testing.assert_close(out.R, R[:, None].expand(2, 25, 3, 3))
+    torch.testing.assert_close(out.translation, t[:, None].expand(2, 25, 3))
+    torch.testing.assert_close(quaternion_rotation(out.quaternion), out.R, atol=1e-10, rtol=0)
+
+
+def test_unknown_rotation_or_output_is_refused():
+    with pytest.raises(ValueError, match="rotation must be one of"):
+        PoseNetConfig(rotation="euler")
+    with pytest.raises(ValueError, match="output must be one of"):
+        PoseNetConfig(output="keypoints")

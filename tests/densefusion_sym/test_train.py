@@ -20,17 +20,25 @@ STEPS = 8
 """Optimisation steps of each stage on the fixed batch."""
 
 
-@pytest.fixture(scope="module", params=["none", "frozen", "joint", "joint:points", "frozen:both"])
+MODES = ["none", "frozen", "joint", "joint:points", "frozen:both", "none::coordinates",
+         "joint:points:coordinates", "none:::rotation"]  # fmt: skip
+"""mode[:symmetry features[:network output[:rotation term]]] of the step tests."""
+
+
+@pytest.fixture(scope="module", params=MODES)
 def steps(request, tiny, tmp_path_factory, train_cfg):
     """STEPS estimator steps, then STEPS refiner steps, of one mode (and symmetry-feature
-    design, after the colon; default the summary) on the tiny batch: the loss parts of every
-    step and whether the refiner stage left PoseNet's weights alone."""
-    sym, _, features = request.param.partition(":")
+    design, default the summary; the network's output, default the DenseFusion pose; with the
+    rotation-only loss term or without) on the tiny batch: the loss parts of every step and
+    whether the refiner stage left PoseNet's weights alone."""
+    sym, features, output, rotation = (request.param.split(":") + ["", "", ""])[:4]
     root, ckpt, batch = tiny
-    out = tmp_path_factory.mktemp(f"steps_{sym}_{features}")
+    out = tmp_path_factory.mktemp(f"steps_{sym}_{features}_{output}_{rotation}")
     cfg = train_cfg(
         root, out, sym, ckpt if sym == "frozen" else None, sym_features=features or "summary"
     )
+    cfg.network.output = output or "pose"
+    cfg.schedule.rotation_weight = 1.0 if rotation else 0.0
     torch.manual_seed(0)
     model = build_model(cfg, "cpu")
     opt = {
@@ -56,20 +64,36 @@ def test_a_few_steps_of_each_mode_lower_the_loss(steps):
     assert last["pose"] < 0.8 * first["pose"]
 
 
-@pytest.mark.parametrize("steps", ["joint"], indirect=True)
-def test_joint_steps_lower_the_symmetry_loss(steps):
+@pytest.mark.parametrize(
+    "steps, part, factor",
+    [
+        ("joint", "sym", 1.0),
+        ("none::coordinates", "coordinates", 0.8),
+        ("none:::rotation", "rotation", 1.0),
+    ],  # fmt: skip
+    indirect=["steps"],
+)
+def test_steps_lower_each_loss_part(steps, part: str, factor: float):
+    """The SymmetryNet loss (mode "joint"), the coordinate error (the coordinates output) and
+    the rotation-only term fall over the steps."""
     first, last = steps.estimator[0], steps.estimator[-1]
-    assert "sym" in first and last["sym"] < first["sym"]
+    assert part in first and last[part] < factor * first[part]
 
 
 def test_estimator_step_parts_and_total(steps):
-    """The estimator stage reports pose, dis and total (and sym in mode "joint"), with
-    total = pose + sym_weight x sym."""
+    """The estimator stage reports pose, dis and total (and sym in mode "joint", coordinates
+    with the coordinates output, rotation with the rotation term), with total = pose +
+    sym_weight x sym + rotation_weight x rotation."""
+    s = steps.cfg.schedule
     for parts in steps.estimator:
         want = {"pose", "dis", "total"} | ({"sym"} if steps.sym == "joint" else set())
+        want |= {"coordinates"} if steps.cfg.network.output == "coordinates" else set()
+        want |= {"rotation"} if s.rotation_weight else set()
         assert set(parts) == want
-        sym = parts.get("sym", 0.0) * steps.cfg.schedule.sym_weight
-        assert parts["total"] == pytest.approx(parts["pose"] + sym, rel=1e-5)
+        extra = (
+            parts.get("sym", 0.0) * s.sym_weight + parts.get("rotation", 0.0) * s.rotation_weight
+        )
+        assert parts["total"] == pytest.approx(parts["pose"] + extra, rel=1e-5)
         assert parts["dis"] > 0
 
 
