@@ -31,6 +31,18 @@ from symmetrynet.model import TYPE_BOTH, TYPE_REFLECTION, TYPE_ROTATION, PointPr
 
 LENGTH_UNIT = 0.1
 """Metres per unit of the summary's points in :meth:`SymmetrySummary.vector`."""
+MAX_OFFSET = 0.3
+"""Metres: a point's offset to its foot on a plane (axis) is shortened to this length at most,
+the size of the largest YCB-Video object. Measured with the shipped SymmetryNet and the 0.1 m
+depth gate, the offsets stay under 0.11 m on the real development frames and 0.14 m on
+realistic renders, so the bound only stops an offset predicted for a stray point from
+growing without limit (without the gate: up to 0.25 m real, 0.39 m rendered)."""
+
+
+def _bounded(v: torch.Tensor, limit: float) -> torch.Tensor:
+    """Vectors v (..., 3) shortened to at most ``limit`` long (direction kept)."""
+    norm = torch.linalg.vector_norm(v, dim=-1, keepdim=True)
+    return v * (limit / norm.clamp_min(limit))
 
 
 @dataclass
@@ -83,7 +95,8 @@ class SymmetryPointFeatures:
     Attributes:
         confidence: (B, N, S) in [0, 1], c_i of each point and slot.
         outer: (B, N, S, 3, 3) n n^T of the point's plane normal (axis direction).
-        offset: (B, N, S, 3) metres, the point's foot on the plane (axis) minus the point.
+        offset: (B, N, S, 3) metres, the point's foot on the plane (axis) minus the point, at
+            most :data:`MAX_OFFSET` long.
         order: (B, N, S, R) probabilities (zeros for reflection slots).
     """
 
@@ -148,7 +161,7 @@ def point_features(pred: PointPredictions) -> SymmetryPointFeatures:
     return SymmetryPointFeatures(
         confidence=torch.cat([ref_c, rot_c], dim=2),
         outer=directions[..., :, None] * directions[..., None, :],
-        offset=torch.cat([pred.ref_foot, pred.rot_foot], dim=2),
+        offset=_bounded(torch.cat([pred.ref_foot, pred.rot_foot], dim=2), MAX_OFFSET),
         order=order,
     )
 

@@ -137,3 +137,23 @@ def test_point_features_in_frame_rotate_directions_and_offsets(net_inputs, small
     assert torch.equal(g.confidence, f.confidence) and torch.equal(g.order, f.order)
     back = g.in_frame(R.transpose(1, 2))
     torch.testing.assert_close(back.outer, f.outer, atol=1e-6, rtol=0)
+
+
+def test_point_offsets_are_bounded_and_short_ones_kept(net_inputs, small_sym):
+    """A foot predicted far off (a stray point's) is shortened to MAX_OFFSET, direction kept;
+    offsets within the bound are the network's own."""
+    import dataclasses
+
+    from densefusion_sym.symfeatures import MAX_OFFSET
+
+    torch.manual_seed(6)
+    net = SymmetryNet(small_sym).eval()
+    img, points, choose = net_inputs(1, 20)
+    with torch.no_grad():
+        pred = net(img, points, choose, matches=False)
+    foot = torch.zeros_like(pred.ref_foot)
+    foot[0, 0, 0] = torch.tensor([3.0, 4.0, 0.0])  # 5 m
+    foot[0, 1, 0] = torch.tensor([0.03, 0.04, 0.0])  # 5 cm
+    f = point_features(dataclasses.replace(pred, ref_foot=foot))
+    torch.testing.assert_close(f.offset[0, 0, 0], torch.tensor([0.6, 0.8, 0.0]) * MAX_OFFSET)
+    torch.testing.assert_close(f.offset[0, 1, 0], torch.tensor([0.03, 0.04, 0.0]))
