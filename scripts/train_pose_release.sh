@@ -13,7 +13,7 @@
 #      exported as float16.
 #
 #   bash scripts/train_symnet_release.sh   # first, for the SymmetryNet the joint model starts from
-#   bash scripts/train_pose_release.sh     # EPOCHS=12 by default
+#   bash scripts/train_pose_release.sh     # EPOCHS=40 by default (about 4.5 h for the joint run)
 #
 # Every step resumes (the runs continue from last.pt), so run it again after an interruption.
 # Environment: RUNS (default ~/.cache/densefusion-sym/runs/release_coords), DATA (default
@@ -25,7 +25,7 @@ VENV=${VENV:-.venv}
 CACHE=${CACHE:-$HOME/.cache/densefusion-sym}
 RUNS=${RUNS:-$CACHE/runs/release_coords}
 DATA=${DATA:-$CACHE/data_real_all}
-EPOCHS=${EPOCHS:-12}
+EPOCHS=${EPOCHS:-40}
 SYMNET=${SYMNET:-symmetrynet/weights/symmetrynet_ycb.pt}
 SHARED=${YCB_SHARED_DATA:-$(cd .. && pwd)/shared/data}
 EXPORT=${EXPORT:-1}
