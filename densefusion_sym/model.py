@@ -51,6 +51,7 @@ class PointEmbedding:
     feature: torch.Tensor
 
     def in_frame(self, R: torch.Tensor) -> PointEmbedding:
+        """The same features whatever the frame R (B, 3, 3)."""
         return self
 
     def detach(self) -> PointEmbedding:

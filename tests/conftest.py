@@ -13,6 +13,22 @@ import pytest
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.fixture(scope="session")
+def load_script():
+    """``load_script(name) -> module``: ``scripts/<name>.py`` imported as a module."""
+    import importlib.util
+
+    def load(name: str):
+        spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
+        assert spec and spec.loader
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+
+    return load
+
+
+
 def shared_data_dir() -> Path:
     """``../shared/data`` beside the project (or ``$YCB_SHARED_DATA``)."""
     return Path(os.environ.get("YCB_SHARED_DATA", PROJECT_ROOT.parent / "shared" / "data"))

@@ -3,7 +3,6 @@ mean of the five symmetric classes, and the marking of classes under 10 instance
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import statistics
 from pathlib import Path
@@ -13,16 +12,10 @@ import pytest
 from ycb_eval.pose_metrics import PoseRecord, summarize
 from ycb_tools import registry
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "summarise_pose_modes.py"
-
 
 @pytest.fixture(scope="module")
-def script():
-    spec = importlib.util.spec_from_file_location("summarise_pose_modes", SCRIPT)
-    assert spec and spec.loader
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def script(load_script):
+    return load_script("summarise_pose_modes")
 
 
 def _summary(error: float) -> dict:

@@ -11,26 +11,18 @@ for the control, 103 s. DenseFusion's per-point poses (``--output pose --no-cent
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import pytest
-
-SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "can_it_learn.py"
 
 
 @pytest.fixture(scope="module")
-def result(tmp_path_factory) -> dict:
+def result(tmp_path_factory, load_script) -> dict:
     render = pytest.importorskip("ycb_tools.render")
     try:
         render.Renderer(16, 16).release()
     except render.RendererUnavailable as e:
         pytest.skip(str(e))
-    spec = importlib.util.spec_from_file_location("can_it_learn", SCRIPT)
-    assert spec and spec.loader
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.can_it_learn(tmp_path_factory.mktemp("can_it_learn"), frames=12, epochs=80)
+    out = tmp_path_factory.mktemp("can_it_learn")
+    return load_script("can_it_learn").can_it_learn(out, frames=12, epochs=80)
 
 
 def test_training_runs_and_lowers_the_distance(result):
