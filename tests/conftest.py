@@ -28,7 +28,6 @@ def load_script():
     return load
 
 
-
 def shared_data_dir() -> Path:
     """``../shared/data`` beside the project (or ``$YCB_SHARED_DATA``)."""
     return Path(os.environ.get("YCB_SHARED_DATA", PROJECT_ROOT.parent / "shared" / "data"))
