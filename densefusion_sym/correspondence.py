@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from scipy.spatial.transform import Rotation
 
 CONTINUOUS_STEPS = 36
 """A continuous rotation symmetry is sampled every 360 / 36 = 10 degrees."""
@@ -64,9 +65,7 @@ def _kabsch(
 
 def _rotation(axis: np.ndarray, point: np.ndarray, angle: float) -> np.ndarray:
     """(4, 4) rotation by ``angle`` radians about the line through ``point`` along ``axis``."""
-    a = axis / np.linalg.norm(axis)
-    k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-    A = np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
+    A = Rotation.from_rotvec(angle * axis / np.linalg.norm(axis)).as_matrix()
     g = np.eye(4)
     g[:3, :3], g[:3, 3] = A, point - A @ point
     return g

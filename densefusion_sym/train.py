@@ -53,16 +53,14 @@ def class_groups(list_name: str, num_objects: int) -> tuple[torch.Tensor, torch.
     symmetries (:func:`~densefusion_sym.correspondence.symmetry_group`), the others only the
     identity (as ADD treats them)."""
     ids = registry.symmetric_class_list(list_name).class_ids
-    groups = []
-    for index in range(num_objects):
-        s = registry.symmetries(index + 1) if index + 1 in ids and index < 21 else None
-        if s is None:
-            groups.append(np.eye(4)[None])
-            continue
-        groups.append(symmetry_group(
-            s.reflection_points, s.reflection_normals, s.rotation_points, s.rotation_axes,
-            s.rotation_orders,
-        ))  # fmt: skip
+    groups = [np.eye(4)[None] for _ in range(num_objects)]
+    for class_id in ids:
+        if class_id <= num_objects:
+            s = registry.symmetries(class_id)
+            groups[class_id - 1] = symmetry_group(
+                s.reflection_points, s.reflection_normals, s.rotation_points, s.rotation_axes,
+                s.rotation_orders,
+            )  # fmt: skip
     size = max(len(g) for g in groups)
     out = np.tile(np.eye(4), (num_objects, size, 1, 1))
     valid = np.zeros((num_objects, size), dtype=bool)
