@@ -42,6 +42,9 @@ def train_flags() -> tuple:
         Flag("--refine-start-epoch", "schedule.refine_start_epoch",
              "train the refiner from this epoch (-1: when under the refine margin)",
              resumable=True),
+        Flag("--decay-start-epoch", "schedule.decay_start_epoch",
+             "decay lr and w from this epoch (-1: when under the decay margin)",
+             resumable=True),
         Flag("--symmetric-list", "symmetric_list", "classes trained with ADD-S",
              choices=tuple(sorted(registry.SYMMETRIC_CLASSES))),
     )  # fmt: skip

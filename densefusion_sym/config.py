@@ -26,6 +26,8 @@ class ScheduleConfig:
         refine_margin: metres; under it the estimator is frozen and the refiner trains (0.013).
         refine_start_epoch: start the refiner at this epoch whatever the distance (-1 = only by
             the margin, as released; short runs never reach the margin).
+        decay_start_epoch: decay lr and w (once) from this epoch on whatever the distance
+            (-1 = only by the margin, as released).
         sym_weight: lambda of the SymmetryNet loss in mode "joint".
         rotation_weight: weight of a rotation-only term added to the estimator loss: every
             point's rotation scored in the model frame, mean_j |R_i x_j - R_gt x_j| (nearest
@@ -39,6 +41,7 @@ class ScheduleConfig:
     lr_rate: float = 0.3
     w_rate: float = 0.3
     refine_start_epoch: int = -1
+    decay_start_epoch: int = -1
     sym_weight: float = 1.0
     rotation_weight: float = 0.0
 

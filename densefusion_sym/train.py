@@ -103,19 +103,29 @@ class Schedule:
         self.decayed, self.refining = bool(state["decayed"]), bool(state["refining"])
 
     def update(self, cfg: TrainConfig, distance: float, next_epoch: int, optimizers) -> None:
-        """After validation: decay once under the decay margin; refine under the refine margin
-        (or from ``refine_start_epoch``)."""
+        """After validation: decay once under the decay margin (or from ``decay_start_epoch``);
+        refine under the refine margin (or from ``refine_start_epoch``)."""
         s = cfg.schedule
-        if not self.decayed and distance < s.decay_margin:
-            self.decayed = True
-            self.lr *= s.lr_rate
-            self.w *= s.w_rate
-            for opt in optimizers:
-                for group in opt.param_groups:
-                    group["lr"] = self.lr
-            logger.info("distance %.4f m < %.3f: lr %.2g, w %.3g", distance, s.decay_margin,
-                        self.lr, self.w)  # fmt: skip
+        self.start_decay(cfg, next_epoch, optimizers, distance < s.decay_margin)
         self.start_refiner(cfg, next_epoch, distance < s.refine_margin)
+
+    def start_decay(
+        self, cfg: TrainConfig, epoch: int, optimizers, under_margin: bool = False
+    ) -> None:
+        """Multiply lr and w by their rates (once) from ``epoch`` on when it is
+        ``decay_start_epoch`` or later, or when the distance is ``under_margin``; the
+        optimisers' lr follows."""
+        s = cfg.schedule
+        by_epoch = 0 <= s.decay_start_epoch <= epoch
+        if self.decayed or not (under_margin or by_epoch):
+            return
+        self.decayed = True
+        self.lr *= s.lr_rate
+        self.w *= s.w_rate
+        for opt in optimizers:
+            for group in opt.param_groups:
+                group["lr"] = self.lr
+        logger.info("lr %.2g, w %.3g from epoch %d", self.lr, self.w, epoch)
 
     def start_refiner(self, cfg: TrainConfig, epoch: int, under_margin: bool = False) -> None:
         """Refine from ``epoch`` on when it is ``refine_start_epoch`` or later, or when the
@@ -272,9 +282,10 @@ def _optimizers(model: DenseFusionSym, lr: float) -> dict[str, torch.optim.Optim
     }
 
 
-RESUMABLE: tuple[str, ...] = ("schedule.refine_start_epoch",)
+RESUMABLE: tuple[str, ...] = ("schedule.refine_start_epoch", "schedule.decay_start_epoch")
 """What a resumed pose run may change beyond :data:`symmetrynet.engine.state.RESUMABLE`
-(``dfsym train --resume RUN --refine-start-epoch E``): when the refiner starts."""
+(``dfsym train --resume RUN --refine-start-epoch E --decay-start-epoch D``): when the
+refiner starts and when lr and w decay."""
 
 
 def train(
@@ -339,6 +350,7 @@ class PoseTask:
         self.schedule.load(state["schedule"])
         position = state.get("position", {"epoch": state["epoch"] + 1, "step": 0})
         if position["step"] == 0:  # resumed at an epoch's start: its stage may start now
+            self.schedule.start_decay(self.cfg, position["epoch"], self.optimizers.values())
             self.schedule.start_refiner(self.cfg, position["epoch"])
         self.best = state["best_distance"]
 

@@ -141,6 +141,31 @@ def test_schedule_refines_from_refine_start_epoch():
     assert schedule.refining and not schedule.decayed
 
 
+def test_schedule_decays_from_decay_start_epoch_whatever_the_distance():
+    cfg = _schedule_cfg(decay_start_epoch=3)
+    opt = torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))], lr=cfg.lr)
+    schedule = Schedule(cfg)
+    schedule.update(cfg, 1.0, 2, [opt])
+    assert not schedule.decayed and opt.param_groups[0]["lr"] == pytest.approx(1e-3)
+    schedule.update(cfg, 1.0, 3, [opt])
+    assert schedule.decayed and schedule.w == pytest.approx(0.0045)
+    assert opt.param_groups[0]["lr"] == pytest.approx(3e-4)
+    schedule.update(cfg, 0.001, 4, [opt])  # once only, even under the margin
+    assert schedule.lr == pytest.approx(3e-4) and opt.param_groups[0]["lr"] == pytest.approx(3e-4)
+
+
+def test_schedule_decay_at_a_resumed_epoch_start_sets_the_optimisers_lr():
+    """A run resumed at the start of epoch 5 with ``decay_start_epoch`` 4 (changed on resume)
+    decays at once; one resumed at epoch 3 does not."""
+    cfg = _schedule_cfg(decay_start_epoch=4)
+    opt = torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))], lr=cfg.lr)
+    schedule = Schedule(cfg)
+    schedule.start_decay(cfg, 3, [opt])
+    assert not schedule.decayed
+    schedule.start_decay(cfg, 5, [opt])
+    assert schedule.decayed and opt.param_groups[0]["lr"] == pytest.approx(3e-4)
+
+
 def test_schedule_without_refine_iterations_never_refines():
     cfg = _schedule_cfg(refine_start_epoch=0)
     cfg.refine_iterations = 0

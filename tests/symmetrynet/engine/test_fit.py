@@ -292,8 +292,8 @@ def test_a_pose_run_resumed_with_resumable_flags_changes_only_those(
     pose_config, tmp_path: Path, read_log
 ):
     """One estimator epoch in float32, then ``dfsym train --resume`` to 2 epochs in bf16 with
-    the refiner from epoch 1: the second epoch is the refiner's, the config says bf16, and
-    nothing else of the run's config moved."""
+    the refiner and the lr decay from epoch 1: the second epoch is the refiner's, at the
+    decayed lr, the config says bf16, and nothing else of the run's config moved."""
     from densefusion_sym.cli import main as dfsym_main
 
     cfg = pose_config(tmp_path / "run", epochs=1, checkpoint_every=0)
@@ -301,15 +301,20 @@ def test_a_pose_run_resumed_with_resumable_flags_changes_only_those(
     train_pose(cfg)
     before = load_checkpoint(tmp_path / "run" / "last.pt", "densefusion_sym")["config"]
     args = ["--epochs", "2", "--amp", "bf16", "--refine-start-epoch", "1"]
+    args += ["--decay-start-epoch", "1"]
     assert dfsym_main(["train", "--resume", str(tmp_path / "run"), *args]) == 0
-    after = load_checkpoint(tmp_path / "run" / "last.pt", "densefusion_sym")["config"]
+    state = load_checkpoint(tmp_path / "run" / "last.pt", "densefusion_sym")
+    after = state["config"]
+    assert state["schedule"]["lr"] == pytest.approx(cfg.lr * cfg.schedule.lr_rate)
+    refiner_lr = state["optimizers"]["refiner"]["param_groups"][0]["lr"]
+    assert refiner_lr == pytest.approx(cfg.lr * cfg.schedule.lr_rate)
     assert [r["stage"] for r in read_log(tmp_path / "run")] == ["estimator", "refiner"]
     assert (after["epochs"], after["amp"]) == (2, "bf16")
-    assert after["schedule"]["refine_start_epoch"] == 1
+    assert after["schedule"]["refine_start_epoch"] == after["schedule"]["decay_start_epoch"] == 1
     changed = {k for k in before if before[k] != after[k]}
     assert changed == {"epochs", "amp", "schedule"}
     assert {k for k in before["schedule"] if before["schedule"][k] != after["schedule"][k]} == {
-        "refine_start_epoch"
+        "refine_start_epoch", "decay_start_epoch"
     }
 
 
