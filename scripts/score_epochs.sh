@@ -29,21 +29,31 @@ score() {  # score CHECKPOINT OUT ROOT LIST
         "$VENV/bin/ycb-eval" pose --root "$3" --list "$4" --checkpoint "$1" --masks gt \
             --out "$2" > /dev/null
 }
-while true; do
+snapshot() {  # copy each run's last.pt as the epoch's checkpoint once its log line is there
     for mode in $MODES; do
         log="$RUNS/$mode/log.jsonl"
         [ -f "$log" ] || continue
         epoch=$(($(wc -l < "$log") - 1))
         ckpt="$TREND/${mode}_e$epoch.pt"
-        if [ ! -f "$ckpt" ]; then  # last.pt is the epoch's end until the next step checkpoint
+        if [ ! -f "$ckpt" ]; then
             cp "$RUNS/$mode/last.pt" "$ckpt.tmp"
             mv "$ckpt.tmp" "$ckpt"
         fi
-        score "$ckpt" "$TREND/${mode}_e${epoch}_real" "$REAL" "$REAL/image_sets/real.txt"
-        score "$ckpt" "$TREND/${mode}_e${epoch}_views" "$DATA" "$TREND/views.txt"
     done
-    if ! pgrep -f "dfsym train" > /dev/null || [ -f "$TREND/stop" ]; then
-        break
-    fi
+}
+running() { pgrep -f "dfsym train" > /dev/null && [ ! -f "$TREND/stop" ]; }
+# last.pt is the epoch's end only until the next step checkpoint (--checkpoint-every), which
+# can come before a scoring call ends: a loop of its own takes the snapshots every 2 s.
+(while running; do snapshot; sleep 2; done) &
+while true; do
+    snapshot
+    for ckpt in "$TREND"/*_e*.pt; do
+        [ -f "$ckpt" ] || continue
+        name=$(basename "$ckpt" .pt)
+        score "$ckpt" "$TREND/${name}_real" "$REAL" "$REAL/image_sets/real.txt"
+        score "$ckpt" "$TREND/${name}_views" "$DATA" "$TREND/views.txt"
+    done
+    running || break
     sleep 20
 done
+wait
