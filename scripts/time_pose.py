@@ -75,22 +75,22 @@ def main(argv: list[str] | None = None) -> int:
     try:
         specs = dict(m.split("=", 1) for m in args.models)
     except ValueError:
-        print(f"error: models must be NAME=CHECKPOINT, got {args.models}", file=sys.stderr)
+        sys.stderr.write(f"error: models must be NAME=CHECKPOINT, got {args.models}\n")
         return 2
     if args.repeats < 1:
-        print(f"error: --repeats must be >= 1, got {args.repeats}", file=sys.stderr)
+        sys.stderr.write(f"error: --repeats must be >= 1, got {args.repeats}\n")
         return 2
     try:
         dataset = YCBVideo(args.root)
         frames = [dataset.frame(f) for f in args.frames]
         estimators = {name: load(spec) for name, spec in specs.items()}
     except (OSError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
+        sys.stderr.write(f"error: {e}\n")
         return 1
     result = {name: time_estimator(est, frames, args.repeats) for name, est in estimators.items()}
     result["threads"] = torch.get_num_threads()
     text = json.dumps(result, indent=1)
-    print(text)
+    sys.stdout.write(text + "\n")
     if args.out:
         tmp = args.out.with_suffix(".tmp")
         tmp.write_text(text + "\n")

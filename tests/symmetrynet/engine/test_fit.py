@@ -314,7 +314,8 @@ def test_a_pose_run_resumed_with_resumable_flags_changes_only_those(
     changed = {k for k in before if before[k] != after[k]}
     assert changed == {"epochs", "amp", "schedule"}
     assert {k for k in before["schedule"] if before["schedule"][k] != after["schedule"][k]} == {
-        "refine_start_epoch", "decay_start_epoch"
+        "refine_start_epoch",
+        "decay_start_epoch",
     }
 
 
