@@ -10,7 +10,9 @@
 #
 # Environment: RUNS (run folders, one per mode: none, joint), MODES (default "none joint"),
 # DATA (default ~/.cache/densefusion-sym/data_real_all), VIEWS (default 60), TREND (default
-# RUNS/trend). One thread, so that it takes little from the trainings.
+# RUNS/trend), SCORE (0: only take the snapshots, to score them later with the cores free; a
+# later run scores every snapshot not yet scored). One thread, so that it takes little from
+# the trainings.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV=${VENV:-.venv}
@@ -20,6 +22,7 @@ MODES=${MODES:-none joint}
 DATA=${DATA:-$CACHE/data_real_all}
 VIEWS=${VIEWS:-60}
 TREND=${TREND:-$RUNS/trend}
+SCORE=${SCORE:-1}
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 REAL=$(bash scripts/real_dev_root.sh "$CACHE/real_dev")
 mkdir -p "$TREND"
@@ -44,6 +47,10 @@ snapshot() {  # copy each run's last.pt as the epoch's checkpoint once its log l
 running() { pgrep -f "dfsym train" > /dev/null && [ ! -f "$TREND/stop" ]; }
 # last.pt is the epoch's end only until the next step checkpoint (--checkpoint-every), which
 # can come before a scoring call ends: a loop of its own takes the snapshots every 2 s.
+if [ "$SCORE" != 1 ]; then
+    while running; do snapshot; sleep 2; done
+    exit 0
+fi
 (while running; do snapshot; sleep 2; done) &
 while true; do
     snapshot
