@@ -7,17 +7,19 @@
 #      depth, camera effects, highlights, distractors, walls, shadows and imperfect masks
 #      (ycb-tools synth; the test split is the held-out views);
 #   2. both trained with model-coordinate outputs (--output coordinates) on a centred cloud,
-#      bfloat16 forwards, lr 3e-4, 500 points, batch 8, EPOCHS epochs, the refiner trained in
-#      the last one (the estimator frozen, as DenseFusion does once its margin is reached);
+#      bfloat16 forwards, lr 3e-4, 500 points, batch 8, EPOCHS epochs, lr and w multiplied by
+#      0.3 from epoch DECAY on (DenseFusion's decay, which its 1.6 cm margin would trigger only
+#      after far longer runs), the refiner trained in the last epoch (the estimator frozen, as
+#      DenseFusion does once its margin is reached);
 #   3. evaluated on the held-out views and the real development frames (GT masks), then
 #      exported as float16.
 #
 #   bash scripts/train_symnet_release.sh   # first, for the SymmetryNet the joint model starts from
-#   bash scripts/train_pose_release.sh     # EPOCHS=40 by default (about 4.5 h for the joint run)
+#   bash scripts/train_pose_release.sh     # EPOCHS=28 by default (about 3 h for the joint run)
 #
 # Every step resumes (the runs continue from last.pt), so run it again after an interruption.
 # Environment: RUNS (default ~/.cache/densefusion-sym/runs/release_coords), DATA (default
-# ~/.cache/densefusion-sym/data_real_all), EPOCHS, SYMNET (default the shipped SymmetryNet),
+# ~/.cache/densefusion-sym/data_real_all), EPOCHS, DECAY (default EPOCHS - 6), SYMNET (default the shipped SymmetryNet),
 # YCB_SHARED_DATA (the shared data: textures, points and the real frames), EXPORT (0: no export).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -25,7 +27,8 @@ VENV=${VENV:-.venv}
 CACHE=${CACHE:-$HOME/.cache/densefusion-sym}
 RUNS=${RUNS:-$CACHE/runs/release_coords}
 DATA=${DATA:-$CACHE/data_real_all}
-EPOCHS=${EPOCHS:-40}
+EPOCHS=${EPOCHS:-28}
+DECAY=${DECAY:-$((EPOCHS - 6))}
 SYMNET=${SYMNET:-symmetrynet/weights/symmetrynet_ycb.pt}
 SHARED=${YCB_SHARED_DATA:-$(cd .. && pwd)/shared/data}
 EXPORT=${EXPORT:-1}
@@ -50,7 +53,7 @@ for mode in none joint; do
               --sym "$mode" "${init[@]}" --output coordinates --centre --seed 0 --points 500
               --lr 3e-4 --batch-size 8 --checkpoint-every 100 --amp bf16)
     fi
-    "$VENV/bin/dfsym" train "${args[@]}" --epochs "$EPOCHS" \
+    "$VENV/bin/dfsym" train "${args[@]}" --epochs "$EPOCHS" --decay-start-epoch "$DECAY" \
         --refine-start-epoch $((EPOCHS - 1)) > "$RUNS/$mode.log" 2>&1 &
     pids+=($!)
 done
