@@ -1,7 +1,7 @@
 """Tests of the shipped pose weights (densefusion_sym/weights/dfsym_joint_ycb.pt and
 dfsym_plain_ycb.pt): they are small and load with weights_only, estimate the objects of a real
-YCB-Video frame and of freshly rendered frames within the stated ADD-S, and ``dfsym predict``
-uses them when no checkpoint is given."""
+YCB-Video frame and of freshly rendered realistic frames within the stated ADD-S and rotation
+error, and ``dfsym predict`` uses them when no checkpoint is given."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import torch
 from densefusion_sym.build import CHECKPOINT_KIND
 from densefusion_sym.estimator import PRETRAINED, PoseEstimator
 from symmetrynet.engine.checkpoint import load_checkpoint
-from ycb_eval.pose_metrics import add_s
+from ycb_eval.pose_metrics import add_s, rotation_error_deg
 from ycb_tools.reader import YCBVideo
 
 
@@ -50,6 +50,11 @@ def test_shipped_weights_are_small_float16_and_load_weights_only():
     )
 
 
+def test_shipped_weights_predict_model_coordinates_of_a_centred_cloud(estimator):
+    assert estimator.config.network.output == "coordinates"
+    assert estimator.config.network.centre
+
+
 def test_the_estimator_runs_in_float32(estimator):
     assert next(estimator.model.parameters()).dtype == torch.float32
 
@@ -62,7 +67,7 @@ def test_real_frame(estimator, ycb_sample_root):
 
 def test_real_frames_joint_within_2cm(ycb_sample_root):
     """The shipped joint model (``dfsym predict``'s default) puts every object of both real
-    frames within 2 cm ADD-S (measured 0.7 to 1.7 cm)."""
+    frames within 2 cm ADD-S (measured 0.6 to 1.6 cm)."""
     joint, dataset = PoseEstimator.pretrained("joint"), YCBVideo(ycb_sample_root)
     for name in ("0000/000001", "0000/000002"):
         errors = _add_s(joint, dataset, name)
@@ -72,7 +77,7 @@ def test_real_frames_joint_within_2cm(ycb_sample_root):
 def test_the_depth_gate_on_real_frames(shared_data: Path):
     """The cracker box of real frame 0001/000001: its GT mask holds depth up to half a metre
     apart; with the estimator's 0.1 m depth gate (the default) the shipped joint model puts it
-    within 4 cm ADD-S (measured 3.4 cm), with every point 11.3 cm."""
+    within 3 cm ADD-S (measured 2.3 cm), closer than with every point (3.4 cm)."""
     from dataclasses import replace
 
     real = shared_data / "ycbv_real_dev"
@@ -89,42 +94,81 @@ def test_the_depth_gate_on_real_frames(shared_data: Path):
         joint.config = replace(joint.config, depth_gate=gate)
         (pose,) = joint.estimate(frame.rgb, frame.depth, None, frame.K, [(cid, frame.label == cid)])
         errors.append(add_s(pose.R, pose.t, frame.R(cid), frame.t(cid), mini.model_points(cid)))
-    assert errors[0] < 0.04 < 0.08 < errors[1], errors
+    assert errors[0] < 0.03 and errors[0] < errors[1], errors
+
+
+NAMES = ("003_cracker_box", "005_tomato_soup_can", "006_mustard_bottle", "024_bowl",
+         "035_power_drill")  # fmt: skip
+ASYMMETRIC = ("003_cracker_box", "006_mustard_bottle", "035_power_drill")
+"""Of NAMES, the objects whose shape and texture fix the rotation."""
 
 
 @pytest.fixture(scope="module")
-def rendered(render_dataset, tmp_path_factory) -> Path:
-    """Four frames of five objects, rendered with a seed no training set used."""
-    names = ("003_cracker_box", "005_tomato_soup_can", "006_mustard_bottle",
-             "024_bowl", "035_power_drill")  # fmt: skip
-    return render_dataset(tmp_path_factory.mktemp("pretrained_pose") / "data", names, 4, 77)
+def rendered(shared_data: Path, tmp_path_factory) -> Path:
+    """Four frames of NAMES rendered as the training data were (YCB-Video's textures, Xtion
+    depth, camera effects, highlights, distractors, walls, shadows, imperfect masks), with a
+    seed no training set used; skips without the textured models or an OpenGL renderer."""
+    render = pytest.importorskip("ycb_tools.render")
+    from ycb_tools.synth import SynthConfig, synthesize
+    from ycb_tools.textures import textured_sources
+
+    models, points = shared_data / "ycbv_textures" / "models", shared_data / "ycbv_mini" / "models"
+    if not models.is_dir() or not points.is_dir():
+        pytest.skip(f"textured YCB-Video models not found at {models}")
+    try:
+        render.Renderer(16, 16).release()
+    except render.RendererUnavailable as e:
+        pytest.skip(str(e))
+    sources = {s.name: s for s in textured_sources(models, NAMES, points)}
+    cfg = SynthConfig(
+        frames=4, seed=77, test_fraction=0.3, appearance="real", sensor_noise=True,
+        depth_model="xtion", camera_effects=True, specular=0.4, distractors=6, walls=True,
+        shadows=True, mask_noise=True,
+    )  # fmt: skip
+    root = tmp_path_factory.mktemp("pretrained_pose") / "data"
+    synthesize(root, cfg, [sources[n] for n in NAMES])
+    return root
 
 
-def _all_errors(estimator: PoseEstimator, root: Path) -> np.ndarray:
+def _all_errors(estimator: PoseEstimator, root: Path) -> tuple[np.ndarray, np.ndarray]:
+    """ADD-S (metres) of every object of every frame, and the rotation errors (degrees) of
+    the ASYMMETRIC ones."""
     dataset = YCBVideo(root)
-    names = dataset.frame_names()
-    return np.array([e for n in names for e in _add_s(estimator, dataset, n).values()])
+    adds, rotations = [], []
+    for name in dataset.frame_names():
+        frame = dataset.frame(name)
+        for pose in estimator.estimate(frame.rgb, frame.depth, frame.label, frame.K):
+            cid = pose.class_id
+            assert pose.estimated, (name, pose.name, pose.reason)
+            points = dataset.model_points(cid)
+            adds.append(add_s(pose.R, pose.t, frame.R(cid), frame.t(cid), points))
+            if pose.name in ASYMMETRIC:
+                rotations.append(rotation_error_deg(pose.R, frame.R(cid)))
+    return np.array(adds), np.array(rotations)
 
 
 def test_rendered_fixed_object_within_2cm(rendered):
     """A fixed seeded object, the bowl (a symmetric class) of the first frame, within 2 cm
-    ADD-S by the shipped joint model (measured 0.3 cm)."""
+    ADD-S by the shipped joint model (measured 0.4 cm)."""
     errors = _add_s(PoseEstimator.pretrained("joint"), YCBVideo(rendered), "data_syn/000000")
     assert errors["024_bowl"] < 0.02, errors
 
 
-def test_rendered_frames_joint_mostly_within_2cm(rendered):
-    """Of the 18 objects of the four frames, at least half within 2 cm ADD-S by the joint
-    model (measured 13 of 18; on the 1232 held-out views of the release, see the README)."""
-    errors = _all_errors(PoseEstimator.pretrained("joint"), rendered)
-    assert len(errors) == 18
-    assert np.mean(errors < 0.02) >= 0.5, errors
+def test_rendered_frames_mostly_within_2cm(estimator, rendered):
+    """Of the 19 objects of the four frames, at least half within 2 cm ADD-S and the median
+    under 1.5 cm (measured 15 of 19 and 0.6 cm for both models; on the 1226 held-out views
+    of the release, see the README)."""
+    errors, _ = _all_errors(estimator, rendered)
+    assert len(errors) == 19
+    assert np.mean(errors < 0.02) >= 0.5 and np.median(errors) < 0.015, errors
 
 
-def test_rendered_frames_plain_within_5cm(rendered):
-    """The plain baseline: every object within 5 cm, the median under 3 cm (measured 2.2)."""
-    errors = _all_errors(PoseEstimator.pretrained("plain"), rendered)
-    assert len(errors) == 18 and errors.max() < 0.05 and np.median(errors) < 0.03, errors
+def test_rendered_frames_rotation(estimator, rendered):
+    """The models estimate rotation: the median rotation error of the cracker box, mustard
+    bottle and drill (11 instances) under 30 degrees (measured 8.7 plain, 11.7 joint; a
+    uniformly random rotation's median is 132 degrees)."""
+    _, rotations = _all_errors(estimator, rendered)
+    assert len(rotations) == 11 and np.median(rotations) < 30, rotations
 
 
 def test_dfsym_predict_without_checkpoint(ycb_sample_root, tmp_path: Path):
