@@ -45,13 +45,14 @@ snapshot() {  # copy each run's last.pt as the epoch's checkpoint once its log l
     done
 }
 running() { pgrep -f "dfsym train" > /dev/null && [ ! -f "$TREND/stop" ]; }
+snapshots() { while running; do snapshot; sleep 2; done; }
 # last.pt is the epoch's end only until the next step checkpoint (--checkpoint-every), which
 # can come before a scoring call ends: a loop of its own takes the snapshots every 2 s.
 if [ "$SCORE" != 1 ]; then
-    while running; do snapshot; sleep 2; done
+    snapshots
     exit 0
 fi
-(while running; do snapshot; sleep 2; done) &
+snapshots &
 while true; do
     snapshot
     for ckpt in "$TREND"/*_e*.pt; do
