@@ -23,6 +23,8 @@ def train_flags() -> tuple:
              "summary vector (the paper's), both, or (a control) SymmetryNet's hidden "
              "per-point features", choices=SYM_FEATURES),
         Flag("--symnet", "symnet_checkpoint", "symnet train checkpoint (frozen; joint: init)"),
+        Flag("--init", "init_checkpoint", "start from the networks of a dfsym train "
+             "checkpoint or exported weights (fresh optimisers and schedule), to fine-tune"),
         Flag("--points", "num_points", "points per object"),
         Flag("--crop-size", "crop_size", "side of the RGB crop"),
         Flag("--sym-weight", "schedule.sym_weight", "lambda of the SymmetryNet loss"),
@@ -143,7 +145,7 @@ def _export(args: argparse.Namespace) -> int:
     with checkpoint_contents(args.checkpoint):
         config = dict(load_checkpoint(args.checkpoint, CHECKPOINT_KIND)["config"])
     # the run's own paths mean nothing to another installation: kept as names only
-    for key in ("data", "train_list", "val_list", "out", "symnet_checkpoint"):
+    for key in ("data", "train_list", "val_list", "out", "symnet_checkpoint", "init_checkpoint"):
         config[key] = Path(config[key]).name if config.get(key) else ""
     export_weights(args.checkpoint, args.out, CHECKPOINT_KIND, not args.fp32, config)
     print(f"wrote {args.out} ({args.out.stat().st_size / 1e6:.1f} MB)")

@@ -73,6 +73,11 @@ class TrainConfig:
             symmetry predictions from one of a second point network).
         symnet_checkpoint: a ``symnet train`` checkpoint: the fixed provider in mode "frozen"
             (required), the starting weights in mode "joint" (optional).
+        init_checkpoint: a ``dfsym train`` checkpoint or exported weights (the shipped ones,
+            say) whose networks this run starts from: estimator, refiner and SymmetryNet, with
+            fresh optimisers, schedule and epochs (DenseFusion's ``--resume_posenet``), e.g. to
+            fine-tune on more or other data. Its network settings (sym, sym_features, network)
+            must be this run's; its SymmetryNet configuration becomes this run's.
         epochs, batch_size, lr: Adam, DenseFusion's lr 1e-4.
         num_points, num_model_points, crop_size: samples (1000 points, 500 model points).
         min_points: objects with fewer valid depth pixels in the mask are neither sampled for
@@ -99,6 +104,7 @@ class TrainConfig:
     sym: str = "joint"
     sym_features: str = "points"
     symnet_checkpoint: str = ""
+    init_checkpoint: str = ""
     epochs: int = 10
     batch_size: int = 8
     lr: float = 1e-4
@@ -132,7 +138,12 @@ class TrainConfig:
             raise ValueError(
                 f"sym_features must be one of {SYM_FEATURES}, got {self.sym_features!r}"
             )
-        if self.sym == "frozen" and not self.symnet_checkpoint:
+        if self.init_checkpoint and self.symnet_checkpoint:
+            raise ValueError(
+                "init_checkpoint and symnet_checkpoint: give one (the SymmetryNet weights of "
+                "an init_checkpoint run come from it)"
+            )
+        if self.sym == "frozen" and not (self.symnet_checkpoint or self.init_checkpoint):
             raise ValueError("sym 'frozen' needs symnet_checkpoint (a symnet train checkpoint)")
         for name in ("epochs", "batch_size", "num_points", "num_model_points", "min_points"):
             if getattr(self, name) < 1:

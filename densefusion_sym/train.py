@@ -298,7 +298,7 @@ def train(
     returns the last validation summary (or {})."""
     # what build_model derives from the SymmetryNet checkpoint comes from the run's own
     derived: tuple[str, ...] = ("network.sym_input", "network.sym_point_input")
-    derived += ("symnet_model",) if cfg.symnet_checkpoint else ()
+    derived += ("symnet_model",) if cfg.symnet_checkpoint or cfg.init_checkpoint else ()
     return run_training(
         cfg, CHECKPOINT_KIND, train_config_from_dict, lambda: _datasets(cfg),
         lambda ctx, resumed: PoseTask(cfg, ctx, load_symnet=not resumed), resume, progress,

@@ -530,6 +530,7 @@ DFSYM_FLAGS = {
     "--refine-iterations -1": (["--refine-iterations", "-1"], "refine_iterations must be"),
     "--sym-weight -1": (["--sym-weight", "-1"], "sym_weight must be >= 0"),
     "--sym frozen without --symnet": (["--sym", "frozen"], "needs symnet_checkpoint"),
+    "--init with --symnet": (["--init", "a.pt", "--symnet", "b.pt"], "give one"),
     "--sym bogus": (["--sym", "bogus"], "argument --sym: invalid choice"),
 }
 

@@ -112,6 +112,68 @@ def test_export_keeps_the_weights_and_drops_the_training_state(exported, trained
     assert exported["fp16"].stat().st_size < 0.6 * exported["fp32"].stat().st_size
 
 
+def _tiny_train_args(root, out) -> list[str]:
+    """``dfsym train`` flags of a one-epoch CPU run on the tiny dataset (the trained run's
+    sizes and network settings)."""
+    return [
+        "train", "--data", str(root), "--train-list", str(root / "image_sets/train.txt"),
+        "--out", str(out), "--epochs", "1", "--batch-size", "4", "--points", "64",
+        "--model-points", "100", "--crop-size", "64", "--max-val", "6", "--device", "cpu",
+    ]  # fmt: skip
+
+
+def test_train_init_starts_from_the_exported_weights(exported, trained_run, tmp_path):
+    """``--init`` (float16 exported weights): a run at a negligible lr ends with the init's
+    parameters, its SymmetryNet configuration taken from them, and resumes."""
+    import torch
+
+    from densefusion_sym.build import CHECKPOINT_KIND
+    from symmetrynet.engine.checkpoint import load_checkpoint
+
+    out = tmp_path / "run"
+    argv = _tiny_train_args(trained_run.root, out) + ["--sym", "joint", "--lr", "1e-12"]
+    assert main([*argv, "--init", str(exported["fp16"])]) == 0
+    init = load_checkpoint(exported["fp16"], CHECKPOINT_KIND)
+    state = load_checkpoint(out / "last.pt", CHECKPOINT_KIND)
+    assert state["config"]["init_checkpoint"] == str(exported["fp16"])
+    assert state["config"]["symnet_model"] == init["config"]["symnet_model"]
+    names = {n for n, _ in torch.nn.Module.named_parameters(_model(state))}
+    assert names and names <= set(init["model"])
+    for name in names:
+        torch.testing.assert_close(
+            state["model"][name], init["model"][name].float(), atol=1e-4, rtol=0
+        )
+    assert main(["train", "--resume", str(out), "--epochs", "2"]) == 0
+    assert load_checkpoint(out / "last.pt", CHECKPOINT_KIND)["epoch"] == 1
+
+
+def _model(state: dict):
+    from densefusion_sym.build import build_model
+    from densefusion_sym.config import train_config_from_dict
+
+    cfg = train_config_from_dict(state["config"])
+    cfg.init_checkpoint = ""
+    return build_model(cfg, load_symnet=False)
+
+
+@pytest.mark.parametrize(
+    "flags, named",
+    [(["--sym", "none"], "sym ('joint' there, 'none' here)"),
+     (["--sym", "joint", "--output", "pose"],
+      "network.output ('coordinates' there, 'pose' here)")],
+    ids=["another mode", "another output"],
+)  # fmt: skip
+def test_train_init_with_other_network_settings_exits_2(
+    exported, trained_run, tmp_path, capsys, flags, named
+):
+    out = tmp_path / "run"
+    argv = _tiny_train_args(trained_run.root, out) + flags
+    assert main([*argv, "--init", str(exported["fp32"])]) == 2
+    err = capsys.readouterr().err
+    assert str(exported["fp32"]) in err and named in err
+    assert not (out / "last.pt").exists()
+
+
 def test_predict_without_checkpoint_uses_the_shipped_weights(
     exported, ycb_sample_root, trained_run, tmp_path, monkeypatch
 ):
