@@ -11,16 +11,23 @@
 #      0.3 from epoch DECAY on (DenseFusion's decay, which its 1.6 cm margin would trigger only
 #      after far longer runs), the refiner trained in the last epoch (the estimator frozen, as
 #      DenseFusion does once its margin is reached);
-#   3. evaluated on the held-out views and the real development frames (GT masks), then
-#      exported as float16.
+#   3. both continued (dfsym train --init: the stage-1 networks, fresh optimisers) on MORE:
+#      DATA's frames and MORE_FRAMES - 1500 more of the same kind (the held-out views of DATA
+#      stay held out: a frame's split depends only on the seed and its index), lr 3e-4 for
+#      MORE_EPOCHS - 2 epochs, then 9e-5 for 2 (MORE_FRAMES=0 skips this stage);
+#   4. each stage evaluated on DATA's held-out views and the real development frames (GT
+#      masks), the last one exported as float16.
 #
 #   bash scripts/train_symnet_release.sh   # first, for the SymmetryNet the joint model starts from
-#   bash scripts/train_pose_release.sh     # EPOCHS=28 by default (about 3 h for the joint run)
+#   bash scripts/train_pose_release.sh     # stage 1 about 3 h (joint), stage 2 about 2 h
 #
 # Every step resumes (the runs continue from last.pt), so run it again after an interruption.
 # Environment: RUNS (default ~/.cache/densefusion-sym/runs/release_coords), DATA (default
-# ~/.cache/densefusion-sym/data_real_all), EPOCHS, DECAY (default EPOCHS - 6), SYMNET (default the shipped SymmetryNet),
-# YCB_SHARED_DATA (the shared data: textures, points and the real frames), EXPORT (0: no export).
+# ~/.cache/densefusion-sym/data_real_all), EPOCHS (28), DECAY (default EPOCHS - 6), MORE_FRAMES
+# (4500), MORE (default ~/.cache/densefusion-sym/data_real_MORE_FRAMES), MORE_RUNS (default
+# ~/.cache/densefusion-sym/runs/release_MORE_FRAMES), MORE_EPOCHS (8), SYMNET (default the
+# shipped SymmetryNet), YCB_SHARED_DATA (the shared data: textures, points and the real
+# frames), EXPORT (0: no export).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV=${VENV:-.venv}
@@ -32,49 +39,81 @@ DECAY=${DECAY:-$((EPOCHS - 6))}
 SYMNET=${SYMNET:-symmetrynet/weights/symmetrynet_ycb.pt}
 SHARED=${YCB_SHARED_DATA:-$(cd .. && pwd)/shared/data}
 EXPORT=${EXPORT:-1}
+MORE_FRAMES=${MORE_FRAMES:-4500}
+MORE=${MORE:-$CACHE/data_real_$MORE_FRAMES}
+MORE_RUNS=${MORE_RUNS:-$CACHE/runs/release_$MORE_FRAMES}
+MORE_EPOCHS=${MORE_EPOCHS:-8}
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 
-[ -f "$DATA/image_sets/test.txt" ] ||
-    "$VENV/bin/ycb-tools" synth --out "$DATA" --frames 1500 --seed 12 --workers 2 \
-        --textures "$SHARED/ycbv_textures/models" --points "$SHARED/ycbv_mini/models" \
-        --sensor-noise xtion --camera-effects --specular 0.4 --distractors 6 --walls \
-        --shadows --mask-noise
+render() {  # render ROOT FRAMES: the realistic renders (resumes; adds frames to a smaller root)
+    [ "$(cat "$1/image_sets/train.txt" "$1/image_sets/test.txt" 2> /dev/null | wc -l)" = "$2" ] ||
+        "$VENV/bin/ycb-tools" synth --out "$1" --frames "$2" --seed 12 --workers 2 \
+            --textures "$SHARED/ycbv_textures/models" --points "$SHARED/ycbv_mini/models" \
+            --sensor-noise xtion --camera-effects --specular 0.4 --distractors 6 --walls \
+            --shadows --mask-noise
+}
+render "$DATA" 1500
 
-mkdir -p "$RUNS"
-pids=()
-for mode in none joint; do
-    run="$RUNS/$mode"
-    if [ -f "$run/last.pt" ]; then
-        args=(--resume "$run")
-    else
-        init=()
-        [ "$mode" = none ] || init=(--symnet "$SYMNET" --sym-features points)
-        args=(--data "$DATA" --train-list "$DATA/image_sets/train.txt" --out "$run"
-              --sym "$mode" "${init[@]}" --output coordinates --centre --seed 0 --points 500
-              --lr 3e-4 --batch-size 8 --checkpoint-every 100 --amp bf16)
-    fi
-    "$VENV/bin/dfsym" train "${args[@]}" --epochs "$EPOCHS" --decay-start-epoch "$DECAY" \
-        --refine-start-epoch $((EPOCHS - 1)) > "$RUNS/$mode.log" 2>&1 &
-    pids+=($!)
-done
-for pid in "${pids[@]}"; do
-    wait "$pid" || { echo "a release run failed: see $RUNS/*.log" >&2; exit 1; }
-done
+train_pair() {  # train_pair RUNS DATA EPOCHS DECAY REFINE_START [INIT_RUNS]: none and joint
+    local runs=$1 data=$2 epochs=$3 decay=$4 refine=$5 init_runs=${6:-} pids=() mode run args init
+    mkdir -p "$runs"
+    for mode in none joint; do
+        run="$runs/$mode"
+        if [ -f "$run/last.pt" ]; then
+            args=(--resume "$run")
+        else
+            init=()
+            if [ -n "$init_runs" ]; then
+                init=(--init "$init_runs/$mode/last.pt")
+            elif [ "$mode" != none ]; then
+                init=(--symnet "$SYMNET" --sym-features points)
+            fi
+            args=(--data "$data" --train-list "$data/image_sets/train.txt" --out "$run"
+                  --sym "$mode" "${init[@]}" --output coordinates --seed 0 --points 500
+                  --lr 3e-4 --batch-size 8 --checkpoint-every 100 --amp bf16)
+        fi
+        "$VENV/bin/dfsym" train "${args[@]}" --epochs "$epochs" --decay-start-epoch "$decay" \
+            --refine-start-epoch "$refine" > "$runs/$mode.log" 2>&1 &
+        pids+=($!)
+    done
+    for pid in "${pids[@]}"; do
+        wait "$pid" || { echo "a release run failed: see $runs/*.log" >&2; exit 1; }
+    done
+}
+
+evaluate() {  # evaluate RUNS: each model on the held-out views of DATA and the real frames
+    local mode run
+    for mode in none joint; do
+        run="$1/$mode"
+        [ "$run/eval_views/metrics.json" -nt "$run/last.pt" ] ||
+            "$VENV/bin/ycb-eval" pose --root "$DATA" --list "$DATA/image_sets/test.txt" \
+                --checkpoint "$run/last.pt" --masks gt --out "$run/eval_views"
+        [ "$run/eval_real/metrics.json" -nt "$run/last.pt" ] ||
+            "$VENV/bin/ycb-eval" pose --root "$REAL" --list "$REAL/image_sets/real.txt" \
+                --checkpoint "$run/last.pt" --masks gt --out "$run/eval_real"
+    done
+}
 
 REAL=$(bash scripts/real_dev_root.sh "$CACHE/real_dev")
-for mode in none joint; do
-    run="$RUNS/$mode"
-    [ "$run/eval_views/metrics.json" -nt "$run/last.pt" ] ||
-        "$VENV/bin/ycb-eval" pose --root "$DATA" --list "$DATA/image_sets/test.txt" \
-            --checkpoint "$run/last.pt" --masks gt --out "$run/eval_views"
-    [ "$run/eval_real/metrics.json" -nt "$run/last.pt" ] ||
-        "$VENV/bin/ycb-eval" pose --root "$REAL" --list "$REAL/image_sets/real.txt" \
-            --checkpoint "$run/last.pt" --masks gt --out "$run/eval_real"
-done
+train_pair "$RUNS" "$DATA" "$EPOCHS" "$DECAY" $((EPOCHS - 1))
+evaluate "$RUNS"
+FINAL=$RUNS
+if [ "$MORE_FRAMES" -gt 0 ]; then
+    # stage 2: DATA's frames and more of the same (frame i depends only on the seed and i, so
+    # the held-out views of DATA stay held out), both models continued from stage 1
+    if [ ! -e "$MORE" ]; then  # hard links where it can: the frames are never rewritten
+        mkdir -p "$(dirname "$MORE")"
+        cp -al "$DATA" "$MORE" 2> /dev/null || cp -a "$DATA" "$MORE"
+    fi
+    render "$MORE" "$MORE_FRAMES"
+    train_pair "$MORE_RUNS" "$MORE" "$MORE_EPOCHS" $((MORE_EPOCHS - 2)) -1 "$RUNS"
+    evaluate "$MORE_RUNS"
+    FINAL=$MORE_RUNS
+fi
 
 [ "$EXPORT" = 1 ] || exit 0
 mkdir -p densefusion_sym/weights
-"$VENV/bin/dfsym" export --checkpoint "$RUNS/joint/last.pt" \
+"$VENV/bin/dfsym" export --checkpoint "$FINAL/joint/last.pt" \
     --out densefusion_sym/weights/dfsym_joint_ycb.pt
-"$VENV/bin/dfsym" export --checkpoint "$RUNS/none/last.pt" \
+"$VENV/bin/dfsym" export --checkpoint "$FINAL/none/last.pt" \
     --out densefusion_sym/weights/dfsym_plain_ycb.pt
