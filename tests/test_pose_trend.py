@@ -20,7 +20,10 @@ def _scored(trend: Path, name: str, auc: float) -> None:
     figures = dict.fromkeys(keys, auc)
     folder = trend / name
     folder.mkdir(parents=True)
-    summary = {"ALL": {**figures, "add_auc_asymmetric": None, "n": 7}, "024_bowl": figures}
+    summary = {
+        "ALL": {**figures, "add_auc_asymmetric": None, "n": 7},
+        "024_bowl": {**figures, "n": 3},
+    }
     (folder / "metrics.json").write_text(json.dumps(summary))
 
 
@@ -41,3 +44,35 @@ def test_an_empty_folder_is_an_error(script, tmp_path: Path, monkeypatch, capsys
     monkeypatch.setattr("sys.argv", ["pose_trend.py", str(tmp_path)])
     assert script.main() == 1
     assert "no <mode>_e<epoch>_<split>/metrics.json in" in capsys.readouterr().err
+
+
+def test_compare_per_class_over_the_last_checkpoints(script, tmp_path: Path, monkeypatch, capsys):
+    """The last 2 of each mode: joint 3, 5 and none 1, 2 (an older joint 100 left out)."""
+    for name, auc in [
+        ("joint_e1_real", 100.0),
+        ("joint_e8_real", 3.0),
+        ("joint_e9_real", 5.0),
+        ("none_e8_real", 1.0),
+        ("none_e9_real", 2.0),
+        ("none_e9_views", 50.0),
+    ]:
+        _scored(tmp_path, name, auc)  # fmt: skip
+    a = script.class_figures(tmp_path, "real", "joint", 2)
+    b = script.class_figures(tmp_path, "real", "none", 2)
+    assert [f["ALL"]["add_s_auc"] for f in a] == [3.0, 5.0]
+    lines = script.compare_classes(a, b, ("joint", "none")).splitlines()
+    assert [line.split(" | ")[0] for line in lines[2:]] == ["| 024_bowl", "| ALL"]
+    assert lines[3].startswith("| ALL | 7 | 4.0 ± 1.0 | 1.5 ± 0.5 | 2.5 ± 0.5 | 4.0 ± 1.0 |")
+    monkeypatch.setattr(
+        "sys.argv", ["pose_trend.py", str(tmp_path), "--compare", "joint", "none", "--last", "2"]
+    )
+    assert script.main() == 0
+    assert (tmp_path / "classes_real.md").read_text().splitlines() == lines
+    assert "| views | none | 10 |" in (tmp_path / "trend.md").read_text()
+
+
+def test_compare_with_unequal_checkpoints_is_an_error(script, tmp_path: Path, monkeypatch, capsys):
+    _scored(tmp_path, "joint_e1_real", 1.0)
+    monkeypatch.setattr("sys.argv", ["pose_trend.py", str(tmp_path), "--compare", "joint", "none"])
+    assert script.main() == 1
+    assert "joint has 1 scored checkpoints, none 0" in capsys.readouterr().err
