@@ -26,7 +26,7 @@ from densefusion_sym.model import DenseFusionSym
 from symmetrynet.engine.checkpoint import checkpoint_contents, load_checkpoint, shipped_weights
 from symmetrynet.engine.precision import autocast, check_amp, float32
 from symmetrynet.geometry import Symmetry
-from symmetrynet.predictor import candidates, postprocess
+from symmetrynet.predictor import candidates, frame_free_space, postprocess
 from ycb_tools import registry
 from ycb_tools.observation import check_inputs, observe_object
 
@@ -211,8 +211,9 @@ class PoseEstimator:
         found: list[list[Symmetry]] = [[] for _ in observed]
         pcfg = self.config.symnet_predict
         if output.symmetry is not None:
+            free = frame_free_space(depth, K, pcfg)  # one for every object of the frame
             for b, cand in enumerate(candidates(points, output.symmetry, pcfg.aggregation.anchor)):
-                found[b] = postprocess(observed[b][1].points, cand, depth, K, pcfg)
+                found[b] = postprocess(observed[b][1].points, cand, depth, K, pcfg, free)
         for b, (result, _) in enumerate(observed):
             result.R = pose.R[b].double().cpu().numpy()
             result.t = pose.t[b].double().cpu().numpy()

@@ -212,12 +212,24 @@ def aggregate(points: np.ndarray, cand: Candidates, config: AggregationConfig) -
     return out
 
 
+def frame_free_space(
+    depth: np.ndarray | None, K: np.ndarray | None, config: PredictConfig
+) -> FreeSpace | None:
+    """The seen-empty space of a depth image (H, W) metres with intrinsics K (3, 3), as
+    ``config``'s refinement and verification use it (its margin and window); None when
+    neither runs or there is no image. One serves every object of the frame."""
+    if not (config.refine or config.verify) or depth is None or K is None:
+        return None
+    return FreeSpace(depth, K, config.verification.margin, config.verification.window)
+
+
 def postprocess(
     points: np.ndarray,
     cand: Candidates,
     depth: np.ndarray | None,
     K: np.ndarray | None,
     config: PredictConfig,
+    free_space: FreeSpace | None = None,
 ) -> list[Symmetry]:
     """One object's symmetries from its candidates: aggregated, refined on the observed
     points (N, 3) when ``config.refine``, the planes implied by a continuous rotation dropped
@@ -225,11 +237,10 @@ def postprocess(
     with intrinsics K (3, 3) when ``config.verify`` (and a depth image is given). The
     refinement counts points carried into the image's seen-empty space as misfits (see
     ``PredictConfig.refine_occluded``); with ``config.plane_axes`` the axes the planes point
-    at are added after the implied planes are dropped."""
+    at are added after the implied planes are dropped. ``free_space``: the image's
+    :func:`frame_free_space`, built once for all the objects of a frame (else here)."""
     found = aggregate(points, cand, config.aggregation)
-    ver = config.verification
-    looks = (config.refine or config.verify) and depth is not None and K is not None
-    free = FreeSpace(depth, K, ver.margin, ver.window) if looks else None
+    free = free_space if free_space is not None else frame_free_space(depth, K, config)
     extra: list[Symmetry] = []
     if config.refine and found:
         refine: dict[str, Any] = {
@@ -247,7 +258,7 @@ def postprocess(
         found = drop_implied_planes(found)
     found += extra
     if config.verify and free is not None:
-        found = verify(found, points, depth, K, ver, free_space=free)
+        found = verify(found, points, depth, K, config.verification, free_space=free)
     return found
 
 

@@ -99,6 +99,33 @@ def test_quaternions_are_standardised_and_match_the_rotations(real_estimates):
         np.testing.assert_allclose(o.quaternion_wxyz, want, atol=1e-5)
 
 
+def test_one_free_space_serves_every_object_of_a_frame(
+    ycb_sample_root, monkeypatch, real_estimates
+):
+    """The symmetries' verification reads one seen-empty-space map per frame (a filter over
+    the whole image), not one per object, and gives what per-object maps gave."""
+    from densefusion_sym import estimator as module
+    from symmetrynet import predictor
+
+    joint = PoseEstimator.pretrained("joint")
+    frame, _ = real_estimates
+    built = []
+
+    class Counted(predictor.FreeSpace):
+        def __init__(self, *args, **kw):
+            built.append(1)
+            super().__init__(*args, **kw)
+
+    monkeypatch.setattr(predictor, "FreeSpace", Counted)
+    shared = joint.estimate(frame.rgb, frame.depth, frame.label, frame.K)
+    assert len(built) == 1 and len(shared) == 3
+    monkeypatch.setattr(module, "frame_free_space", lambda *args: None)
+    alone = joint.estimate(frame.rgb, frame.depth, frame.label, frame.K)
+    assert len(built) == 1 + len(alone)
+    assert [o.to_dict() for o in shared] == [o.to_dict() for o in alone]
+    assert any(o.symmetries for o in shared)
+
+
 def test_an_object_too_small_to_sample_is_reported(sample_frame, trained_estimator):
     frame = sample_frame
     one_pixel = np.zeros_like(frame.label, dtype=bool)
