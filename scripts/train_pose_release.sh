@@ -25,7 +25,7 @@
 # Environment: RUNS (default ~/.cache/densefusion-sym/runs/release_coords), DATA (default
 # ~/.cache/densefusion-sym/data_real_all), EPOCHS (28), DECAY (default EPOCHS - 6), MORE_FRAMES
 # (4500), MORE (default ~/.cache/densefusion-sym/data_real_MORE_FRAMES), MORE_RUNS (default
-# ~/.cache/densefusion-sym/runs/release_MORE_FRAMES), MORE_EPOCHS (8), SYMNET (default the
+# ~/.cache/densefusion-sym/runs/release_MORE_FRAMES), MORE_EPOCHS (7), SYMNET (default the
 # shipped SymmetryNet), YCB_SHARED_DATA (the shared data: textures, points and the real
 # frames), EXPORT (0: no export).
 set -euo pipefail
@@ -42,7 +42,7 @@ EXPORT=${EXPORT:-1}
 MORE_FRAMES=${MORE_FRAMES:-4500}
 MORE=${MORE:-$CACHE/data_real_$MORE_FRAMES}
 MORE_RUNS=${MORE_RUNS:-$CACHE/runs/release_$MORE_FRAMES}
-MORE_EPOCHS=${MORE_EPOCHS:-8}
+MORE_EPOCHS=${MORE_EPOCHS:-7}
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 
 render() {  # render ROOT FRAMES: the realistic renders (resumes; adds frames to a smaller root)
