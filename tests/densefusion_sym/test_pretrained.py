@@ -67,7 +67,7 @@ def test_real_frame(estimator, ycb_sample_root):
 
 def test_real_frames_joint_within_2cm(ycb_sample_root):
     """The shipped joint model (``dfsym predict``'s default) puts every object of both real
-    frames within 2 cm ADD-S (measured 0.6 to 1.6 cm)."""
+    frames within 2 cm ADD-S (measured 0.6 to 0.9 cm)."""
     joint, dataset = PoseEstimator.pretrained("joint"), YCBVideo(ycb_sample_root)
     for name in ("0000/000001", "0000/000002"):
         errors = _add_s(joint, dataset, name)
@@ -77,7 +77,8 @@ def test_real_frames_joint_within_2cm(ycb_sample_root):
 def test_the_depth_gate_on_real_frames(shared_data: Path):
     """The cracker box of real frame 0001/000001: its GT mask holds depth up to half a metre
     apart; with the estimator's 0.1 m depth gate (the default) the shipped joint model puts it
-    within 3 cm ADD-S (measured 2.3 cm), closer than with every point (3.4 cm)."""
+    within 3 cm ADD-S (measured 2.9 cm), closer than with every point (3.0 cm; the stage-1
+    weights 2.3 and 3.4)."""
     from dataclasses import replace
 
     real = shared_data / "ycbv_real_dev"
@@ -156,8 +157,8 @@ def test_rendered_fixed_object_within_2cm(rendered):
 
 def test_rendered_frames_mostly_within_2cm(estimator, rendered):
     """Of the 19 objects of the four frames, at least half within 2 cm ADD-S and the median
-    under 1.5 cm (measured 15 of 19 and 0.6 cm for both models; on the 1226 held-out views
-    of the release, see the README)."""
+    under 1.5 cm (measured 15 of 19 and 0.5 cm plain, 16 and 0.5 cm joint; on the 1226
+    held-out views of the release, see the README)."""
     errors, _ = _all_errors(estimator, rendered)
     assert len(errors) == 19
     assert np.mean(errors < 0.02) >= 0.5 and np.median(errors) < 0.015, errors
@@ -165,7 +166,7 @@ def test_rendered_frames_mostly_within_2cm(estimator, rendered):
 
 def test_rendered_frames_rotation(estimator, rendered):
     """The models estimate rotation: the median rotation error of the cracker box, mustard
-    bottle and drill (11 instances) under 30 degrees (measured 8.7 plain, 11.7 joint; a
+    bottle and drill (11 instances) under 30 degrees (measured 13.8 plain, 12.6 joint; a
     uniformly random rotation's median is 132 degrees)."""
     _, rotations = _all_errors(estimator, rendered)
     assert len(rotations) == 11 and np.median(rotations) < 30, rotations
