@@ -34,17 +34,21 @@ COLUMNS = {
 }
 
 
-def rows(trend: Path) -> list[tuple[str, str, int, dict]]:
-    """(split, mode, epochs trained, pooled summary) of every scored checkpoint, sorted."""
+def scored(trend: Path) -> list[tuple[str, str, int, dict]]:
+    """(split, mode, epoch index, per-class figures) of every scored checkpoint (a
+    ``<mode>_e<epoch>_<split>/metrics.json`` of ``ycb-eval pose``: class -> figures), sorted."""
     found = []
     for metrics in trend.glob("*/metrics.json"):
         match = NAME.match(metrics.parent.name)
-        if not match:
-            continue
-        summary = json.loads(metrics.read_text())["ALL"]  # ycb-eval pose: class -> figures
-        epochs = int(match["epoch"]) + 1
-        found.append((match["split"], match["mode"], epochs, summary))
-    return sorted(found, key=lambda r: (r[0], r[1], r[2]))
+        if match:
+            figures = json.loads(metrics.read_text())
+            found.append((match["split"], match["mode"], int(match["epoch"]), figures))
+    return sorted(found, key=lambda r: r[:3])
+
+
+def rows(trend: Path) -> list[tuple[str, str, int, dict]]:
+    """(split, mode, epochs trained, pooled summary) of every scored checkpoint, sorted."""
+    return [(split, mode, e + 1, f["ALL"]) for split, mode, e, f in scored(trend)]
 
 
 def table(found: list[tuple[str, str, int, dict]]) -> str:
@@ -60,12 +64,8 @@ def table(found: list[tuple[str, str, int, dict]]) -> str:
 def class_figures(trend: Path, split: str, mode: str, last: int) -> list[dict]:
     """The per-class figures (``ycb-eval pose``'s metrics.json) of ``mode``'s last ``last``
     scored checkpoints of ``split``, oldest first."""
-    found = []
-    for metrics in trend.glob(f"{mode}_e*_{split}/metrics.json"):
-        match = NAME.match(metrics.parent.name)
-        if match and match["mode"] == mode and match["split"] == split:
-            found.append((int(match["epoch"]), json.loads(metrics.read_text())))
-    return [figures for _, figures in sorted(found, key=lambda f: f[0])[-last:]]
+    found = [f for s, m, _, f in scored(trend) if (s, m) == (split, mode)]
+    return found[-last:]
 
 
 def compare_classes(a: list[dict], b: list[dict], names: tuple[str, str]) -> str:
@@ -73,8 +73,8 @@ def compare_classes(a: list[dict], b: list[dict], names: tuple[str, str]) -> str
     mean ± sd of ADD-S AUC and ADD(-S) AUC of each, and of the difference a - b."""
     if not a or len(a) != len(b):
         raise ValueError(f"{names[0]} has {len(a)} scored checkpoints, {names[1]} {len(b)}")
-    classes = [c for c in a[-1] if c != "MEAN" and all(c in f for f in (*a, *b))]
-    classes = sorted(c for c in classes if c != "ALL") + ["ALL"]
+    shared = [c for c in a[-1] if c not in ("ALL", "MEAN") and all(c in f for f in (*a, *b))]
+    classes = sorted(shared) + ["ALL"]
     head = ["class", "n"]
     for key in ("ADD-S AUC", "ADD(-S) AUC"):
         head += [f"{names[0]} {key}", f"{names[1]} {key}", f"difference {key}"]
@@ -108,7 +108,7 @@ def main() -> int:
         missing = f"no <mode>_e<epoch>_<split>/metrics.json in {args.trend}"
         sys.stderr.write(f"pose_trend.py: {missing}\n")
         return 1
-    text = table(found)
+    text = trend_table = table(found)
     if args.compare:
         a, b = (class_figures(args.trend, args.split, m, args.last) for m in args.compare)
         try:
@@ -118,7 +118,7 @@ def main() -> int:
             return 1
         _write(args.trend / f"classes_{args.split}.md", classes)
         text += "\n" + classes
-    _write(args.out or args.trend / "trend.md", table(found))
+    _write(args.out or args.trend / "trend.md", trend_table)
     sys.stdout.write(text)
     return 0
 
