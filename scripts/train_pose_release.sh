@@ -11,23 +11,24 @@
 #      0.3 from epoch DECAY on (DenseFusion's decay, which its 1.6 cm margin would trigger only
 #      after far longer runs), the refiner trained in the last epoch (the estimator frozen, as
 #      DenseFusion does once its margin is reached);
-#   3. both continued (dfsym train --init: the stage-1 networks, fresh optimisers) on MORE:
-#      DATA's frames and MORE_FRAMES - 1500 more of the same kind (the held-out views of DATA
-#      stay held out: a frame's split depends only on the seed and its index), lr 3e-4 for
-#      MORE_EPOCHS - 2 epochs, then 9e-5 for 2 (MORE_FRAMES=0 skips this stage);
+#   3. both continued, stage by stage (dfsym train --init: the previous stage's networks, fresh
+#      optimisers), on more frames of the same kind: for each FRAMES:EPOCHS:DECAY of STAGES
+#      (default "4500:7:5 9000:3:1"), DATA's frames and FRAMES - 1500 more (the held-out views
+#      of DATA stay held out: a frame's split depends only on the seed and its index), lr 3e-4
+#      until epoch DECAY, then 9e-5 (STAGES="" skips this);
 #   4. each stage evaluated on DATA's held-out views and the real development frames (GT
 #      masks), the last one exported as float16.
 #
 #   bash scripts/train_symnet_release.sh   # first, for the SymmetryNet the joint model starts from
-#   bash scripts/train_pose_release.sh     # stage 1 about 3 h (joint), stage 2 about 2 h
+#   bash scripts/train_pose_release.sh     # stage 1 about 3 h (joint), stage 2 about 2 h,
+#                                          # stage 3 about 1.7 h
 #
 # Every step resumes (the runs continue from last.pt), so run it again after an interruption.
 # Environment: RUNS (default ~/.cache/densefusion-sym/runs/release_coords), DATA (default
-# ~/.cache/densefusion-sym/data_real_all), EPOCHS (28), DECAY (default EPOCHS - 6), MORE_FRAMES
-# (4500), MORE (default ~/.cache/densefusion-sym/data_real_MORE_FRAMES), MORE_RUNS (default
-# ~/.cache/densefusion-sym/runs/release_MORE_FRAMES), MORE_EPOCHS (7), SYMNET (default the
-# shipped SymmetryNet), YCB_SHARED_DATA (the shared data: textures, points and the real
-# frames), EXPORT (0: no export).
+# ~/.cache/densefusion-sym/data_real_all), EPOCHS (28), DECAY (default EPOCHS - 6), STAGES
+# (above; stage FRAMES renders into ~/.cache/densefusion-sym/data_real_FRAMES and trains into
+# ~/.cache/densefusion-sym/runs/release_FRAMES), SYMNET (default the shipped SymmetryNet),
+# YCB_SHARED_DATA (the shared data: textures, points and the real frames), EXPORT (0: no export).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV=${VENV:-.venv}
@@ -39,10 +40,7 @@ DECAY=${DECAY:-$((EPOCHS - 6))}
 SYMNET=${SYMNET:-symmetrynet/weights/symmetrynet_ycb.pt}
 SHARED=${YCB_SHARED_DATA:-$(cd .. && pwd)/shared/data}
 EXPORT=${EXPORT:-1}
-MORE_FRAMES=${MORE_FRAMES:-4500}
-MORE=${MORE:-$CACHE/data_real_$MORE_FRAMES}
-MORE_RUNS=${MORE_RUNS:-$CACHE/runs/release_$MORE_FRAMES}
-MORE_EPOCHS=${MORE_EPOCHS:-7}
+STAGES=${STAGES-4500:7:5 9000:3:1}
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 
 render() {  # render ROOT FRAMES: the realistic renders (resumes; adds frames to a smaller root)
@@ -98,18 +96,20 @@ REAL=$(bash scripts/real_dev_root.sh "$CACHE/real_dev")
 train_pair "$RUNS" "$DATA" "$EPOCHS" "$DECAY" $((EPOCHS - 1))
 evaluate "$RUNS"
 FINAL=$RUNS
-if [ "$MORE_FRAMES" -gt 0 ]; then
-    # stage 2: DATA's frames and more of the same (frame i depends only on the seed and i, so
-    # the held-out views of DATA stay held out), both models continued from stage 1
-    if [ ! -e "$MORE" ]; then  # hard links where it can: the frames are never rewritten
-        mkdir -p "$(dirname "$MORE")"
-        cp -al "$DATA" "$MORE" 2> /dev/null || cp -a "$DATA" "$MORE"
+for stage in $STAGES; do
+    # DATA's frames and more of the same (frame i depends only on the seed and i, so the
+    # held-out views of DATA stay held out), both models continued from the stage before
+    IFS=: read -r frames epochs decay <<< "$stage"
+    more=$CACHE/data_real_$frames
+    if [ ! -e "$more" ]; then  # hard links where it can: the frames are never rewritten
+        mkdir -p "$(dirname "$more")"
+        cp -al "$DATA" "$more" 2> /dev/null || cp -a "$DATA" "$more"
     fi
-    render "$MORE" "$MORE_FRAMES"
-    train_pair "$MORE_RUNS" "$MORE" "$MORE_EPOCHS" $((MORE_EPOCHS - 2)) -1 "$RUNS"
-    evaluate "$MORE_RUNS"
-    FINAL=$MORE_RUNS
-fi
+    render "$more" "$frames"
+    train_pair "$CACHE/runs/release_$frames" "$more" "$epochs" "$decay" -1 "$FINAL"
+    FINAL=$CACHE/runs/release_$frames
+    evaluate "$FINAL"
+done
 
 [ "$EXPORT" = 1 ] || exit 0
 mkdir -p densefusion_sym/weights
