@@ -320,6 +320,10 @@ class PoseTask:
         self.model = build_model(cfg, ctx.device, load_symnet=load_symnet)
         self.optimizers = _optimizers(self.model, cfg.lr)
         self.schedule = Schedule(cfg)
+        # a decay or refiner stage set to epoch 0 starts with the run (a resumed run's state
+        # replaces this one)
+        self.schedule.start_decay(cfg, 0, self.optimizers.values())
+        self.schedule.start_refiner(cfg, 0)
         self.loss = DenseFusionSymWithLoss(self.model, cfg, self.schedule)
         self.best = math.inf
 

@@ -12,7 +12,7 @@ import torch
 
 from densefusion_sym.build import CHECKPOINT_KIND, build_model
 from densefusion_sym.config import TrainConfig
-from densefusion_sym.train import Schedule, symmetric_mask, train_step
+from densefusion_sym.train import PoseTask, Schedule, symmetric_mask, train_step
 from symmetrynet.engine.checkpoint import load_checkpoint
 from ycb_tools import registry
 
@@ -172,6 +172,21 @@ def test_schedule_without_refine_iterations_never_refines():
     schedule = Schedule(cfg)
     schedule.update(cfg, 0.001, 1, [])
     assert schedule.decayed and not schedule.refining
+
+
+@pytest.mark.parametrize("stage", ["refine_start_epoch", "decay_start_epoch"])
+def test_a_stage_set_to_epoch_0_starts_with_a_new_run(stage: str):
+    """``--refine-start-epoch 0`` trains only the refiner (a new refiner on an ``--init``
+    estimator); ``--decay-start-epoch 0`` starts at the decayed lr."""
+    cfg = _schedule_cfg(**{stage: 0})
+    task = PoseTask(cfg, SimpleNamespace(device=torch.device("cpu")))
+    refining = stage == "refine_start_epoch"
+    assert task.schedule.refining is refining and task.schedule.decayed is not refining
+    lr = cfg.lr if refining else cfg.lr * cfg.schedule.lr_rate
+    assert task.optimizer().param_groups[0]["lr"] == pytest.approx(lr)
+    assert task.optimizer() is task.optimizers["refiner" if refining else "estimator"]
+    later = PoseTask(_schedule_cfg(**{stage: 1}), SimpleNamespace(device=torch.device("cpu")))
+    assert not later.schedule.refining and not later.schedule.decayed
 
 
 def test_schedule_state_round_trip():
