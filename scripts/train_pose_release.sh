@@ -16,12 +16,14 @@
 #      (default "4500:7:5 9000:3:1"), DATA's frames and FRAMES - 1500 more (the held-out views
 #      of DATA stay held out: a frame's split depends only on the seed and its index), lr 3e-4
 #      until epoch DECAY, then 9e-5 (STAGES="" skips this);
-#   4. each stage evaluated on DATA's held-out views and the real development frames (GT
+#   4. a new refiner for the last stage's estimators (RUNS_LAST/<mode>_refine: dfsym train
+#      --init, --refine-start-epoch 0, one epoch on every third training frame, lr 9e-5);
+#   5. each stage evaluated on DATA's held-out views and the real development frames (GT
 #      masks), the last one exported as float16.
 #
 #   bash scripts/train_symnet_release.sh   # first, for the SymmetryNet the joint model starts from
 #   bash scripts/train_pose_release.sh     # stage 1 about 3 h (joint), stage 2 about 2 h,
-#                                          # stage 3 about 1.7 h
+#                                          # stage 3 about 1.7 h, the refiner 0.3 h
 #
 # Every step resumes (the runs continue from last.pt), so run it again after an interruption.
 # Environment: RUNS (default ~/.cache/densefusion-sym/runs/release_coords), DATA (default
@@ -52,11 +54,14 @@ render() {  # render ROOT FRAMES: the realistic renders (resumes; adds frames to
 }
 render "$DATA" 1500
 
-train_pair() {  # train_pair RUNS DATA EPOCHS DECAY REFINE_START [INIT_RUNS]: none and joint
-    local runs=$1 data=$2 epochs=$3 decay=$4 refine=$5 init_runs=${6:-} pids=() mode run args init
+train_pair() {  # train_pair RUNS DATA EPOCHS DECAY REFINE_START [INIT_RUNS [LIST SUFFIX SEED]]:
+    # none and joint into RUNS/<mode>SUFFIX, on LIST (default DATA's training list), from
+    # INIT_RUNS/<mode>/last.pt when given
+    local runs=$1 data=$2 epochs=$3 decay=$4 refine=$5 init_runs=${6:-}
+    local list=${7:-$2/image_sets/train.txt} suffix=${8:-} seed=${9:-0} pids=() mode run args init
     mkdir -p "$runs"
     for mode in none joint; do
-        run="$runs/$mode"
+        run="$runs/$mode$suffix"
         if [ -f "$run/last.pt" ]; then
             args=(--resume "$run")
         else
@@ -66,12 +71,12 @@ train_pair() {  # train_pair RUNS DATA EPOCHS DECAY REFINE_START [INIT_RUNS]: no
             elif [ "$mode" != none ]; then
                 init=(--symnet "$SYMNET" --sym-features points)
             fi
-            args=(--data "$data" --train-list "$data/image_sets/train.txt" --out "$run"
-                  --sym "$mode" "${init[@]}" --output coordinates --seed 0 --points 500
-                  --lr 3e-4 --batch-size 8 --checkpoint-every 100 --amp bf16)
+            args=(--data "$data" --train-list "$list" --out "$run" --sym "$mode" "${init[@]}"
+                  --output coordinates --seed "$seed" --points 500 --lr 3e-4 --batch-size 8
+                  --checkpoint-every 100 --amp bf16)
         fi
         "$VENV/bin/dfsym" train "${args[@]}" --epochs "$epochs" --decay-start-epoch "$decay" \
-            --refine-start-epoch "$refine" > "$runs/$mode.log" 2>&1 &
+            --refine-start-epoch "$refine" > "$runs/$mode$suffix.log" 2>&1 &
         pids+=($!)
     done
     for pid in "${pids[@]}"; do
@@ -79,10 +84,10 @@ train_pair() {  # train_pair RUNS DATA EPOCHS DECAY REFINE_START [INIT_RUNS]: no
     done
 }
 
-evaluate() {  # evaluate RUNS: each model on the held-out views of DATA and the real frames
+evaluate() {  # evaluate RUNS [SUFFIX]: each model on the held-out views of DATA and the real frames
     local mode run
     for mode in none joint; do
-        run="$1/$mode"
+        run="$1/$mode${2:-}"
         [ "$run/eval_views/metrics.json" -nt "$run/last.pt" ] ||
             "$VENV/bin/ycb-eval" pose --root "$DATA" --list "$DATA/image_sets/test.txt" \
                 --checkpoint "$run/last.pt" --masks gt --out "$run/eval_views"
@@ -110,10 +115,18 @@ for stage in $STAGES; do
     FINAL=$CACHE/runs/release_$frames
     evaluate "$FINAL"
 done
+if [ -n "$STAGES" ]; then
+    # a refiner for the last stage's estimators (stage 1's was trained for stage 1's): one epoch
+    # on every third training frame of the last stage, lr 9e-5, the estimator frozen
+    awk 'NR % 3 == 0' "$more/image_sets/train.txt" > "$FINAL/refine_train.txt"
+    train_pair "$FINAL" "$more" 1 0 0 "$FINAL" "$FINAL/refine_train.txt" _refine 1
+    evaluate "$FINAL" _refine
+    FINAL_SUFFIX=_refine
+fi
 
 [ "$EXPORT" = 1 ] || exit 0
 mkdir -p densefusion_sym/weights
-"$VENV/bin/dfsym" export --checkpoint "$FINAL/joint/last.pt" \
+"$VENV/bin/dfsym" export --checkpoint "$FINAL/joint${FINAL_SUFFIX:-}/last.pt" \
     --out densefusion_sym/weights/dfsym_joint_ycb.pt
-"$VENV/bin/dfsym" export --checkpoint "$FINAL/none/last.pt" \
+"$VENV/bin/dfsym" export --checkpoint "$FINAL/none${FINAL_SUFFIX:-}/last.pt" \
     --out densefusion_sym/weights/dfsym_plain_ycb.pt
