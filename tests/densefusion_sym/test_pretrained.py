@@ -157,7 +157,7 @@ def test_rendered_fixed_object_within_2cm(rendered):
 
 def test_rendered_frames_mostly_within_2cm(estimator, rendered):
     """Of the 19 objects of the four frames, at least half within 2 cm ADD-S and the median
-    under 1.5 cm (measured 15 of 19 and 0.5 cm plain, 16 and 0.5 cm joint; on the 1226
+    under 1.5 cm (measured 16 of 19 and 0.4 cm plain, 16 and 0.5 cm joint; on the 1226
     held-out views of the release, see the README)."""
     errors, _ = _all_errors(estimator, rendered)
     assert len(errors) == 19
@@ -166,7 +166,7 @@ def test_rendered_frames_mostly_within_2cm(estimator, rendered):
 
 def test_rendered_frames_rotation(estimator, rendered):
     """The models estimate rotation: the median rotation error of the cracker box, mustard
-    bottle and drill (11 instances) under 30 degrees (measured 13.8 plain, 12.6 joint; a
+    bottle and drill (11 instances) under 30 degrees (measured 10.7 plain, 12.6 joint; a
     uniformly random rotation's median is 132 degrees)."""
     _, rotations = _all_errors(estimator, rendered)
     assert len(rotations) == 11 and np.median(rotations) < 30, rotations
