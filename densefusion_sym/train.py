@@ -109,6 +109,12 @@ class Schedule:
         self.start_decay(cfg, next_epoch, optimizers, distance < s.decay_margin)
         self.start_refiner(cfg, next_epoch, distance < s.refine_margin)
 
+    def start_epoch(self, cfg: TrainConfig, epoch: int, optimizers) -> None:
+        """At the start of ``epoch`` (a new run's first, or a run resumed at an epoch's
+        start, whose stage epochs may have been changed): the stages due by epoch start now."""
+        self.start_decay(cfg, epoch, optimizers)
+        self.start_refiner(cfg, epoch)
+
     def start_decay(
         self, cfg: TrainConfig, epoch: int, optimizers, under_margin: bool = False
     ) -> None:
@@ -320,10 +326,7 @@ class PoseTask:
         self.model = build_model(cfg, ctx.device, load_symnet=load_symnet)
         self.optimizers = _optimizers(self.model, cfg.lr)
         self.schedule = Schedule(cfg)
-        # a decay or refiner stage set to epoch 0 starts with the run (a resumed run's state
-        # replaces this one)
-        self.schedule.start_decay(cfg, 0, self.optimizers.values())
-        self.schedule.start_refiner(cfg, 0)
+        self.schedule.start_epoch(cfg, 0, self.optimizers.values())  # a resume replaces it
         self.loss = DenseFusionSymWithLoss(self.model, cfg, self.schedule)
         self.best = math.inf
 
@@ -354,8 +357,7 @@ class PoseTask:
         self.schedule.load(state["schedule"])
         position = state.get("position", {"epoch": state["epoch"] + 1, "step": 0})
         if position["step"] == 0:  # resumed at an epoch's start: its stage may start now
-            self.schedule.start_decay(self.cfg, position["epoch"], self.optimizers.values())
-            self.schedule.start_refiner(self.cfg, position["epoch"])
+            self.schedule.start_epoch(self.cfg, position["epoch"], self.optimizers.values())
         self.best = state["best_distance"]
 
 
