@@ -1,7 +1,8 @@
 """Per-frame and per-object time of trained pose estimators on real frames, the protocol of
 the model card's speed figures: every object of each frame at once (``ms_per_frame``) and
 each object alone (``single_object_ms``), with the refiner's iterations, median over the
-frames and repeats.
+frames and repeats. The estimators are timed in turn within each repeat, so that the
+machine's slow spells fall on all of them alike and their ratio holds.
 
 Usage:
     python scripts/time_pose.py --root REAL_DEV NAME=CHECKPOINT [NAME=CHECKPOINT ...]
@@ -17,6 +18,7 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -26,35 +28,48 @@ from densefusion_sym.estimator import PoseEstimator
 from ycb_tools.reader import YCBVideo
 
 
-def median_ms(fn, repeats: int) -> float:
-    """Median wall time of ``fn()`` over ``repeats`` calls after one warm-up call, in ms."""
-    fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
+def _interleaved_ms(calls: dict[str, Callable[[], object]], repeats: int) -> dict[str, float]:
+    """Median wall time in ms of each of ``calls`` over ``repeats`` rounds, after one warm-up
+    call each; every round calls each once in turn, so that a slow spell of the machine
+    falls on all of them alike."""
+    for fn in calls.values():
         fn()
-        times.append((time.perf_counter() - t0) * 1e3)
-    return float(np.median(times))
+    times: dict[str, list[float]] = {name: [] for name in calls}
+    for _ in range(repeats):
+        for name, fn in calls.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append((time.perf_counter() - t0) * 1e3)
+    return {name: float(np.median(t)) for name, t in times.items()}
 
 
-def time_estimator(estimator: PoseEstimator, frames: list, repeats: int) -> dict[str, float]:
-    """``ms_per_frame`` and ``single_object_ms`` (medians over ``frames``) of ``estimator``."""
-    per_frame, single = [], []
+def time_estimators(
+    estimators: dict[str, PoseEstimator], frames: list, repeats: int
+) -> dict[str, dict[str, float]]:
+    """``ms_per_frame`` (every object of a frame at once) and ``single_object_ms`` (each
+    object alone), medians over ``frames`` and their objects, of each of ``estimators``,
+    timed interleaved (:func:`_interleaved_ms`)."""
+    per_frame: dict[str, list[float]] = {name: [] for name in estimators}
+    single: dict[str, list[float]] = {name: [] for name in estimators}
     with torch.inference_mode():
         for f in frames:
-            per_frame.append(
-                median_ms(lambda f=f: estimator.estimate(f.rgb, f.depth, f.label, f.K), repeats)
-            )
-            for cid in f.class_ids:
-                alone = np.where(f.label == cid, f.label, 0).astype(f.label.dtype)
-                single.append(
-                    median_ms(
-                        lambda f=f, a=alone: estimator.estimate(f.rgb, f.depth, a, f.K), repeats
-                    )  # fmt: skip
-                )
+            labels = [(per_frame, f.label)] + [
+                (single, np.where(f.label == cid, f.label, 0).astype(f.label.dtype))
+                for cid in f.class_ids
+            ]
+            for into, label in labels:
+                calls = {
+                    name: lambda e=e, f=f, lab=label: e.estimate(f.rgb, f.depth, lab, f.K)
+                    for name, e in estimators.items()
+                }
+                for name, ms in _interleaved_ms(calls, repeats).items():
+                    into[name].append(ms)
     return {
-        "ms_per_frame": float(np.median(per_frame)),
-        "single_object_ms": float(np.median(single)),
+        name: {
+            "ms_per_frame": float(np.median(per_frame[name])),
+            "single_object_ms": float(np.median(single[name])),
+        }
+        for name in estimators
     }
 
 
@@ -87,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError) as e:
         sys.stderr.write(f"error: {e}\n")
         return 1
-    result = {name: time_estimator(est, frames, args.repeats) for name, est in estimators.items()}
+    result: dict[str, object] = dict(time_estimators(estimators, frames, args.repeats))
     result["threads"] = torch.get_num_threads()
     text = json.dumps(result, indent=1)
     sys.stdout.write(text + "\n")

@@ -14,6 +14,7 @@ the network takes any N and any batch size and does not depend on the order of t
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import torch
 import torch.nn.functional as F
@@ -132,11 +133,60 @@ def _conv_bn(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
 
 
 def _mlp(dims: list[int]) -> nn.Sequential:
-    """Per-point MLP (1x1 conv1d) with batch norm and ReLU after every layer."""
+    """Per-point MLP (1x1 conv1d) with batch norm and ReLU after every layer; applied to
+    channel-last features by :func:`_point_mlp`."""
     layers: list[nn.Module] = []
     for cin, cout in zip(dims[:-1], dims[1:], strict=True):
         layers += [nn.Conv1d(cin, cout, 1, bias=False), nn.BatchNorm1d(cout), nn.ReLU(True)]
     return nn.Sequential(*layers)
+
+
+def _pointwise(conv: nn.Conv1d, x: torch.Tensor) -> torch.Tensor:
+    """A 1x1 ``conv`` on channel-last features x (B, N, Cin) -> (B, N, Cout): the same
+    function as on (B, Cin, N), as one matrix product (several times faster on CPU)."""
+    return F.linear(x, conv.weight[..., 0], conv.bias)
+
+
+def _batch_norm(bn: nn.BatchNorm1d, x: torch.Tensor) -> torch.Tensor:
+    """``bn`` over channel-last x (B, N, C): statistics over every point of the batch, as
+    over (B, C, N)."""
+    b, n, c = x.shape
+    return bn(x.reshape(b * n, c)).reshape(b, n, c)
+
+
+def _folded(conv: nn.Conv1d, bn: nn.BatchNorm1d) -> tuple[torch.Tensor, torch.Tensor]:
+    """The weight (Cout, Cin) and bias (Cout,) of the 1x1 ``conv`` followed by ``bn`` in
+    eval mode (running statistics): one affine map, differentiable in both modules'
+    parameters (torch's ``fuse_linear_bn_weights`` returns detached parameters)."""
+    assert bn.running_mean is not None and bn.running_var is not None
+    scale = bn.weight * torch.rsqrt(bn.running_var + bn.eps)
+    bias = bn.bias - bn.running_mean * scale
+    if conv.bias is not None:
+        bias = bias + conv.bias * scale
+    return conv.weight[..., 0] * scale[:, None], bias
+
+
+def _point_mlp(
+    mlp: nn.Sequential, x: torch.Tensor, shared: torch.Tensor | None = None
+) -> torch.Tensor:
+    """The layers of an :func:`_mlp` on channel-last x (B, N, C) -> (B, N, C_out): each 1x1
+    convolution as one matrix product (several times faster on CPU than on (B, C, N)), in
+    eval mode folded with its batch norm.
+
+    ``shared`` (B, G): features of each sample appended to every point's input of the first
+    layer, without repeating them over the points: W [x; s] = W_x x + W_s s, the second term
+    once a sample (the same function)."""
+    for i in range(0, len(mlp), 3):
+        conv, bn = cast(nn.Conv1d, mlp[i]), cast(nn.BatchNorm1d, mlp[i + 1])
+        fold = not bn.training and bn.track_running_stats
+        w, b = _folded(conv, bn) if fold else (conv.weight[..., 0], conv.bias)
+        if i == 0 and shared is not None:
+            split = x.shape[-1]
+            y = F.linear(x, w[:, :split]) + F.linear(shared, w[:, split:], b)[:, None]
+        else:
+            y = F.linear(x, w, b)
+        x = F.relu(y if fold else _batch_norm(bn, y))
+    return x
 
 
 class ColorEncoder(nn.Module):
@@ -209,17 +259,23 @@ class SymmetryNet(nn.Module):
         b, n, _ = points.shape
         unit = cfg.length_unit
         centred = (points - points.mean(dim=1, keepdim=True)) / unit
-        local = self.geometry(centred.transpose(1, 2))  # (B, 256, N)
+        # Channel-last (B, N, C) throughout: the 1x1 convolutions as matrix products.
+        local = _point_mlp(self.geometry, centred)  # (B, N, 256)
         if self.color is not None:
-            local = torch.cat([local, self.color(img, choose)], dim=1)
-        local = self.fuse(local)
-        weights = torch.softmax(self.pool_score(local), dim=2)  # over points, per channel
-        pooled = (self.global_feat(local) * weights).sum(dim=2, keepdim=True)
-        feat = self.head(torch.cat([local, pooled.expand(-1, -1, n)], dim=1))
-        raw = self.out(feat).transpose(1, 2)  # (B, N, total)
-        parts = dict(
-            zip(self.sizes, torch.split(raw, list(self.sizes.values()), dim=2), strict=True)
-        )
+            local = torch.cat([local, self.color(img, choose).transpose(1, 2)], dim=2)
+        local = _point_mlp(self.fuse, local)
+        weights = torch.softmax(_pointwise(self.pool_score, local), dim=1)  # over points
+        pooled = (_pointwise(self.global_feat, local) * weights).sum(dim=1)  # (B, global)
+        feat = _point_mlp(self.head, local, pooled)  # on [local, pooled]: (B, N, FEATURE_DIM)
+        sizes = dict(self.sizes)
+        if not matches:  # the heat-map embeddings (the last outputs) are not needed
+            sizes.pop("ref_embed", None)
+            sizes.pop("rot_embed", None)
+        total = sum(sizes.values())
+        bias = self.out.bias
+        assert bias is not None
+        raw = F.linear(feat, self.out.weight[:total, :, 0], bias[:total])
+        parts = dict(zip(sizes, torch.split(raw, list(sizes.values()), dim=2), strict=True))
         mr, ma = cfg.num_reflections, cfg.num_rotations
         ref_foot = parts["ref_foot"].reshape(b, n, mr, 3) * unit
         ref_cp = parts["ref_counterpart"].reshape(b, n, mr, 3) * unit
@@ -249,7 +305,7 @@ class SymmetryNet(nn.Module):
             rot_axis=rot_axis,
             rot_order=parts["rot_order"].reshape(b, n, ma, cfg.max_order),
             rot_match=rot_match,
-            feature=feat.transpose(1, 2),
+            feature=feat,
         )
 
     def _embeddings(self, embed: torch.Tensor, slots: int) -> tuple[torch.Tensor, torch.Tensor]:

@@ -29,9 +29,9 @@ import logging
 from dataclasses import dataclass
 from typing import Any
 
+import cv2
 import numpy as np
 import torch
-from scipy.ndimage import minimum_filter
 
 from symmetrynet._threads import single_threaded
 from symmetrynet.geometry import (
@@ -125,8 +125,9 @@ class FreeSpace:
     The surface under a point is the smallest valid depth of the (2w + 1)^2 pixels around its
     nearest pixel (clipped to the image; w = ``window``), so a point within w pixels of a depth
     edge is judged against the nearer side; the nearest pixel itself must still be valid. That
-    smallest depth is computed once for the whole image (a minimum filter, scipy: about 6 ms at
-    640 x 480), so each query costs O(N) whatever the window.
+    smallest depth is computed once for the whole image (a minimum filter: OpenCV's erosion,
+    about 1-2 ms at 640 x 480 against 6-9 ms for scipy's), so each query costs O(N) whatever
+    the window.
 
     Args:
         depth: (H, W) metres, 0 or non-finite = missing.
@@ -147,7 +148,10 @@ class FreeSpace:
         self.depth = np.where(valid, d, 0.0).astype(np.float64)
         surface = np.where(valid, d, np.inf)
         if window:
-            surface = minimum_filter(surface, size=2 * window + 1, mode="nearest")
+            # Erosion by a (2w + 1)^2 square is the minimum filter; replicated borders equal
+            # scipy's mode "nearest" (the edge pixel is always inside its own window).
+            square = np.ones((2 * window + 1, 2 * window + 1), np.uint8)
+            surface = cv2.erode(surface, square, borderType=cv2.BORDER_REPLICATE)
         self.surface = surface.astype(np.float64)
 
     def __call__(self, points: Any) -> np.ndarray:

@@ -108,3 +108,51 @@ def test_heat_maps_use_detached_geometry_and_fewer_columns(symnet_batch):
     embed = list(model.sizes).index("ref_embed")
     start = sum(list(model.sizes.values())[:embed])
     assert model.out.weight.grad[start : start + model.sizes["ref_embed"]].abs().max() > 0
+
+
+def _channel_first(model: SymmetryNet, img, points, choose) -> torch.Tensor:
+    """The network's raw outputs (B, N, total) with its modules applied as they are, on
+    channel-first (B, C, N) features, and the pooled feature repeated over the points."""
+    n = points.shape[1]
+    centred = (points - points.mean(dim=1, keepdim=True)) / model.config.length_unit
+    local = model.geometry(centred.transpose(1, 2))
+    assert model.color is not None
+    local = model.fuse(torch.cat([local, model.color(img, choose)], dim=1))
+    weights = torch.softmax(model.pool_score(local), dim=2)
+    pooled = (model.global_feat(local) * weights).sum(dim=2, keepdim=True)
+    feat = model.head(torch.cat([local, pooled.expand(-1, -1, n)], dim=1))
+    return model.out(feat).transpose(1, 2)
+
+
+@pytest.mark.parametrize("mode", ["eval", "train"])
+def test_forward_is_its_modules_applied_channel_first(mode: str):
+    """The forward (channel-last matrix products, the pooled part of the head's first layer
+    once a sample, no heat-map embeddings without ``matches``) computes the function of its
+    1x1 convolutions and batch norms applied channel-first, batch statistics and running
+    statistics included."""
+    torch.manual_seed(0)
+    model = SymmetryNet(SMALL)
+    reference = SymmetryNet(SMALL)
+    for bn in (m for m in model.modules() if isinstance(m, torch.nn.BatchNorm1d)):
+        torch.nn.init.uniform_(bn.weight, 0.5, 1.5)
+        torch.nn.init.uniform_(bn.bias, -0.5, 0.5)
+        bn.running_mean.uniform_(-0.5, 0.5)
+        bn.running_var.uniform_(0.5, 1.5)
+    reference.load_state_dict(model.state_dict())
+    model.train(mode == "train")
+    reference.train(mode == "train")
+    img, points, choose = _inputs(3, 70)
+    with torch.no_grad():
+        out = model(img, points, choose, matches=False)
+        raw = _channel_first(reference, img, points, choose)
+    sizes = model.sizes
+    parts = dict(zip(sizes, torch.split(raw, list(sizes.values()), dim=2), strict=True))
+    torch.testing.assert_close(out.type_logits, parts["type"], atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(out.centre, parts["centre"] * 0.1, atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(out.rot_order.flatten(2), parts["rot_order"], atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(
+        out.ref_foot.flatten(2), parts["ref_foot"] * 0.1, atol=1e-5, rtol=1e-4
+    )
+    reference_state = reference.state_dict()
+    for name, a in model.state_dict().items():
+        torch.testing.assert_close(a, reference_state[name], atol=1e-6, rtol=1e-5, msg=name)
