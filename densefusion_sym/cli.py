@@ -118,7 +118,9 @@ def _predict(args: argparse.Namespace) -> int:
     check_output_file(args.out, "--out")
     check_output_file(args.viz, "--viz")
     rgb, depth, label, K, models = _inputs(args)
-    estimator = PoseEstimator.load(args.checkpoint, args.device, args.pretrained, args.amp)
+    estimator = PoseEstimator.load(
+        args.checkpoint, args.device, args.pretrained, args.amp, args.depth_gate
+    )
     if not args.root:
         _check_label(label, args.label, estimator.model.posenet.config.num_objects)
     found = estimator.estimate(rgb, depth, label, K, refine=not args.no_refine)
@@ -209,7 +211,12 @@ def _demo(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     from densefusion_sym.config import TrainConfig
     from densefusion_sym.demo import DemoConfig
-    from symmetrynet.engine.clikit import add_amp_argument, add_predict_arguments, add_train_command
+    from symmetrynet.engine.clikit import (
+        add_amp_argument,
+        add_depth_gate_argument,
+        add_predict_arguments,
+        add_train_command,
+    )
     from symmetrynet.engine.device import DEVICE_NAMES
     from ycb_tools.clikit import new_parser
 
@@ -237,6 +244,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--no-refine", action="store_true", help="skip the refiner")
     add_amp_argument(p)
+    add_depth_gate_argument(p)
     p.set_defaults(run=_predict)
 
     e = sub.add_parser("export", help="write the weights and config of a run for inference")

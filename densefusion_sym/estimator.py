@@ -13,6 +13,7 @@ ids 1-based; pose x_cam = R x_model + t; quaternions wxyz with w >= 0.
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,6 +38,16 @@ PRETRAINED = {"joint": WEIGHTS / "dfsym_joint_ycb.pt", "plain": WEIGHTS / "dfsym
 """The weights a release ships (``dfsym export`` of a ``dfsym train`` run): the jointly
 trained symmetry-aware model and the plain-DenseFusion baseline, trained on rendered frames
 of the 21 YCB-Video objects."""
+
+PRETRAINED_DEPTH_GATE = 0.15
+"""Metres: the depth gate (:attr:`~densefusion_sym.config.TrainConfig.depth_gate`) the shipped
+models estimate with; their files keep the 0.1 m they were trained with. Measured with GT
+masks (ADD(-S) AUC at gates 0.1 / 0.15 / 0.2 m / none): on the 1226 held-out rendered views
+plain 80.8 / 81.1 / 81.2 / 81.1 and joint 77.9 / 78.3 / 78.2 / 77.9; on the 133 objects of
+the real development frames plain 66.8 / 66.9 / 66.6 / 67.7 and joint 59.7 / 64.1 / 64.2 /
+63.7 (the joint model's mustard bottle 34.6 -> 53.9 and cracker box 11.3 -> 18.5 at
+0.15 m; its cracker box 0.0 at 0.2 m). An object's own points lie up to its size from the
+mask's median depth (YCB-Video's objects: 0.09-0.27 m across), which the 0.1 m gate cut."""
 
 
 @dataclass
@@ -84,41 +95,62 @@ class PoseEstimator:
     """A trained DenseFusion-sym model with its sampling settings."""
 
     def __init__(
-        self, model: DenseFusionSym, config: TrainConfig, device: str = "cpu", amp: str = "none"
+        self,
+        model: DenseFusionSym,
+        config: TrainConfig,
+        device: str = "cpu",
+        amp: str = "none",
+        depth_gate: float | None = None,
     ):
         """``amp``: the networks' precision, "none" (float32) or "bf16" (autocast; on CPUs
-        with bfloat16 matrix units several times faster); the pose arithmetic stays float32."""
+        with bfloat16 matrix units several times faster); the pose arithmetic stays float32.
+        ``depth_gate``: metres, only the mask's points within this distance of its median
+        depth are used (0 = all); None = the training configuration's ``depth_gate``."""
         self.device = torch.device(device)
         check_amp(amp, self.device)
+        if depth_gate is not None and not 0 <= depth_gate < math.inf:
+            raise ValueError(f"depth_gate must be >= 0 metres, got {depth_gate}")
         self.model = model.to(device).eval()
         self.config = config
         self.amp = amp
+        self.depth_gate = config.depth_gate if depth_gate is None else float(depth_gate)
         self.class_names: Sequence[str] = registry.CLASS_NAMES
 
     @classmethod
     def from_checkpoint(
-        cls, path: str | Path, device: str = "cpu", amp: str = "none"
+        cls,
+        path: str | Path,
+        device: str = "cpu",
+        amp: str = "none",
+        depth_gate: float | None = None,
     ) -> PoseEstimator:
         """Load a ``dfsym train`` checkpoint (``weights_only=True``); a checkpoint of another
-        model is refused by name."""
+        model is refused by name. ``depth_gate``: as in the constructor (None: the
+        checkpoint's)."""
         data = load_checkpoint(path, CHECKPOINT_KIND, map_location=device)
         with checkpoint_contents(path):
             cfg = train_config_from_dict(data["config"])
             model = build_model(cfg, device, load_symnet=False)
             model.load_state_dict(data["model"])
-        return cls(model, cfg, device, amp)
+        return cls(model, cfg, device, amp, depth_gate)
 
     @classmethod
     def pretrained(
-        cls, variant: str = "joint", device: str = "cpu", amp: str = "none"
+        cls,
+        variant: str = "joint",
+        device: str = "cpu",
+        amp: str = "none",
+        depth_gate: float | None = None,
     ) -> PoseEstimator:
         """The shipped model :data:`PRETRAINED` [``variant``]: "joint" (with symmetry
-        features) or "plain" (DenseFusion without them)."""
+        features) or "plain" (DenseFusion without them), with the depth gate
+        :data:`PRETRAINED_DEPTH_GATE` unless ``depth_gate`` is given."""
         if variant not in PRETRAINED:
             raise ValueError(f"variant must be one of {sorted(PRETRAINED)}, got {variant!r}")
         what = f"{variant} pose weights"
         path = shipped_weights(PRETRAINED[variant], what, "a dfsym train checkpoint")
-        return cls.from_checkpoint(path, device, amp)
+        gate = PRETRAINED_DEPTH_GATE if depth_gate is None else depth_gate
+        return cls.from_checkpoint(path, device, amp, gate)
 
     @classmethod
     def load(
@@ -127,11 +159,13 @@ class PoseEstimator:
         device: str = "cpu",
         variant: str = "joint",
         amp: str = "none",
+        depth_gate: float | None = None,
     ) -> PoseEstimator:
-        """The checkpoint's estimator, or the shipped ``variant`` when ``checkpoint`` is None."""
+        """The checkpoint's estimator, or the shipped ``variant`` when ``checkpoint`` is None
+        (``depth_gate`` None: the checkpoint's, or :data:`PRETRAINED_DEPTH_GATE`)."""
         if checkpoint is None:
-            return cls.pretrained(variant, device, amp)
-        return cls.from_checkpoint(checkpoint, device, amp)
+            return cls.pretrained(variant, device, amp, depth_gate)
+        return cls.from_checkpoint(checkpoint, device, amp, depth_gate)
 
     def _name(self, class_id: int) -> str:
         if 1 <= class_id <= len(self.class_names):
@@ -191,7 +225,7 @@ class PoseEstimator:
             obs = observe_object(
                 rgb, depth, K, mask.astype(bool), self.config.num_points, self.config.crop_size,
                 np.random.default_rng(seed), min_points=min_points,
-                depth_gate=self.config.depth_gate,
+                depth_gate=self.depth_gate,
             )  # fmt: skip
             observed.append((result, obs))
         if not observed:

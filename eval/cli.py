@@ -52,7 +52,11 @@ def _pose(args: argparse.Namespace) -> int:
     from ycb_tools.reader import YCBVideo
 
     if args.results and args.masks != "gt":
-        raise ValueError("--masks applies to --checkpoint only (results carry their own)")
+        raise ValueError(
+            "--masks applies to --checkpoint or --pretrained only (results carry their own)"
+        )
+    if args.results and args.depth_gate is not None:
+        raise ValueError("--depth-gate applies to --checkpoint or --pretrained only")
     check_output_folder(args.out, "--out")  # folders are made when the results are written
     if args.export_bop:
         if args.export_bop.is_dir():
@@ -66,10 +70,12 @@ def _pose(args: argparse.Namespace) -> int:
     )
     update, close = _bar("ycb-eval pose", None, "frame")
     try:
-        if args.checkpoint:
+        if args.checkpoint or args.pretrained:
             from densefusion_sym.estimator import PoseEstimator
 
-            estimator = PoseEstimator.from_checkpoint(args.checkpoint, args.device, args.amp)
+            estimator = PoseEstimator.load(
+                args.checkpoint, args.device, args.pretrained, args.amp, args.depth_gate
+            )
             ev = evaluate_poses(
                 estimator, **common, refine=not args.no_refine, progress=update, masks=args.masks
             )
@@ -152,7 +158,7 @@ def _symmetry(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from symmetrynet.engine.clikit import add_amp_argument, device_type
+    from symmetrynet.engine.clikit import add_amp_argument, add_depth_gate_argument, device_type
     from ycb_tools import registry
     from ycb_tools.clikit import new_parser
 
@@ -163,6 +169,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--list", type=Path, required=True, help="list file of frames, e.g. keyframe")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--checkpoint", type=Path, help="dfsym train checkpoint to run")
+    src.add_argument(
+        "--pretrained", choices=("joint", "plain"),
+        help="run the shipped model (PoseEstimator.pretrained: with its depth gate)",
+    )  # fmt: skip
     src.add_argument(
         "--results",
         metavar="DIR",
@@ -189,6 +199,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--no-refine", action="store_true", help="skip the refiner")
     add_amp_argument(p)
+    add_depth_gate_argument(p)
     p.add_argument(
         "--export-bop", metavar="CSV", type=Path, help="also write a BOP19 results CSV here"
     )

@@ -275,3 +275,23 @@ def add_amp_argument(parser: argparse.ArgumentParser) -> None:
         help="the networks in bfloat16 (faster on CPUs with bfloat16 matrix units; the pose "
         "arithmetic stays float32) (default none)",
     )  # fmt: skip
+
+
+def _metres(value: str) -> float:
+    try:
+        metres = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number of metres: {value!r}") from None
+    if not 0 <= metres < float("inf"):
+        raise argparse.ArgumentTypeError(f"must be >= 0 metres, got {value!r}")
+    return metres
+
+
+def add_depth_gate_argument(parser: argparse.ArgumentParser) -> None:
+    """``--depth-gate M`` of a pose inference command (``args.depth_gate``, None when not
+    given: the checkpoint's gate, or the shipped models' own)."""
+    parser.add_argument(
+        "--depth-gate", metavar="M", type=_metres, default=None,
+        help="use only the mask's points within M metres of its median depth (0: all; "
+        "default: the checkpoint's, 0.15 for the shipped weights)",
+    )  # fmt: skip

@@ -85,6 +85,16 @@ def test_predict_root_without_frame_exits_2(tmp_path, capsys):
     )
 
 
+@pytest.mark.parametrize("value", ["-0.1", "far", "inf"])
+def test_predict_with_a_bad_depth_gate_exits_2(ycb_sample_root, value, capsys):
+    argv = ["predict", "--root", str(ycb_sample_root), "--frame", "0000/000001"]
+    with pytest.raises(SystemExit) as exit_:
+        main([*argv, "--depth-gate", value])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exit_.value.code == 2 and len(err) == 1, err
+    assert "argument --depth-gate" in err[0] and value in err[0], err
+
+
 @pytest.fixture(scope="module")
 def exported(trained_run, tmp_path_factory):
     """``dfsym export`` of the trained run's last.pt: {"fp32": path, "fp16": path}."""
@@ -177,8 +187,9 @@ def test_train_init_with_other_network_settings_exits_2(
 def test_predict_without_checkpoint_uses_the_shipped_weights(
     exported, ycb_sample_root, trained_run, tmp_path, monkeypatch
 ):
-    """``--pretrained joint`` (the default) reads PRETRAINED["joint"]: the same estimates as
-    the run's checkpoint when the shipped file is its float32 export."""
+    """``--pretrained joint`` (the default) reads PRETRAINED["joint"] and estimates with the
+    shipped depth gate: the same estimates as the run's checkpoint with that gate when the
+    shipped file is its float32 export."""
     from densefusion_sym import estimator
 
     monkeypatch.setitem(estimator.PRETRAINED, "joint", exported["fp32"])
@@ -186,7 +197,9 @@ def test_predict_without_checkpoint_uses_the_shipped_weights(
     shipped, own = tmp_path / "shipped.json", tmp_path / "own.json"
     assert main(["predict", *frame, "--out", str(shipped)]) == 0
     ckpt = str(trained_run.out / "last.pt")
-    assert main(["predict", "--checkpoint", ckpt, *frame, "--out", str(own)]) == 0
+    gate = str(estimator.PRETRAINED_DEPTH_GATE)
+    argv = ["predict", "--checkpoint", ckpt, "--depth-gate", gate, *frame, "--out", str(own)]
+    assert main(argv) == 0
     a, b = (json.loads(p.read_text())["objects"] for p in (shipped, own))
     assert [o["class_id"] for o in a] == [o["class_id"] for o in b] and a
     for x, y in zip(a, b, strict=True):

@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation as ScipyRotation
 
 from densefusion_sym.build import build_model
 from densefusion_sym.config import TrainConfig
-from densefusion_sym.estimator import ObjectPose, PoseEstimator
+from densefusion_sym.estimator import PRETRAINED_DEPTH_GATE, ObjectPose, PoseEstimator
 from symmetrynet.engine.checkpoint import CheckpointError
 from symmetrynet.geometry import Reflection
 from ycb_tools import registry
@@ -278,6 +278,44 @@ def test_load_without_checkpoint_reads_the_shipped_file(trained_run, monkeypatch
     mine, theirs = loaded.model.state_dict(), own.model.state_dict()
     assert list(mine) == list(theirs)
     assert all(torch.equal(mine[k], theirs[k]) for k in mine)
+    # the shipped weights estimate with the shipped depth gate, a checkpoint with its own
+    assert (loaded.depth_gate, own.depth_gate) == (PRETRAINED_DEPTH_GATE, own.config.depth_gate)
+    assert PoseEstimator.load(None, variant="plain", depth_gate=0.0).depth_gate == 0.0
+    assert PoseEstimator.load(trained_run.out / "last.pt", depth_gate=0.3).depth_gate == 0.3
+
+
+def test_the_depth_gate_drops_far_points_of_a_mask(untrained, sample_frame, monkeypatch):
+    """A mask that also covers a background patch (a quarter of it) 0.5 m behind its object: the
+    estimator's gate decides which points are sampled, so with a 0.15 m gate every sampled
+    point is the object's own and with none the patch's points are sampled too."""
+    from densefusion_sym import estimator as module
+
+    frame = sample_frame
+    cid = int(frame.class_ids[0])
+    own = frame.label == cid
+    depth = frame.depth.copy()
+    rows, cols = np.nonzero(~own & (depth > 0))
+    far = np.zeros_like(own)
+    n = int(own.sum()) // 3  # a third as many background pixels as the object has
+    far[rows[:n], cols[:n]] = True
+    median = np.median(depth[own & (depth > 0)])
+    depth[far] = median + 0.5
+    sampled = []
+    observe = module.observe_object
+
+    def recording(*args, **kwargs):
+        obs = observe(*args, **kwargs)
+        sampled.append(obs.points[:, 2])
+        return obs
+
+    monkeypatch.setattr(module, "observe_object", recording)
+    for gate in (0.15, 0.0):
+        est = PoseEstimator(untrained.model, untrained.config, depth_gate=gate)
+        est.estimate(frame.rgb, depth, None, frame.K, [(cid, own | far)])
+    gated, every = sampled
+    assert np.all(gated < median + 0.15) and np.any(every > median + 0.4)
+    with pytest.raises(ValueError, match="depth_gate must be >= 0 metres"):
+        PoseEstimator(untrained.model, untrained.config, depth_gate=-0.1)
 
 
 def test_a_summary_features_run_loads_and_estimates(tiny, train_cfg, tmp_path, sample_frame):

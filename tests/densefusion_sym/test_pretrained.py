@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from densefusion_sym.build import CHECKPOINT_KIND
-from densefusion_sym.estimator import PRETRAINED, PoseEstimator
+from densefusion_sym.estimator import PRETRAINED, PRETRAINED_DEPTH_GATE, PoseEstimator
 from symmetrynet.engine.checkpoint import load_checkpoint
 from ycb_eval.pose_metrics import add_s, rotation_error_deg
 from ycb_tools.reader import YCBVideo
@@ -75,27 +75,32 @@ def test_real_frames_joint_within_2cm(ycb_sample_root):
 
 
 def test_the_depth_gate_on_real_frames(shared_data: Path):
-    """The cracker box of real frame 0001/000001: its GT mask holds depth up to half a metre
-    apart; with the estimator's 0.1 m depth gate (the default) the shipped joint model puts it
-    within 3 cm ADD-S (measured 2.9 cm), closer than with every point (3.0 cm; the stage-1
-    weights 2.3 and 3.4)."""
-    from dataclasses import replace
-
+    """Real frame 0001/000001: the GT masks of its cracker box and mustard bottle hold depth up
+    to half a metre apart. The shipped joint model estimates with :data:`PRETRAINED_DEPTH_GATE`
+    (0.15 m; its file keeps the 0.1 m it was trained with): the mustard bottle within 2 cm
+    ADD-S (measured 1.1 cm), closer than with the 0.1 m gate (3.3 cm); the cracker box within
+    4 cm (3.4 cm; 2.9 at 0.1 m, 3.0 with every point). Over all 133 real objects and the
+    1226 held-out views the 0.15 m gate is ahead (the constant's figures)."""
     real = shared_data / "ycbv_real_dev"
     if not (real / "data").is_dir():
         pytest.skip(f"real dev frames not found at {real}")
     dataset = YCBVideo(real)  # frames here; model points from ycbv_mini
     mini = YCBVideo(shared_data / "ycbv_mini")
     frame = dataset.frame("0001/000001")
-    cid = 2  # 003_cracker_box
     joint = PoseEstimator.pretrained("joint")
+    assert joint.depth_gate == PRETRAINED_DEPTH_GATE == 0.15
     assert joint.config.depth_gate == 0.1
-    errors = []
-    for gate in (0.1, 0.0):
-        joint.config = replace(joint.config, depth_gate=gate)
-        (pose,) = joint.estimate(frame.rgb, frame.depth, None, frame.K, [(cid, frame.label == cid)])
-        errors.append(add_s(pose.R, pose.t, frame.R(cid), frame.t(cid), mini.model_points(cid)))
-    assert errors[0] < 0.03 and errors[0] < errors[1], errors
+    errors = {}
+    for gate in (0.15, 0.1):
+        joint.depth_gate = gate
+        for cid in (2, 5):  # 003_cracker_box, 006_mustard_bottle
+            (pose,) = joint.estimate(
+                frame.rgb, frame.depth, None, frame.K, [(cid, frame.label == cid)]
+            )
+            model = mini.model_points(cid)
+            errors[gate, cid] = add_s(pose.R, pose.t, frame.R(cid), frame.t(cid), model)
+    assert errors[0.15, 5] < 0.02 and errors[0.15, 5] < errors[0.1, 5], errors
+    assert errors[0.15, 2] < 0.04, errors
 
 
 NAMES = ("003_cracker_box", "005_tomato_soup_can", "006_mustard_bottle", "024_bowl",
@@ -166,7 +171,7 @@ def test_rendered_frames_mostly_within_2cm(estimator, rendered):
 
 def test_rendered_frames_rotation(estimator, rendered):
     """The models estimate rotation: the median rotation error of the cracker box, mustard
-    bottle and drill (11 instances) under 30 degrees (measured 10.7 plain, 12.6 joint; a
+    bottle and drill (11 instances) under 30 degrees (measured 9.9 plain, 12.6 joint; a
     uniformly random rotation's median is 132 degrees)."""
     _, rotations = _all_errors(estimator, rendered)
     assert len(rotations) == 11 and np.median(rotations) < 30, rotations

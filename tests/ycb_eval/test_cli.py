@@ -385,6 +385,7 @@ def _fails(argv: list[str], capsys, match: str) -> None:
         "wrong kind",
         "out under a file",
         "masks with results",
+        "depth gate with results",
     ],
 )
 def test_pose_bad_inputs_exit_2_with_one_line(setup, tmp_path, capsys, case):
@@ -417,9 +418,12 @@ def test_pose_bad_inputs_exit_2_with_one_line(setup, tmp_path, capsys, case):
         (tmp_path / "file").write_text("x")
         out = tmp_path / "file" / "out"
         argv[6], match = str(out), "cannot create the folder"
+    elif case == "depth gate with results":
+        argv += ["--depth-gate", "0.2"]
+        match = "--depth-gate applies to --checkpoint or --pretrained only"
     else:
         argv += ["--masks", str(tmp_path)]
-        match = "--masks applies to --checkpoint only"
+        match = "--masks applies to --checkpoint or --pretrained only"
     _fails(argv, capsys, match)
     assert not (out / "metrics.json").exists()
 
@@ -484,3 +488,27 @@ def test_the_flag_defaults_are_those_of_the_functions_they_call():
     flags = _subcommand("symmetry")
     for dest in ("max_objects", "seed"):
         assert flags[dest] == symmetry[dest].default, dest
+
+
+def test_pose_pretrained_runs_the_shipped_model_with_its_depth_gate(setup, tmp_path, monkeypatch):
+    """``--pretrained plain`` estimates as PoseEstimator.pretrained("plain") does (with its
+    depth gate); ``--depth-gate`` overrides the gate."""
+    from densefusion_sym import estimator
+
+    dataset, list_file, _, _ = setup
+    gates = []
+    load = estimator.PoseEstimator.from_checkpoint.__func__
+
+    def recording(cls, path, device="cpu", amp="none", depth_gate=None):
+        gates.append(depth_gate)
+        return load(cls, path, device, amp, depth_gate)
+
+    monkeypatch.setattr(estimator.PoseEstimator, "from_checkpoint", classmethod(recording))
+    argv = ["pose", "--root", str(dataset.root), "--list", str(list_file), "--pretrained",
+            "plain", "--max-frames", "1", "--no-refine"]  # fmt: skip
+    code, _ = _run([*argv, "--out", str(tmp_path / "a")])
+    assert code == 0 and gates == [estimator.PRETRAINED_DEPTH_GATE]
+    code, _ = _run([*argv, "--out", str(tmp_path / "b"), "--depth-gate", "0"])
+    assert code == 0 and gates[1:] == [0.0]
+    metrics = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    assert metrics["ALL"]["n"] == 3 and metrics["ALL"]["add_s_lt_2cm"] > 60
