@@ -30,7 +30,8 @@
 # ~/.cache/densefusion-sym/data_real_all), EPOCHS (28), DECAY (default EPOCHS - 6), STAGES
 # (above; stage FRAMES renders into ~/.cache/densefusion-sym/data_real_FRAMES and trains into
 # ~/.cache/densefusion-sym/runs/release_FRAMES), SYMNET (default the shipped SymmetryNet),
-# YCB_SHARED_DATA (the shared data: textures, points and the real frames), EXPORT (0: no export).
+# YCB_SHARED_DATA (the shared data: textures, points and the real frames), EXPORT (0: no export),
+# AMP (default bf16 where the CPU has native bfloat16, else none; the shipped weights: bf16).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV=${VENV:-.venv}
@@ -42,6 +43,10 @@ DECAY=${DECAY:-$((EPOCHS - 6))}
 SYMNET=${SYMNET:-symmetrynet/weights/symmetrynet_ycb.pt}
 SHARED=${YCB_SHARED_DATA:-$(cd .. && pwd)/shared/data}
 EXPORT=${EXPORT:-1}
+# bfloat16 forwards where the CPU computes them natively; elsewhere emulated bfloat16 is about
+# 10x slower than float32 (symmetrynet.engine.precision.cpu_has_native_bf16)
+AMP=${AMP:-$("$VENV/bin/python" -c 'from symmetrynet.engine.precision import cpu_has_native_bf16
+print("bf16" if cpu_has_native_bf16() else "none")')}
 STAGES=${STAGES-4500:7:5 9000:3:1}
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 
@@ -73,7 +78,7 @@ train_pair() {  # train_pair RUNS DATA EPOCHS DECAY REFINE_START [INIT_RUNS [LIS
             fi
             args=(--data "$data" --train-list "$list" --out "$run" --sym "$mode" "${init[@]}"
                   --output coordinates --seed "$seed" --points 500 --lr 3e-4 --batch-size 8
-                  --checkpoint-every 100 --amp bf16)
+                  --checkpoint-every 100 --amp "$AMP")
         fi
         "$VENV/bin/dfsym" train "${args[@]}" --epochs "$epochs" --decay-start-epoch "$decay" \
             --refine-start-epoch "$refine" > "$runs/$mode$suffix.log" 2>&1 &

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 from collections import namedtuple
 from dataclasses import dataclass
@@ -114,3 +115,24 @@ def test_float32_keeps_namedtuples_and_fields_without_init():
 
     derived = float32(Derived(torch.ones(1, dtype=torch.float16)))
     assert derived.values.dtype == torch.float32 and derived.size == 5
+
+
+@pytest.mark.parametrize("native", [True, False])
+def test_bf16_on_a_cpu_without_native_bfloat16_warns(native, monkeypatch, caplog):
+    from symmetrynet.engine import precision
+
+    monkeypatch.setattr(precision, "cpu_has_native_bf16", lambda: native)
+    with caplog.at_level(logging.WARNING, logger=precision.__name__):
+        check_amp("bf16", CPU)
+        check_amp("none", CPU)
+    warned = [r.getMessage() for r in caplog.records]
+    if native:
+        assert warned == []
+    else:
+        assert len(warned) == 1 and "without native bfloat16" in warned[0], warned
+
+
+def test_cpu_has_native_bf16_is_a_bool():
+    from symmetrynet.engine.precision import cpu_has_native_bf16
+
+    assert isinstance(cpu_has_native_bf16(), bool)
