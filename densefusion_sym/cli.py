@@ -109,7 +109,7 @@ def _check_label(label, path: Path, num_objects: int) -> None:
 def _predict(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from densefusion_sym.estimator import PoseEstimator
+    from densefusion_sym.estimator import PoseEstimator, icp_config
     from densefusion_sym.viz import draw_poses
     from ycb_tools.clikit import check_output_file
     from ycb_tools.files import write_bytes_atomic
@@ -119,8 +119,9 @@ def _predict(args: argparse.Namespace) -> int:
     check_output_file(args.viz, "--viz")
     rgb, depth, label, K, models = _inputs(args)
     estimator = PoseEstimator.load(
-        args.checkpoint, args.device, args.pretrained, args.amp, args.depth_gate
-    )
+        args.checkpoint, args.device, args.pretrained, args.amp, args.depth_gate,
+        icp_config(args.icp_iterations),
+    )  # fmt: skip
     if not args.root:
         _check_label(label, args.label, estimator.model.posenet.config.num_objects)
     found = estimator.estimate(rgb, depth, label, K, refine=not args.no_refine)
@@ -214,6 +215,7 @@ def build_parser() -> argparse.ArgumentParser:
     from symmetrynet.engine.clikit import (
         add_amp_argument,
         add_depth_gate_argument,
+        add_icp_argument,
         add_predict_arguments,
         add_train_command,
     )
@@ -245,6 +247,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-refine", action="store_true", help="skip the refiner")
     add_amp_argument(p)
     add_depth_gate_argument(p)
+    add_icp_argument(p)
     p.set_defaults(run=_predict)
 
     e = sub.add_parser("export", help="write the weights and config of a run for inference")

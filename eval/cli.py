@@ -31,16 +31,6 @@ def _bar(desc: str, total: int | None, unit: str):
     return update, bar.close
 
 
-def _non_negative(value: str) -> int:
-    try:
-        n = int(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {value!r}") from None
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {n}")
-    return n
-
-
 def _pose(args: argparse.Namespace) -> int:
     from densefusion_sym.evaluate import evaluate_poses, evaluate_results
     from ycb_eval.bop import bop_rows, format_bop_csv
@@ -57,6 +47,8 @@ def _pose(args: argparse.Namespace) -> int:
         )
     if args.results and args.depth_gate is not None:
         raise ValueError("--depth-gate applies to --checkpoint or --pretrained only")
+    if args.results and args.icp_iterations is not None:
+        raise ValueError("--icp-iterations applies to --checkpoint or --pretrained only")
     check_output_folder(args.out, "--out")  # folders are made when the results are written
     if args.export_bop:
         if args.export_bop.is_dir():
@@ -71,11 +63,12 @@ def _pose(args: argparse.Namespace) -> int:
     update, close = _bar("ycb-eval pose", None, "frame")
     try:
         if args.checkpoint or args.pretrained:
-            from densefusion_sym.estimator import PoseEstimator
+            from densefusion_sym.estimator import PoseEstimator, icp_config
 
             estimator = PoseEstimator.load(
-                args.checkpoint, args.device, args.pretrained, args.amp, args.depth_gate
-            )
+                args.checkpoint, args.device, args.pretrained, args.amp, args.depth_gate,
+                icp_config(args.icp_iterations),
+            )  # fmt: skip
             ev = evaluate_poses(
                 estimator, **common, refine=not args.no_refine, progress=update, masks=args.masks
             )
@@ -158,7 +151,13 @@ def _symmetry(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from symmetrynet.engine.clikit import add_amp_argument, add_depth_gate_argument, device_type
+    from symmetrynet.engine.clikit import (
+        add_amp_argument,
+        add_depth_gate_argument,
+        add_icp_argument,
+        device_type,
+        non_negative_int,
+    )
     from ycb_tools import registry
     from ycb_tools.clikit import new_parser
 
@@ -195,11 +194,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="classes scored with ADD-S in ADD(-S)",
     )
     p.add_argument(
-        "--max-frames", metavar="N", type=_non_negative, default=0, help="first N frames (0: all)"
+        "--max-frames",
+        metavar="N",
+        type=non_negative_int,
+        default=0,
+        help="first N frames (0: all)",
     )
     p.add_argument("--no-refine", action="store_true", help="skip the refiner")
     add_amp_argument(p)
     add_depth_gate_argument(p)
+    add_icp_argument(p)
     p.add_argument(
         "--export-bop", metavar="CSV", type=Path, help="also write a BOP19 results CSV here"
     )
@@ -230,7 +234,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--max-objects",
         metavar="N",
-        type=_non_negative,
+        type=non_negative_int,
         default=0,
         help="first N evaluated objects (0: all)",
     )

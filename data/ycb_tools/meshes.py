@@ -17,6 +17,7 @@ The registry's translations (``tables/stl_to_ycbv_translation.json``) are made b
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 from collections.abc import Iterable, Mapping
@@ -40,6 +41,7 @@ __all__ = [
     "fit_translations",
     "load_model_mesh",
     "load_ycb_mesh",
+    "model_surface_points",
     "write_translation_table",
 ]
 
@@ -85,6 +87,19 @@ def load_model_mesh(class_id_or_name: int | str) -> trimesh.Trimesh:
     mesh = load_ycb_mesh(name)
     mesh.apply_translation(t)
     return mesh
+
+
+@functools.lru_cache(maxsize=64)
+def model_surface_points(class_id: int, count: int, seed: int = 0) -> np.ndarray:
+    """(count, 3) float32 points sampled uniformly on the surface of a YCB-Video class's
+    :func:`load_model_mesh` (model frame, metres; ``trimesh.sample.sample_surface`` with
+    ``seed``). Cached: the same read-only array for the same arguments."""
+    if count < 1:
+        raise ValueError(f"count must be >= 1, got {count}")
+    points, _ = trimesh.sample.sample_surface(load_model_mesh(class_id), count, seed=seed)
+    points = np.asarray(points, dtype=np.float32)
+    points.flags.writeable = False
+    return points
 
 
 @dataclass(frozen=True, eq=False)

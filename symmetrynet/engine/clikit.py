@@ -295,3 +295,24 @@ def add_depth_gate_argument(parser: argparse.ArgumentParser) -> None:
         help="use only the mask's points within M metres of its median depth (0: all; "
         "default: the checkpoint's, 0.15 for the shipped weights)",
     )  # fmt: skip
+
+
+def non_negative_int(value: str) -> int:
+    """argparse type: a whole number >= 0."""
+    try:
+        n = int(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {value!r}") from None
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {n}")
+    return n
+
+
+def add_icp_argument(parser: argparse.ArgumentParser) -> None:
+    """``--icp-iterations N`` of a pose inference command (``args.icp_iterations``, None when
+    not given: the estimator's default)."""
+    parser.add_argument(
+        "--icp-iterations", metavar="N", type=non_negative_int, default=None,
+        help="ICP iterations aligning each object's model to its depth points after the "
+        "networks (0: none; default 40)",
+    )  # fmt: skip

@@ -85,14 +85,18 @@ def test_predict_root_without_frame_exits_2(tmp_path, capsys):
     )
 
 
-@pytest.mark.parametrize("value", ["-0.1", "far", "inf"])
-def test_predict_with_a_bad_depth_gate_exits_2(ycb_sample_root, value, capsys):
+@pytest.mark.parametrize(
+    "flag, value",
+    [("--depth-gate", v) for v in ("-0.1", "far", "inf")]
+    + [("--icp-iterations", v) for v in ("-1", "two", "1.5")],
+)
+def test_predict_with_a_bad_depth_gate_or_icp_exits_2(ycb_sample_root, flag, value, capsys):
     argv = ["predict", "--root", str(ycb_sample_root), "--frame", "0000/000001"]
     with pytest.raises(SystemExit) as exit_:
-        main([*argv, "--depth-gate", value])
+        main([*argv, flag, value])
     err = capsys.readouterr().err.strip().splitlines()
     assert exit_.value.code == 2 and len(err) == 1, err
-    assert "argument --depth-gate" in err[0] and value in err[0], err
+    assert f"argument {flag}" in err[0] and value in err[0], err
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,12 @@ from scipy.spatial.transform import Rotation as ScipyRotation
 
 from densefusion_sym.build import build_model
 from densefusion_sym.config import TrainConfig
-from densefusion_sym.estimator import PRETRAINED_DEPTH_GATE, ObjectPose, PoseEstimator
+from densefusion_sym.estimator import (
+    PRETRAINED_DEPTH_GATE,
+    ObjectPose,
+    PoseEstimator,
+)
+from densefusion_sym.icp import ICPConfig
 from symmetrynet.engine.checkpoint import CheckpointError
 from symmetrynet.geometry import Reflection
 from ycb_tools import registry
@@ -154,6 +159,93 @@ def test_the_same_seed_gives_the_same_estimate(untrained, sample_frame):
     for x, y in zip(a, b, strict=True):
         np.testing.assert_array_equal(x.R, y.R)
         np.testing.assert_array_equal(x.t, y.t)
+
+
+# --------------------------------------------------------------------------------------------
+# ICP after the networks
+
+
+def _poses(estimator: PoseEstimator, frame) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    found = estimator.estimate(frame.rgb, frame.depth, frame.label, frame.K, seed=1)
+    assert found and all(o.estimated for o in found)
+    return {o.class_id: (o.R, o.t) for o in found}
+
+
+SHIFT = np.array([0.012, -0.008, 0.01])  # metres
+
+
+def _shifted_models(frame, poses) -> dict[int, np.ndarray]:
+    """Model points of each object: its mask's depth points carried into the frame of
+    ``poses`` moved by SHIFT, so that ICP from ``poses`` must find them SHIFT away."""
+    out = {}
+    K = frame.K
+    for cid, (R, t) in poses.items():
+        rows, cols = np.nonzero((frame.label == cid) & (frame.depth > 0))
+        z = frame.depth[rows, cols]
+        cam = np.stack([(cols - K[0, 2]) * z / K[0, 0], (rows - K[1, 2]) * z / K[1, 1], z], 1)
+        out[cid] = (cam - (t + SHIFT)) @ R
+    return out
+
+
+def test_icp_moves_the_networks_poses_onto_the_depth(untrained, sample_frame):
+    """Model points that put each object SHIFT (1.8 cm) from the networks' pose: ICP finds
+    it within 3 mm and 3 degrees (measured up to 1.6 mm and 1.5 degrees, from 64 points);
+    ``icp=None`` gives the networks' own poses, the same as zero iterations."""
+    frame = sample_frame
+    model, cfg = untrained.model, untrained.config
+    bare = _poses(PoseEstimator(model, cfg, icp=None), frame)
+    zero = _poses(PoseEstimator(model, cfg, icp=ICPConfig(iterations=0)), frame)
+    points = _shifted_models(frame, bare)
+    aligned = _poses(PoseEstimator(model, cfg, model_points=points), frame)
+    assert set(bare) == set(zero) == set(aligned) == set(frame.class_ids)
+    for cid, (R, t) in bare.items():
+        np.testing.assert_array_equal(zero[cid][0], R)
+        np.testing.assert_array_equal(zero[cid][1], t)
+        Ra, ta = aligned[cid]
+        assert np.linalg.norm(ta - (t + SHIFT)) < 0.003, (cid, ta - t)
+        angle = np.degrees(np.arccos(np.clip((np.trace(Ra.T @ R) - 1) / 2, -1, 1)))
+        assert angle < 3, (cid, angle)
+
+
+def test_a_class_without_model_points_keeps_the_networks_pose(
+    untrained, sample_frame, monkeypatch, caplog
+):
+    from densefusion_sym import estimator as module
+
+    def missing(class_id, count, seed=0):
+        raise ValueError(f"no mesh for class {class_id}")
+
+    monkeypatch.setattr(module, "model_surface_points", missing)
+    frame = sample_frame
+    bare = _poses(PoseEstimator(untrained.model, untrained.config, icp=None), frame)
+    with caplog.at_level("WARNING", logger="densefusion_sym.estimator"):
+        kept = _poses(PoseEstimator(untrained.model, untrained.config), frame)
+    for cid, (R, t) in bare.items():
+        np.testing.assert_allclose(kept[cid][0], R, atol=1e-6)
+        np.testing.assert_allclose(kept[cid][1], t, atol=1e-7)
+    assert "not refined by ICP" in caplog.text
+
+
+def test_the_cpu_trees_and_the_distance_matrix_agree(untrained, sample_frame):
+    """Model points of one count use k-d trees on the CPU; of mixed counts the distance
+    matrix: the same poses, up to the pairs that the matrix's float32 distances (within
+    1e-6 m of the trees') move across an inlier distance."""
+    frame = sample_frame
+    model, cfg = untrained.model, untrained.config
+    points = _shifted_models(frame, _poses(PoseEstimator(model, cfg, icp=None), frame))
+    same = {c: p[:300] for c, p in points.items()}
+    first = min(points)
+    mixed = {**same, first: np.concatenate([same[first], same[first][:1]])}  # a duplicate
+    with_trees = _poses(PoseEstimator(model, cfg, model_points=same), frame)
+    with_matrix = _poses(PoseEstimator(model, cfg, model_points=mixed), frame)
+    for cid, (R, t) in with_trees.items():
+        np.testing.assert_allclose(with_matrix[cid][0], R, atol=1e-2)
+        np.testing.assert_allclose(with_matrix[cid][1], t, atol=1e-2)
+
+
+def test_bad_model_points_are_refused(untrained):
+    with pytest.raises(ValueError, match=r"model_points\[3\] must be \(M >= 3, 3\)"):
+        PoseEstimator(untrained.model, untrained.config, model_points={3: np.zeros((5, 2))})
 
 
 # --------------------------------------------------------------------------------------------

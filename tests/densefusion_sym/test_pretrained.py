@@ -1,7 +1,9 @@
 """Tests of the shipped pose weights (densefusion_sym/weights/dfsym_joint_ycb.pt and
 dfsym_plain_ycb.pt): they are small and load with weights_only, estimate the objects of a real
 YCB-Video frame and of freshly rendered realistic frames within the stated ADD-S and rotation
-error, and ``dfsym predict`` uses them when no checkpoint is given."""
+error, and ``dfsym predict`` uses them when no checkpoint is given. The estimator aligns each
+object's model to its depth points by ICP after the networks (:data:`DEFAULT_ICP`) unless told
+otherwise; the figures quoted are with it, and without it where a test compares."""
 
 from __future__ import annotations
 
@@ -13,7 +15,12 @@ import pytest
 import torch
 
 from densefusion_sym.build import CHECKPOINT_KIND
-from densefusion_sym.estimator import PRETRAINED, PRETRAINED_DEPTH_GATE, PoseEstimator
+from densefusion_sym.estimator import (
+    DEFAULT_ICP,
+    PRETRAINED,
+    PRETRAINED_DEPTH_GATE,
+    PoseEstimator,
+)
 from symmetrynet.engine.checkpoint import load_checkpoint
 from ycb_eval.pose_metrics import add_s, rotation_error_deg
 from ycb_tools.reader import YCBVideo
@@ -67,20 +74,37 @@ def test_real_frame(estimator, ycb_sample_root):
 
 def test_real_frames_joint_within_2cm(ycb_sample_root):
     """The shipped joint model (``dfsym predict``'s default) puts every object of both real
-    frames within 2 cm ADD-S (measured 0.6 to 0.9 cm)."""
+    frames within 2 cm ADD-S (measured 0.06 to 0.41 cm; 0.64 to 0.87 without ICP)."""
     joint, dataset = PoseEstimator.pretrained("joint"), YCBVideo(ycb_sample_root)
     for name in ("0000/000001", "0000/000002"):
         errors = _add_s(joint, dataset, name)
         assert len(errors) == 3 and max(errors.values()) < 0.02, (name, errors)
 
 
+@pytest.mark.parametrize("variant", ["joint", "plain"])
+def test_icp_brings_the_real_objects_closer(ycb_sample_root, variant):
+    """ICP after the networks: the six objects of both real frames within 1 cm ADD-S and on
+    average at most 0.6 times as far as without it (measured joint 0.23 against 0.78 cm,
+    plain 0.34 against 0.78)."""
+    dataset = YCBVideo(ycb_sample_root)
+    errors = {}
+    for icp in (DEFAULT_ICP, None):
+        estimator = PoseEstimator.pretrained(variant, icp=icp)
+        found = [_add_s(estimator, dataset, n) for n in ("0000/000001", "0000/000002")]
+        errors[icp] = np.array([e for f in found for e in f.values()])
+    with_icp, without = errors[DEFAULT_ICP], errors[None]
+    assert len(with_icp) == 6 and with_icp.max() < 0.01, with_icp
+    assert with_icp.mean() <= 0.6 * without.mean(), (with_icp, without)
+
+
 def test_the_depth_gate_on_real_frames(shared_data: Path):
     """Real frame 0001/000001: the GT masks of its cracker box and mustard bottle hold depth up
     to half a metre apart. The shipped joint model estimates with :data:`PRETRAINED_DEPTH_GATE`
     (0.15 m; its file keeps the 0.1 m it was trained with): the mustard bottle within 2 cm
-    ADD-S (measured 1.1 cm), closer than with the 0.1 m gate (3.3 cm); the cracker box within
-    4 cm (3.4 cm; 2.9 at 0.1 m, 3.0 with every point). Over all 133 real objects and the
-    1226 held-out views the 0.15 m gate is ahead (the constant's figures)."""
+    ADD-S (measured 0.34 cm with ICP, 1.1 without), closer than with the 0.1 m gate (2.1 cm,
+    3.3 without ICP); the cracker box within 4 cm (1.6 cm, 3.4 without ICP). Over all 133
+    real objects and the 1226 held-out views the 0.15 m gate is ahead (the constant's
+    figures)."""
     real = shared_data / "ycbv_real_dev"
     if not (real / "data").is_dir():
         pytest.skip(f"real dev frames not found at {real}")
@@ -162,8 +186,8 @@ def test_rendered_fixed_object_within_2cm(rendered):
 
 def test_rendered_frames_mostly_within_2cm(estimator, rendered):
     """Of the 19 objects of the four frames, at least half within 2 cm ADD-S and the median
-    under 1.5 cm (measured 16 of 19 and 0.4 cm plain, 16 and 0.5 cm joint; on the 1226
-    held-out views of the release, see the README)."""
+    under 1.5 cm (measured 17 of 19 and 0.24 cm plain, 16 and 0.24 cm joint; without ICP
+    16 and 0.35, 16 and 0.47; on the 1226 held-out views of the release, see the README)."""
     errors, _ = _all_errors(estimator, rendered)
     assert len(errors) == 19
     assert np.mean(errors < 0.02) >= 0.5 and np.median(errors) < 0.015, errors
@@ -171,10 +195,10 @@ def test_rendered_frames_mostly_within_2cm(estimator, rendered):
 
 def test_rendered_frames_rotation(estimator, rendered):
     """The models estimate rotation: the median rotation error of the cracker box, mustard
-    bottle and drill (11 instances) under 30 degrees (measured 9.9 plain, 12.6 joint; a
-    uniformly random rotation's median is 132 degrees)."""
+    bottle and drill (11 instances) under 10 degrees (measured 2.5 plain, 2.7 joint; without
+    ICP 9.9 and 12.6; a uniformly random rotation's median is 132 degrees)."""
     _, rotations = _all_errors(estimator, rendered)
-    assert len(rotations) == 11 and np.median(rotations) < 30, rotations
+    assert len(rotations) == 11 and np.median(rotations) < 10, rotations
 
 
 def test_dfsym_predict_without_checkpoint(ycb_sample_root, tmp_path: Path):

@@ -386,6 +386,7 @@ def _fails(argv: list[str], capsys, match: str) -> None:
         "out under a file",
         "masks with results",
         "depth gate with results",
+        "icp with results",
     ],
 )
 def test_pose_bad_inputs_exit_2_with_one_line(setup, tmp_path, capsys, case):
@@ -421,6 +422,9 @@ def test_pose_bad_inputs_exit_2_with_one_line(setup, tmp_path, capsys, case):
     elif case == "depth gate with results":
         argv += ["--depth-gate", "0.2"]
         match = "--depth-gate applies to --checkpoint or --pretrained only"
+    elif case == "icp with results":
+        argv += ["--icp-iterations", "5"]
+        match = "--icp-iterations applies to --checkpoint or --pretrained only"
     else:
         argv += ["--masks", str(tmp_path)]
         match = "--masks applies to --checkpoint or --pretrained only"
@@ -492,23 +496,27 @@ def test_the_flag_defaults_are_those_of_the_functions_they_call():
 
 def test_pose_pretrained_runs_the_shipped_model_with_its_depth_gate(setup, tmp_path, monkeypatch):
     """``--pretrained plain`` estimates as PoseEstimator.pretrained("plain") does (with its
-    depth gate); ``--depth-gate`` overrides the gate."""
+    depth gate and ICP); ``--depth-gate`` overrides the gate, ``--icp-iterations`` the ICP."""
     from densefusion_sym import estimator
 
     dataset, list_file, _, _ = setup
-    gates = []
+    gates, icps = [], []
     load = estimator.PoseEstimator.from_checkpoint.__func__
 
-    def recording(cls, path, device="cpu", amp="none", depth_gate=None):
+    def recording(cls, path, device="cpu", amp="none", depth_gate=None, icp=None):
         gates.append(depth_gate)
-        return load(cls, path, device, amp, depth_gate)
+        icps.append(icp)
+        return load(cls, path, device, amp, depth_gate, icp)
 
     monkeypatch.setattr(estimator.PoseEstimator, "from_checkpoint", classmethod(recording))
     argv = ["pose", "--root", str(dataset.root), "--list", str(list_file), "--pretrained",
             "plain", "--max-frames", "1", "--no-refine"]  # fmt: skip
     code, _ = _run([*argv, "--out", str(tmp_path / "a")])
     assert code == 0 and gates == [estimator.PRETRAINED_DEPTH_GATE]
+    assert icps == [estimator.DEFAULT_ICP] and estimator.DEFAULT_ICP.iterations > 0
     code, _ = _run([*argv, "--out", str(tmp_path / "b"), "--depth-gate", "0"])
     assert code == 0 and gates[1:] == [0.0]
+    code, _ = _run([*argv, "--out", str(tmp_path / "c"), "--icp-iterations", "0"])
+    assert code == 0 and icps[2].iterations == 0
     metrics = json.loads((tmp_path / "a" / "metrics.json").read_text())
     assert metrics["ALL"]["n"] == 3 and metrics["ALL"]["add_s_lt_2cm"] > 60

@@ -1,0 +1,135 @@
+"""Depth refinement by trimmed ICP: recovery of known poses, outliers, batching, settings."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from pytorch_kinematics.transforms import axis_angle_to_quaternion, quaternion_to_matrix
+from scipy.spatial import cKDTree
+
+from densefusion_sym.icp import ICPConfig, icp_refine, inlier_distance, nearest
+from ycb_tools.meshes import model_surface_points
+
+DRILL = 15  # 035_power_drill: no symmetry, so ICP has one answer
+
+
+def axis_angle_to_matrix(v: torch.Tensor) -> torch.Tensor:
+    return quaternion_to_matrix(axis_angle_to_quaternion(v))
+
+
+def _rotation_deg(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
+    cos = ((A.transpose(-1, -2) @ B).diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2
+    return torch.rad2deg(torch.arccos(cos.clamp(-1, 1)))
+
+
+def _scene(batch: int, seed: int = 0):
+    """GT poses, perturbed starts (10 deg, 2 cm) and the visible half of a second surface
+    sample of the drill, with 1 mm depth noise: (R_gt, t_gt, R0, t0, observed, model).
+    The model is sampled densely (3000 points, 4 mm apart): point-to-point ICP is no more
+    accurate than the model's sampling."""
+    g = torch.Generator().manual_seed(seed)
+    model = torch.from_numpy(np.array(model_surface_points(DRILL, 3000, seed=0)))
+    other = torch.from_numpy(np.array(model_surface_points(DRILL, 1000, seed=1)))
+    axes = torch.nn.functional.normalize(torch.randn(batch, 3, generator=g), dim=1)
+    R_gt = axis_angle_to_matrix(axes * torch.rand(batch, 1, generator=g) * math.pi)
+    t_gt = torch.tensor([0.0, 0.0, 0.8]) + 0.1 * torch.randn(batch, 3, generator=g)
+    cam = other @ R_gt.transpose(1, 2) + t_gt[:, None]  # (B, M, 3)
+    observed = []
+    for b in range(batch):  # the half facing the camera (smaller depth), 400 points of it
+        front = cam[b][cam[b, :, 2] < cam[b, :, 2].median()][:400]
+        observed.append(front + 0.001 * torch.randn(front.shape, generator=g))
+    observed = torch.stack(observed)
+    perturb = torch.nn.functional.normalize(torch.randn(batch, 3, generator=g), dim=1)
+    R0 = axis_angle_to_matrix(perturb * math.radians(10)) @ R_gt
+    shift = torch.nn.functional.normalize(torch.randn(batch, 3, generator=g), dim=1)
+    t0 = t_gt + 0.02 * shift
+    return R_gt, t_gt, R0, t0, observed, model.expand(batch, -1, -1)
+
+
+def test_icp_recovers_perturbed_poses_of_a_batch():
+    R_gt, t_gt, R0, t0, observed, model = _scene(4)
+    assert (_rotation_deg(R0, R_gt) > 9.9).all()
+    R, t = icp_refine(R0, t0, observed, model, ICPConfig())
+    assert (_rotation_deg(R, R_gt) < 1.5).all(), _rotation_deg(R, R_gt)
+    assert ((t - t_gt).norm(dim=1) < 0.002).all(), (t - t_gt).norm(dim=1)
+    assert torch.allclose(R @ R.transpose(1, 2), torch.eye(3).expand(4, 3, 3), atol=1e-5)
+    # one object at a time gives the same poses
+    for b in range(4):
+        Rb, tb = icp_refine(R0[b : b + 1], t0[b : b + 1], observed[b : b + 1],
+                            model[b : b + 1], ICPConfig())  # fmt: skip
+        assert torch.allclose(Rb[0], R[b], atol=1e-4) and torch.allclose(tb[0], t[b], atol=1e-5)
+
+
+def test_far_outliers_in_the_mask_do_not_pull_the_pose():
+    """A fifth of the points 15-20 cm behind the object's front (background in the mask)."""
+    R_gt, t_gt, R0, t0, observed, model = _scene(2, seed=1)
+    g = torch.Generator().manual_seed(2)
+    behind = torch.tensor([0, 0, 0.15]) + 0.05 * torch.rand(2, 100, 3, generator=g)
+    far = observed[:, :100] + behind
+    noisy = torch.cat([observed, far], dim=1)
+    R, t = icp_refine(R0, t0, noisy, model, ICPConfig())
+    assert (_rotation_deg(R, R_gt) < 2).all() and ((t - t_gt).norm(dim=1) < 0.003).all()
+    # without trimming (an inlier distance no pair exceeds) the outliers drag it away
+    loose = ICPConfig(start_distance=10.0, end_distance=10.0)
+    R_l, t_l = icp_refine(R0, t0, noisy, model, loose)
+    assert ((t_l - t_gt).norm(dim=1) > 0.005).all(), (t_l - t_gt).norm(dim=1)
+
+
+def test_nearest_from_trees_and_from_the_distance_matrix_agree():
+    g = torch.Generator().manual_seed(0)
+    model, points = (
+        torch.rand(2, 300, 3, generator=g) * 0.1,
+        torch.rand(2, 64, 3, generator=g) * 0.1,
+    )
+    dist, matched = nearest(points, model)
+    dist_t, matched_t = nearest(points, model, [cKDTree(m.numpy()) for m in model])
+    assert torch.equal(matched, matched_t) and (dist - dist_t).abs().max() < 1e-6
+    brute = (points[:, :, None] - model[:, None]).norm(dim=3).min(dim=2).values
+    assert (dist_t - brute).abs().max() < 1e-6
+
+
+def test_an_object_without_enough_inliers_keeps_its_pose():
+    R_gt, t_gt, R0, t0, observed, model = _scene(2, seed=3)
+    t0 = t0.clone()
+    t0[1] += torch.tensor([0.5, 0.0, 0.0])  # half a metre off: no pair within 4 cm
+    R, t = icp_refine(R0, t0, observed, model, ICPConfig())
+    assert torch.equal(R[1], R0[1]) and torch.equal(t[1], t0[1])
+    assert _rotation_deg(R[:1], R_gt[:1]).item() < 1.5
+
+
+def test_zero_iterations_is_the_identity_and_inputs_are_not_changed():
+    _, _, R0, t0, observed, model = _scene(2)
+    before = R0.clone(), t0.clone()
+    R, t = icp_refine(R0, t0, observed, model, ICPConfig(iterations=0))
+    assert torch.equal(R, R0) and torch.equal(t, t0)
+    icp_refine(R0, t0, observed, model, ICPConfig())
+    assert torch.equal(R0, before[0]) and torch.equal(t0, before[1])
+
+
+def test_float64_in_float64_out_and_no_gradient():
+    _, _, R0, t0, observed, model = _scene(1)
+    R0 = R0.double().requires_grad_()
+    R, t = icp_refine(R0, t0.double(), observed.double(), model.double(), ICPConfig())
+    assert R.dtype == t.dtype == torch.float64 and not R.requires_grad
+
+
+def test_inlier_distance_shrinks_linearly():
+    cfg = ICPConfig(iterations=5, start_distance=0.05, end_distance=0.01)
+    assert [round(inlier_distance(cfg, i), 6) for i in range(5)] == [0.05, 0.04, 0.03, 0.02, 0.01]
+    assert inlier_distance(ICPConfig(iterations=1, start_distance=0.03), 0) == 0.03
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"iterations": -1}, "iterations must be >= 0"),
+        ({"start_distance": 0.0}, "start_distance must be > 0"),
+        ({"end_distance": float("inf")}, "end_distance must be > 0"),
+        ({"min_inliers": 2}, "min_inliers must be >= 3"),
+        ({"model_points": 0}, "model_points must be >= 3"),
+    ],
+)
+def test_bad_settings_are_refused_by_name(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        ICPConfig(**kwargs)
