@@ -109,12 +109,14 @@ def icp_refine(
         no gradient flows through them.
     """
     dtype = torch.promote_types(R.dtype, torch.float32)
+    if trees is not None:
+        return _icp_with_trees(R, t, observed, model, config, trees, dtype)
     R, t = R.detach().to(dtype), t.detach().to(dtype)
     observed, model = observed.detach().to(dtype), model.detach().to(dtype)
     with torch.no_grad():
         for i in range(config.iterations):
             local = (observed - t[:, None, :]) @ R  # (B, N, 3): R^T (x - t), row vectors
-            dist, matched = nearest(local, model, trees)
+            dist, matched = nearest(local, model)
             inliers = dist < inlier_distance(config, i)
             enough = inliers.sum(dim=1) >= config.min_inliers
             if not bool(enough.any()):
@@ -124,3 +126,31 @@ def icp_refine(
             R = torch.where(enough[:, None, None], R_new, R)
             t = torch.where(enough[:, None], t_new, t)
     return R, t
+
+
+def _kabsch(source: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The rigid motion (R, t) minimising sum_i |R s_i + t - y_i|^2 of (N, 3) float64 arrays,
+    a proper rotation."""
+    s_mean, y_mean = source.mean(axis=0), target.mean(axis=0)
+    U, _, Vt = np.linalg.svd((target - y_mean).T @ (source - s_mean))
+    fix = np.diag([1.0, 1.0, 1.0 if np.linalg.det(U @ Vt) >= 0 else -1.0])
+    R = U @ fix @ Vt
+    return R, y_mean - R @ s_mean
+
+
+def _icp_with_trees(R, t, observed, model, config, trees, dtype):
+    """:func:`icp_refine` one object at a time in float64 NumPy with the k-d trees (on the CPU
+    a torch step costs more than the tree query itself)."""
+    R_out, t_out = R.detach().to(dtype).clone(), t.detach().to(dtype).clone()
+    points = observed.detach().double().numpy()
+    models = model.detach().double().numpy()
+    for b, tree in enumerate(trees):
+        Rb, tb = R_out[b].double().numpy(), t_out[b].double().numpy()
+        for i in range(config.iterations):
+            dist, index = tree.query((points[b] - tb) @ Rb)
+            inliers = dist < inlier_distance(config, i)
+            if inliers.sum() < config.min_inliers:
+                break
+            Rb, tb = _kabsch(models[b][index[inliers]], points[b][inliers])
+        R_out[b], t_out[b] = torch.from_numpy(Rb), torch.from_numpy(tb)
+    return R_out, t_out

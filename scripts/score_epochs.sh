@@ -38,7 +38,8 @@ snapshot() {  # copy each run's last.pt as the epoch's checkpoint once its log l
         [ -f "$log" ] || continue
         epoch=$(($(wc -l < "$log") - 1))
         ckpt="$TREND/${mode}_e$epoch.pt"
-        if [ ! -f "$ckpt" ]; then
+        # the trainer writes the epoch's log line before its last.pt: wait for the latter
+        if [ ! -f "$ckpt" ] && [ "$RUNS/$mode/last.pt" -nt "$log" ]; then
             cp "$RUNS/$mode/last.pt" "$ckpt.tmp"
             mv "$ckpt.tmp" "$ckpt"
         fi
