@@ -9,9 +9,9 @@ the rigid motion of the model points onto their observed partners in closed form
 Kabsch). The observed points are the visible surface only; pairing each of them with its
 nearest model point, not the other way round, leaves the hidden side of the model out.
 
-Nearest neighbours come from a distance matrix (any device), or on the CPU from k-d trees of
-the models built once (``scipy.spatial.cKDTree``; 500 points against 1000 model points on one
-thread: 0.3 ms an object against 1 ms).
+Nearest neighbours come from a distance matrix (any device, batched), or on the CPU from k-d
+trees of the models built once (``scipy.spatial.cKDTree``, one object at a time in NumPy; 500
+points against 1000 model points on one thread: 0.3 ms an object against 1 ms).
 
 Conventions: camera frame, metres; pose x_cam = R x_model + t; a cloud is (..., N, 3) with one
 point a row. Batched over objects, device-agnostic, float32 or wider.
@@ -70,18 +70,10 @@ def inlier_distance(config: ICPConfig, iteration: int) -> float:
     )
 
 
-def nearest(
-    points: torch.Tensor, model: torch.Tensor, trees: Sequence[cKDTree] | None = None
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """For each of ``points`` (B, N, 3) its nearest of ``model`` (B, M, 3): distances (B, N)
-    metres and the model points (B, N, 3). ``trees``: a k-d tree of each ``model[b]`` (CPU
-    tensors only), queried instead of the distance matrix."""
-    if trees is None:
-        dist, index = torch.cdist(points, model).min(dim=2)
-    else:
-        found = [tree.query(p) for tree, p in zip(trees, points.numpy(), strict=True)]
-        dist = torch.from_numpy(np.stack([d for d, _ in found])).to(points.dtype)
-        index = torch.from_numpy(np.stack([i for _, i in found]))
+def nearest(points: torch.Tensor, model: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """For each of ``points`` (B, N, 3) its nearest of ``model`` (B, M, 3), by the distance
+    matrix: distances (B, N) metres and the model points (B, N, 3)."""
+    dist, index = torch.cdist(points, model).min(dim=2)
     matched = torch.gather(model, 1, index[..., None].expand(-1, -1, 3))
     return dist, matched
 
@@ -101,8 +93,9 @@ def icp_refine(
         observed: (B, N, 3) the objects' depth points, camera frame, metres.
         model: (B, M, 3) their model's surface points, model frame, metres.
         config: iterations and inlier distances.
-        trees: ``cKDTree(model[b])`` for each object, CPU only (see :func:`nearest`); the
-            result is the distance matrix's up to ties.
+        trees: ``cKDTree(model[b])`` for each object, CPU tensors only: nearest neighbours
+            from them instead of the distance matrix, one object at a time; the same poses
+            up to pairs that float32 distances move across an inlier distance.
 
     Returns:
         The refined (R, t), the shapes of the inputs, in float32 or the inputs' wider dtype;
@@ -130,7 +123,9 @@ def icp_refine(
 
 def _kabsch(source: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The rigid motion (R, t) minimising sum_i |R s_i + t - y_i|^2 of (N, 3) float64 arrays,
-    a proper rotation."""
+    a proper rotation: :func:`~densefusion_sym.correspondence.weighted_kabsch` in NumPy with
+    unit weights (400 pairs: 120 us, against 306 us for scipy's ``Rotation.align_vectors``
+    and about 300 us for the torch function on one object)."""
     s_mean, y_mean = source.mean(axis=0), target.mean(axis=0)
     U, _, Vt = np.linalg.svd((target - y_mean).T @ (source - s_mean))
     fix = np.diag([1.0, 1.0, 1.0 if np.linalg.det(U @ Vt) >= 0 else -1.0])
@@ -138,7 +133,15 @@ def _kabsch(source: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndar
     return R, y_mean - R @ s_mean
 
 
-def _icp_with_trees(R, t, observed, model, config, trees, dtype):
+def _icp_with_trees(
+    R: torch.Tensor,
+    t: torch.Tensor,
+    observed: torch.Tensor,
+    model: torch.Tensor,
+    config: ICPConfig,
+    trees: Sequence[cKDTree],
+    dtype: torch.dtype,
+) -> tuple[torch.Tensor, torch.Tensor]:
     """:func:`icp_refine` one object at a time in float64 NumPy with the k-d trees (on the CPU
     a torch step costs more than the tree query itself)."""
     R_out, t_out = R.detach().to(dtype).clone(), t.detach().to(dtype).clone()

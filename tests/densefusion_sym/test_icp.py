@@ -76,17 +76,26 @@ def test_far_outliers_in_the_mask_do_not_pull_the_pose():
     assert ((t_l - t_gt).norm(dim=1) > 0.005).all(), (t_l - t_gt).norm(dim=1)
 
 
-def test_nearest_from_trees_and_from_the_distance_matrix_agree():
+def test_nearest_is_the_brute_force_nearest_model_point():
     g = torch.Generator().manual_seed(0)
     model, points = (
         torch.rand(2, 300, 3, generator=g) * 0.1,
         torch.rand(2, 64, 3, generator=g) * 0.1,
     )
     dist, matched = nearest(points, model)
-    dist_t, matched_t = nearest(points, model, [cKDTree(m.numpy()) for m in model])
-    assert torch.equal(matched, matched_t) and (dist - dist_t).abs().max() < 1e-6
-    brute = (points[:, :, None] - model[:, None]).norm(dim=3).min(dim=2).values
-    assert (dist_t - brute).abs().max() < 1e-6
+    all_dist = (points[:, :, None] - model[:, None]).norm(dim=3)
+    brute, index = all_dist.min(dim=2)
+    assert (dist - brute).abs().max() < 1e-6
+    assert torch.equal(matched, torch.gather(model, 1, index[..., None].expand(-1, -1, 3)))
+
+
+def test_icp_with_k_d_trees_gives_the_distance_matrix_poses():
+    R_gt, t_gt, R0, t0, observed, model = _scene(3, seed=5)
+    trees = [cKDTree(m.numpy()) for m in model]
+    R, t = icp_refine(R0, t0, observed, model, ICPConfig())
+    R_k, t_k = icp_refine(R0, t0, observed, model, ICPConfig(), trees)
+    assert R_k.dtype == R.dtype == torch.float32
+    assert (_rotation_deg(R_k, R) < 0.1).all() and ((t_k - t).norm(dim=1) < 1e-4).all()
 
 
 def test_an_object_without_enough_inliers_keeps_its_pose():
