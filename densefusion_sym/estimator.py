@@ -3,7 +3,8 @@
 All objects of an image run through the networks as one batch: sampled points and crops as in
 training, PoseNet (with the symmetry features of SymmetryNet unless the checkpoint is plain
 DenseFusion), the most confident point's pose, the refiner's iterations, then ICP of the
-object's model points to its depth points (:mod:`densefusion_sym.icp`). The symmetries
+object's model points to its depth points, the mask's depth holes filled
+(:mod:`densefusion_sym.icp`). The symmetries
 used are reported as the SymmetryPredictor would find them (aggregated and verified, camera
 frame).
 
@@ -35,7 +36,7 @@ from symmetrynet.geometry import Symmetry
 from symmetrynet.predictor import candidates, frame_free_space, postprocess
 from ycb_tools import registry
 from ycb_tools.meshes import model_surface_points
-from ycb_tools.observation import check_inputs, observe_object
+from ycb_tools.observation import check_inputs, observe_object, refinement_points
 
 logger = logging.getLogger(__name__)
 
@@ -220,12 +221,13 @@ class PoseEstimator:
             self._trees[class_id] = cKDTree(self._model_points[class_id])
         return self._trees[class_id]
 
-    def _depth_refine(self, pose: Pose, points: torch.Tensor, class_ids: Sequence[int]):
-        """(R (B, 3, 3), t (B, 3)): ``pose`` refined by ICP against ``points`` (B, N, 3);
-        objects without model points keep theirs."""
+    def _depth_refine(self, pose: Pose, observed: Sequence[np.ndarray], class_ids: Sequence[int]):
+        """(R (B, 3, 3), t (B, 3)): ``pose`` refined by ICP against the ``observed`` (N, 3)
+        points of each object; objects without model points keep theirs."""
         R, t = pose.R.float(), pose.t.float()
         if self.icp is None or self.icp.iterations == 0:
             return R, t
+        points = torch.from_numpy(np.stack(observed)).float().to(R.device)
         found = [(b, self.model_points(c)) for b, c in enumerate(class_ids)]
         rows = [b for b, m in found if m is not None]
         models = [m for _, m in found if m is not None]
@@ -283,6 +285,7 @@ class PoseEstimator:
         min_points = self.config.min_points
         results: list[ObjectPose] = []
         observed = []
+        icp_points: list[np.ndarray] = []
         for class_id, mask in masks:
             if not 1 <= class_id <= num_objects:
                 raise ValueError(f"class id {class_id} is outside 1..{num_objects} of this model")
@@ -303,6 +306,11 @@ class PoseEstimator:
                 depth_gate=self.depth_gate,
             )  # fmt: skip
             observed.append((result, obs))
+            if self.icp is not None and self.icp.iterations > 0:
+                icp_points.append(refinement_points(
+                    depth, K, mask.astype(bool), self.config.num_points,
+                    np.random.default_rng(seed), self.depth_gate, self.icp.fill_holes,
+                ))  # fmt: skip
         if not observed:
             return results
         dev = self.device
@@ -314,7 +322,7 @@ class PoseEstimator:
         with autocast(self.amp, dev):
             output, pose = self.model.estimate(img, points, choose, cls, iterations)
         output, pose = float32(output), float32(pose)
-        R, t = self._depth_refine(pose, points, [r.class_id for r, _ in observed])
+        R, t = self._depth_refine(pose, icp_points, [r.class_id for r, _ in observed])
         with torch.no_grad():
             quat = Pose(R, t).quaternion()
             conf = output.dense.confidence.max(dim=1).values

@@ -41,6 +41,9 @@ class ICPConfig:
         min_inliers: an object with fewer inlier pairs in an iteration keeps its pose of that
             iteration's start.
         model_points: model surface points an object (the estimator samples them).
+        fill_holes: the estimator's observed points for ICP include the mask's pixels
+            without depth, at the depth of their nearest pixel with depth
+            (:func:`ycb_tools.observation.fill_depth_holes`).
     """
 
     iterations: int = 40
@@ -48,6 +51,7 @@ class ICPConfig:
     end_distance: float = 0.01
     min_inliers: int = 20
     model_points: int = 1000
+    fill_holes: bool = True
 
     def __post_init__(self):
         if self.iterations < 0:

@@ -1,7 +1,8 @@
 """What the networks see of one object in one RGB-D image: the checks of the raw inputs, the
 points sampled from valid depth inside the mask and the DenseFusion-style RGB crop. Training
 samples (:mod:`ycb_tools.dataset`) and both predictors go through it, so training and
-inference see the same thing.
+inference see the same thing. Also the points the pose estimator's depth refinement aligns
+the model to, with the mask's depth holes filled.
 
 Conventions: metres; camera frame x right, y down, z forward; rgb (H, W, 3) uint8; depth
 (H, W) float metres, 0 = missing; mask (H, W) bool.
@@ -124,6 +125,65 @@ def gate_depth(depth: np.ndarray, mask: np.ndarray, gate: float) -> np.ndarray:
         return valid
     median = float(np.median(depth[valid]))
     return valid & (np.abs(depth - median) < gate)
+
+
+def fill_depth_holes(depth: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """(H, W) float32 copy of ``depth`` (H, W) metres in which each pixel of ``mask`` (H, W)
+    bool without depth takes the depth of the nearest pixel of the mask that has one (image
+    distance; :func:`cv2.distanceTransformWithLabels`); pixels outside the mask are kept.
+
+    A real sensor leaves holes on dark, shiny or steep surfaces (the black cap of YCB-Video's
+    marker: a third of its mask), so the valid points cover only part of the object and a
+    model aligned to them can slide along it; the filled pixels put the missing part back at
+    about the depth of its neighbours. A mask without valid depth is returned unfilled."""
+    out = np.array(depth, dtype=np.float32)
+    box = mask_box(mask)
+    if box is None:
+        return out
+    rmin, rmax, cmin, cmax = box
+    sub = out[rmin:rmax, cmin:cmax]
+    inside = mask[rmin:rmax, cmin:cmax]
+    valid = inside & (sub > 0)
+    holes = inside & ~valid
+    if not holes.any() or not valid.any():
+        return out
+    # distance to, and label of, the nearest zero pixel: zeros are the mask's valid pixels
+    _, labels = cv2.distanceTransformWithLabels(
+        (~valid).astype(np.uint8), cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL
+    )
+    depth_of_label = np.zeros(int(labels.max()) + 1, np.float32)
+    depth_of_label[labels[valid]] = sub[valid]
+    sub[holes] = depth_of_label[labels[holes]]
+    return out
+
+
+def refinement_points(
+    depth: np.ndarray,
+    K: np.ndarray,
+    mask: np.ndarray,
+    num_points: int,
+    rng: np.random.Generator,
+    depth_gate: float = 0.0,
+    fill_holes: bool = True,
+) -> np.ndarray:
+    """(num_points, 3) float64 camera-frame points (metres) of ``mask`` that depth refinement
+    aligns an object's model to: ``num_points`` pixels of the mask with depth (holes filled
+    first by :func:`fill_depth_holes` when ``fill_holes``), within ``depth_gate`` metres of the
+    median depth (:func:`gate_depth`, 0 = all), wrap-padded when fewer.
+
+    Raises:
+        ValueError: no pixel of the mask has depth.
+    """
+    if fill_holes:
+        depth = fill_depth_holes(depth, mask)
+    keep = gate_depth(depth, mask, depth_gate)
+    rows, cols = np.nonzero(keep)
+    if len(rows) == 0:
+        raise ValueError("no valid depth in the mask")
+    pick = rng.permutation(len(rows))[:num_points]
+    if len(pick) < num_points:
+        pick = np.pad(pick, (0, num_points - len(pick)), mode="wrap")
+    return backproject(depth, K, rows[pick], cols[pick])
 
 
 def observe_object(

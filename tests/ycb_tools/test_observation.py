@@ -1,4 +1,5 @@
-"""ycb_tools.observation: input checks, crop box, colour jitter and observe_object."""
+"""ycb_tools.observation: input checks, crop box, colour jitter, observe_object and the
+depth refinement's points."""
 
 from __future__ import annotations
 
@@ -10,9 +11,11 @@ from ycb_tools.observation import (
     IMAGENET_STD,
     check_inputs,
     crop_box,
+    fill_depth_holes,
     gate_depth,
     jitter_colors,
     observe_object,
+    refinement_points,
 )
 
 K = np.array([[100.0, 0.0, 15.0], [0.0, 100.0, 10.0], [0.0, 0.0, 1.0]])
@@ -264,3 +267,70 @@ def test_observe_object_samples_inside_the_gate_unless_too_few_remain():
     # a gate that would leave fewer than min_points keeps them all
     few = observe_object(rgb, depth, Kq, mask, 500, 32, rng, min_points=700, depth_gate=0.1)
     assert few.points[:, 2].max() == pytest.approx(1.4)
+
+
+# ------------------------------------------------------------------ depth holes
+
+
+def _rod(hole_from: int = 30):
+    """A 40x40 depth image: a vertical rod (columns 18-21) whose depth grows 1 mm a row from
+    0.8 m, the rows from ``hole_from`` on without depth (a dark cap); behind it a wall at 1.5 m
+    with a hole of its own."""
+    depth = np.full((40, 40), 1.5)
+    depth[0:5, 0:5] = 0.0
+    mask = np.zeros((40, 40), bool)
+    mask[:, 18:22] = True
+    depth[:, 18:22] = (0.8 + 0.001 * np.arange(40))[:, None]
+    depth[hole_from:, 18:22] = 0.0
+    return depth, mask
+
+
+def test_holes_in_the_mask_take_the_depth_of_the_nearest_valid_pixel():
+    depth, mask = _rod()
+    before = depth.copy()
+    filled = fill_depth_holes(depth, mask)
+    np.testing.assert_array_equal(depth, before)  # the input is left alone
+    assert filled.dtype == np.float32 and (filled[mask] > 0).all()
+    np.testing.assert_allclose(filled[30:, 18:22], np.float32(0.8 + 0.029), atol=1e-7)
+    np.testing.assert_array_equal(filled[~mask], before[~mask].astype(np.float32))
+    assert (filled[0:5, 0:5] == 0).all()  # holes outside the mask stay holes
+    # a pixel is filled from its own nearest valid pixel: a hole in the middle of the rod
+    depth[10, 19] = 0.0
+    assert fill_depth_holes(depth, mask)[10, 19] == pytest.approx(0.8 + 0.001 * 9, abs=1.1e-3)
+
+
+def test_a_mask_without_holes_or_without_depth_is_left_as_it_is():
+    depth, mask = _rod(hole_from=40)
+    np.testing.assert_array_equal(fill_depth_holes(depth, mask), depth.astype(np.float32))
+    empty = np.zeros_like(mask)
+    np.testing.assert_array_equal(fill_depth_holes(depth, empty), depth.astype(np.float32))
+    np.testing.assert_array_equal(
+        fill_depth_holes(np.zeros((40, 40)), mask), np.zeros((40, 40), np.float32)
+    )
+
+
+def test_refinement_points_cover_the_rod_where_its_depth_is_missing():
+    """The filled points reach the rod's far end (row 39: y = 0.29 * z at 100 px focal
+    length and principal point row 10); without filling they stop at row 29."""
+    depth, mask = _rod()
+    Kq = np.array([[100.0, 0, 20], [0, 100.0, 10], [0, 0, 1]])
+    rng = np.random.default_rng(0)
+    filled = refinement_points(depth, Kq, mask, 400, rng, depth_gate=0.15)
+    valid = refinement_points(depth, Kq, mask, 400, rng, depth_gate=0.15, fill_holes=False)
+    assert filled.shape == valid.shape == (400, 3) and filled.dtype == np.float64
+    rows_f = filled[:, 1] / filled[:, 2] * 100 + 10
+    rows_v = valid[:, 1] / valid[:, 2] * 100 + 10
+    assert rows_f.max() == pytest.approx(39) and rows_v.max() == pytest.approx(29)
+    assert len(np.unique(valid, axis=0)) == 120  # 120 valid pixels, wrap-padded to 400
+    assert (np.abs(filled[:, 2] - 0.8) < 0.04).all()
+
+
+def test_refinement_points_gate_far_depth_and_refuse_an_empty_mask():
+    depth, mask = _rod(hole_from=40)
+    depth[:, 18] = 1.5  # the wall's depth along the mask's edge
+    Kq = np.array([[100.0, 0, 20], [0, 100.0, 10], [0, 0, 1]])
+    rng = np.random.default_rng(0)
+    assert refinement_points(depth, Kq, mask, 200, rng, depth_gate=0.15)[:, 2].max() < 0.85
+    assert refinement_points(depth, Kq, mask, 200, rng)[:, 2].max() == pytest.approx(1.5)
+    with pytest.raises(ValueError, match="no valid depth in the mask"):
+        refinement_points(np.zeros((40, 40)), Kq, mask, 200, rng)
