@@ -8,7 +8,14 @@ import torch
 from pytorch_kinematics.transforms import axis_angle_to_quaternion, quaternion_to_matrix
 from scipy.spatial import cKDTree
 
-from densefusion_sym.icp import ICPConfig, icp_refine, inlier_distance, nearest
+from densefusion_sym.icp import (
+    ICPConfig,
+    icp_refine,
+    inlier_distance,
+    inlier_fraction,
+    nearest,
+    restart_poses,
+)
 from ycb_tools.meshes import model_surface_points
 
 DRILL = 15  # 035_power_drill: no symmetry, so ICP has one answer
@@ -23,8 +30,8 @@ def _rotation_deg(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
     return torch.rad2deg(torch.arccos(cos.clamp(-1, 1)))
 
 
-def _scene(batch: int, seed: int = 0):
-    """GT poses, perturbed starts (10 deg, 2 cm) and the visible half of a second surface
+def _scene(batch: int, seed: int = 0, degrees: float = 10.0):
+    """GT poses, perturbed starts (``degrees``, 2 cm) and the visible half of a second surface
     sample of the drill, with 1 mm depth noise: (R_gt, t_gt, R0, t0, observed, model).
     The model is sampled densely (3000 points, 4 mm apart): point-to-point ICP is no more
     accurate than the model's sampling."""
@@ -41,7 +48,7 @@ def _scene(batch: int, seed: int = 0):
         observed.append(front + 0.001 * torch.randn(front.shape, generator=g))
     observed = torch.stack(observed)
     perturb = torch.nn.functional.normalize(torch.randn(batch, 3, generator=g), dim=1)
-    R0 = axis_angle_to_matrix(perturb * math.radians(10)) @ R_gt
+    R0 = axis_angle_to_matrix(perturb * math.radians(degrees)) @ R_gt
     shift = torch.nn.functional.normalize(torch.randn(batch, 3, generator=g), dim=1)
     t0 = t_gt + 0.02 * shift
     return R_gt, t_gt, R0, t0, observed, model.expand(batch, -1, -1)
@@ -137,8 +144,61 @@ def test_inlier_distance_shrinks_linearly():
         ({"end_distance": float("inf")}, "end_distance must be > 0"),
         ({"min_inliers": 2}, "min_inliers must be >= 3"),
         ({"model_points": 0}, "model_points must be >= 3"),
+        ({"restart_fit": 1.5}, r"restart_fit must be in \[0, 1\]"),
+        ({"restart_angle": 0.0}, r"restart_angle must be in \(0, 180\]"),
+        ({"restart_screen": 0}, "restart_screen must be >= 1"),
     ],
 )
 def test_bad_settings_are_refused_by_name(kwargs, match):
     with pytest.raises(ValueError, match=match):
         ICPConfig(**kwargs)
+
+
+# ------------------------------------------------------------------ restarts
+
+
+def test_restart_poses_turn_about_the_camera_axes_through_the_model_centre():
+    _, _, R0, t0, _, model = _scene(2)
+    R_s, t_s = restart_poses(R0, t0, model, 30.0)
+    assert R_s.shape == (2, 6, 3, 3) and t_s.shape == (2, 6, 3)
+    centre = model.mean(dim=1)
+    before = (R0 @ centre[..., None])[..., 0] + t0
+    after = (R_s @ centre[:, None, :, None])[..., 0] + t_s
+    torch.testing.assert_close(after, before[:, None].expand(-1, 6, -1), atol=1e-6, rtol=0)
+    turns = R_s @ R0[:, None].transpose(-1, -2)  # camera-frame turns
+    angles = _rotation_deg(turns, torch.eye(3).expand(2, 6, 3, 3))
+    torch.testing.assert_close(angles, torch.full_like(angles, 30.0), atol=1e-3, rtol=0)
+    # about x, y, z, each way: the turns' axes are the camera's
+    axes = torch.stack([turns[..., 2, 1] - turns[..., 1, 2], turns[..., 0, 2] - turns[..., 2, 0],
+                        turns[..., 1, 0] - turns[..., 0, 1]], dim=-1)  # fmt: skip
+    expected = torch.cat([torch.eye(3), -torch.eye(3)]).to(R0.dtype)
+    order = torch.tensor([0, 3, 1, 4, 2, 5])
+    torch.testing.assert_close(torch.sign(axes.round(decimals=3))[0], expected[order])
+
+
+def test_inlier_fraction_counts_the_observed_points_near_the_model():
+    R_gt, t_gt, _, _, observed, model = _scene(2)
+    fit = inlier_fraction(R_gt, t_gt, observed, model, 0.01)
+    torch.testing.assert_close(fit, torch.ones(2, dtype=fit.dtype))
+    moved = observed.clone()
+    moved[:, :100] += torch.tensor([0.0, 0.0, 0.5])  # 100 of 400 points half a metre off
+    fit = inlier_fraction(R_gt, t_gt, moved, model, 0.01)
+    trees = [cKDTree(m.numpy()) for m in model]
+    torch.testing.assert_close(fit, torch.full((2,), 0.75, dtype=fit.dtype))
+    torch.testing.assert_close(inlier_fraction(R_gt, t_gt, moved, model, 0.01, trees), fit)
+
+
+def test_restarts_recover_starts_that_converge_to_a_wrong_fit():
+    """Starts 60 degrees and 2 cm off the drill: of 32, ICP alone ends 11 more than 5 degrees
+    off (its fits of the observed points down to 0.64), with restarts 8 (measured); no object
+    ends worse, and the k-d trees give the same poses."""
+    R_gt, t_gt, R0, t0, observed, model = _scene(32, degrees=60.0)
+    alone = icp_refine(R0, t0, observed, model, ICPConfig(restart_fit=0.0))[0]
+    R, t = icp_refine(R0, t0, observed, model, ICPConfig())
+    failed_alone = int((_rotation_deg(alone, R_gt) > 5).sum())
+    failed = int((_rotation_deg(R, R_gt) > 5).sum())
+    assert failed_alone >= 10 and failed <= failed_alone - 3, (failed_alone, failed)
+    assert (_rotation_deg(R, R_gt) <= _rotation_deg(alone, R_gt) + 1.0).all()
+    trees = [cKDTree(model[0].numpy())] * 32
+    R_k, _ = icp_refine(R0, t0, observed, model, ICPConfig(), trees)
+    assert (_rotation_deg(R_k, R) < 1.0).float().mean() >= 0.9

@@ -74,7 +74,7 @@ def test_real_frame(estimator, ycb_sample_root):
 
 def test_real_frames_joint_within_2cm(ycb_sample_root):
     """The shipped joint model (``dfsym predict``'s default) puts every object of both real
-    frames within 2 cm ADD-S (measured 0.15 to 1.02 cm; 0.51 to 1.10 without ICP)."""
+    frames within 2 cm ADD-S (measured 0.06 to 0.37 cm; 0.51 to 1.10 without ICP)."""
     joint, dataset = PoseEstimator.pretrained("joint"), YCBVideo(ycb_sample_root)
     for name in ("0000/000001", "0000/000002"):
         errors = _add_s(joint, dataset, name)
@@ -84,8 +84,8 @@ def test_real_frames_joint_within_2cm(ycb_sample_root):
 @pytest.mark.parametrize("variant", ["joint", "plain"])
 def test_icp_brings_the_real_objects_closer(ycb_sample_root, variant):
     """ICP after the networks: the six objects of both real frames within 2 cm ADD-S and on
-    average at most 0.6 times as far as without it (measured joint 0.47 against 0.89 cm,
-    plain 0.34 against 0.78; the largest 1.02 and 0.80 cm)."""
+    average at most 0.6 times as far as without it (measured joint 0.20 against 0.89 cm,
+    plain 0.28 against 0.78; the largest 0.37 and 0.68 cm)."""
     dataset = YCBVideo(ycb_sample_root)
     errors = {}
     for icp in (DEFAULT_ICP, None):
@@ -101,8 +101,8 @@ def test_the_depth_gate_on_real_frames(shared_data: Path):
     """Real frame 0001/000001: the GT masks of its cracker box and mustard bottle hold depth up
     to half a metre apart. The shipped joint model estimates with :data:`PRETRAINED_DEPTH_GATE`
     (0.15 m; its file keeps the 0.1 m it was trained with): the mustard bottle within 2 cm
-    ADD-S (measured 0.33 cm with ICP, 1.2 without), closer than with the 0.1 m gate (2.0 cm,
-    2.8 without ICP); the cracker box within 4 cm (0.39 cm, 2.2 without ICP). Over all 133
+    ADD-S (measured 0.28 cm with ICP, 1.2 without), closer than with the 0.1 m gate (1.8 cm,
+    2.8 without ICP); the cracker box within 4 cm (0.37 cm, 2.2 without ICP). Over all 133
     real objects and the 1226 held-out views the 0.15 m gate is ahead (the constant's
     figures)."""
     real = shared_data / "ycbv_real_dev"
@@ -179,14 +179,14 @@ def _all_errors(estimator: PoseEstimator, root: Path) -> tuple[np.ndarray, np.nd
 
 def test_rendered_fixed_object_within_2cm(rendered):
     """A fixed seeded object, the bowl (a symmetric class) of the first frame, within 2 cm
-    ADD-S by the shipped joint model (measured 0.22 cm; 0.35 without ICP)."""
+    ADD-S by the shipped joint model (measured 0.23 cm; 0.35 without ICP)."""
     errors = _add_s(PoseEstimator.pretrained("joint"), YCBVideo(rendered), "data_syn/000000")
     assert errors["024_bowl"] < 0.02, errors
 
 
 def test_rendered_frames_mostly_within_2cm(estimator, rendered):
     """Of the 19 objects of the four frames, at least half within 2 cm ADD-S and the median
-    under 1.5 cm (measured 17 of 19 and 0.24 cm plain, 16 and 0.23 cm joint; without ICP
+    under 1.5 cm (measured 17 of 19 and 0.24 cm plain, 16 and 0.24 cm joint; without ICP
     16 and 0.35, 16 and 0.49; on the 1226 held-out views of the release, see the README)."""
     errors, _ = _all_errors(estimator, rendered)
     assert len(errors) == 19
@@ -195,7 +195,7 @@ def test_rendered_frames_mostly_within_2cm(estimator, rendered):
 
 def test_rendered_frames_rotation(estimator, rendered):
     """The models estimate rotation: the median rotation error of the cracker box, mustard
-    bottle and drill (11 instances) under 10 degrees (measured 2.5 plain, 3.7 joint; without
+    bottle and drill (11 instances) under 10 degrees (measured 2.8 plain, 1.6 joint; without
     ICP 9.9 and 13.0; a uniformly random rotation's median is 132 degrees)."""
     _, rotations = _all_errors(estimator, rendered)
     assert len(rotations) == 11 and np.median(rotations) < 10, rotations
