@@ -115,6 +115,7 @@ def _symmetry(args: argparse.Namespace) -> int:
             class_names=dataset.class_names,
             seed=args.seed,
             progress=update,
+            annotations=dataset.symmetry_table,
         )
     finally:
         close()

@@ -240,7 +240,14 @@ def symmetry_summary(records: Mapping[str, MatchRecords]) -> dict[str, dict]:
     return {kind: _entry(records.get(kind, MatchRecords.empty())) for kind in SYMMETRY_TYPES}
 
 
-def gt_symmetries(class_name: str, R: np.ndarray, t: np.ndarray) -> list[Symmetry]:
-    """The registry's symmetries of a class carried to the camera by the pose (R (3, 3),
-    t (3,) metres), typed."""
-    return symmetries_from_annotation(registry.symmetries(class_name).to_camera(R, t))
+def gt_symmetries(
+    class_name: str,
+    R: np.ndarray,
+    t: np.ndarray,
+    annotation: registry.SymmetryAnnotation | None = None,
+) -> list[Symmetry]:
+    """The symmetries of a class carried to the camera by the pose (R (3, 3), t (3,) metres),
+    typed: ``annotation``'s (model frame), else the registry's."""
+    if annotation is None:
+        annotation = registry.symmetries(class_name)
+    return symmetries_from_annotation(annotation.to_camera(R, t))

@@ -1,8 +1,9 @@
 """SymmetryNet (and the geometric baseline) run over the GT objects of YCB-Video frames, scored
 by :mod:`ycb_eval.symmetry_eval` (``ycb-eval symmetry``).
 
-- Every GT object of every frame is one object; its GT symmetries are the registry's
-  annotation carried to the camera by the GT pose (:func:`ycb_eval.symmetry_eval.gt_symmetries`).
+- Every GT object of every frame is one object; its GT symmetries are the dataset's own
+  annotation (``symmetries.json`` of its root) or the registry's, carried to the camera by the
+  GT pose (:func:`ycb_eval.symmetry_eval.gt_symmetries`).
 - The dense error is taken over the ``num_points`` points the predictor sampled from the GT
   mask (the same seed, ``num_points``, ``crop_size`` and ``min_points`` as
   ``predictor.config``, so :func:`ycb_tools.observation.observe_object` returns the very same
@@ -19,7 +20,7 @@ Conventions: camera frame, metres; class ids 1-based. Reading the frames is the 
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -124,6 +125,7 @@ def evaluate_symmetries(
     seed: int = 0,
     detector: DetectorConfig | None = None,
     progress: Callable[[int], None] | None = None,
+    annotations: Mapping[str, registry.SymmetryAnnotation] | None = None,
 ) -> SymmetryEvaluation:
     """Predict the symmetries of every GT object of ``frames`` and match them to the GT.
 
@@ -136,11 +138,13 @@ def evaluate_symmetries(
             convention) records; each convention of ``by_class`` uses its own.
         baseline: also run the geometric baseline on the same points.
         max_objects: > 0: stop after this many evaluated objects.
-        class_names: names of class ids 1..len (the dataset's); a name the registry has no
-            annotation for is skipped.
+        class_names: names of class ids 1..len (the dataset's); a name neither
+            ``annotations`` nor the registry annotates is skipped.
         seed: of the point sampling (the predictor's and the evaluation's).
         detector: the baseline's settings.
         progress: called with the number of objects evaluated so far.
+        annotations: model-frame symmetries by class name that come before the registry's
+            (a dataset's own table, :attr:`ycb_tools.reader.YCBVideo.symmetry_table`).
     """
     if max_objects < 0:
         raise ValueError(f"max_objects must be >= 0, got {max_objects}")
@@ -164,7 +168,8 @@ def evaluate_symmetries(
             if max_objects and result.objects >= max_objects:
                 return result
             name = class_names[class_id - 1] if 1 <= class_id <= len(class_names) else ""
-            if name not in registry.CLASS_NAMES:
+            annotation = (annotations or {}).get(name)
+            if annotation is None and name not in registry.CLASS_NAMES:
                 skip(frame, class_id, f"no symmetry annotation for class {name or class_id!r}")
                 continue
             mask = frame.mask(class_id)
@@ -183,7 +188,7 @@ def evaluate_symmetries(
                 np.random.default_rng(seed),
                 min_points=cfg.min_points,
             )
-            gt = gt_symmetries(name, frame.R(class_id), frame.t(class_id))
+            gt = gt_symmetries(name, frame.R(class_id), frame.t(class_id), annotation)
             score_object(predicted, gt, obs.points, per_class(result.by_class, name),
                          result.records, threshold)  # fmt: skip
             if base is not None and result.baseline_by_class is not None:

@@ -1,8 +1,9 @@
-"""``ycb-tools``: the dataset commands (synth, check, align-meshes, merge)."""
+"""``ycb-tools``: the dataset commands (synth, check, align-meshes, merge, realism, shapes)."""
 
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import sys
 import time
@@ -163,7 +164,25 @@ def synth_values(args: argparse.Namespace) -> dict:
     return values
 
 
+def _symmetry_subset(path: Path, names: list[str]) -> dict:
+    """The entries of the symmetry table ``path`` for ``names``, as a table; YCB-Video names
+    the table lacks are left to the registry, other names are refused."""
+    from ycb_tools import registry
+    from ycb_tools.reader import read_symmetry_table
+
+    read_symmetry_table(path)  # checks the format, naming the file
+    objects = json.loads(path.read_text())["objects"]
+    missing = [n for n in names if n not in objects and n not in registry.CLASS_NAMES]
+    if missing:
+        more = f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""
+        raise ValueError(f"--symmetries {path}: no entry for {missing[0]}{more}")
+    chosen = {n: objects[n] for n in names if n in objects}
+    return {"_source": f"ycb-tools synth --symmetries {path}", "objects": chosen}
+
+
 def _synth(args: argparse.Namespace) -> int:
+    from ycb_tools.files import write_bytes_atomic
+    from ycb_tools.reader import SYMMETRY_TABLE
     from ycb_tools.synth import SynthConfig, folder_sources, synthesize, ycb_sources
 
     if args.workers < 1:
@@ -173,6 +192,7 @@ def _synth(args: argparse.Namespace) -> int:
         raise ValueError("give --meshes or --classes, not both")
     check_output_folder(args.out, "--out")
     meshes = folder_sources(args.meshes) if args.meshes else ycb_sources(args.classes or None)
+    table = _symmetry_subset(args.symmetries, [m.name for m in meshes]) if args.symmetries else None
     if args.points and not args.textures:
         raise ValueError("--points goes with --textures (the points the meshes are checked on)")
     if args.textures:
@@ -196,6 +216,10 @@ def _synth(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     result = synthesize(args.out, cfg, meshes, workers=args.workers, progress=progress)
     seconds = time.perf_counter() - start
+    if table is not None:
+        write_bytes_atomic(
+            result.out / SYMMETRY_TABLE, (json.dumps(table, indent=1) + "\n").encode()
+        )
     rate = result.written / seconds if seconds > 0 else 0.0
     print(
         f"wrote {result.written} frames, kept {result.kept} ({result.train} train, "
@@ -204,11 +228,32 @@ def _synth(args: argparse.Namespace) -> int:
     return 0
 
 
+def _shapes(args: argparse.Namespace) -> int:
+    from ycb_tools.shapes import FAMILIES, make_shapes, write_shapes
+
+    if args.count < 1:
+        raise ValueError(f"--count must be >= 1, got {args.count}")
+    unknown = [f for f in args.families if f not in FAMILIES]
+    if unknown:
+        raise ValueError(
+            f"--families: unknown {', '.join(unknown)}; choose from {', '.join(FAMILIES)}"
+        )
+    check_output_folder(args.out, "--out")
+    shapes = make_shapes(args.count, args.seed, args.families)
+    families = " ".join(args.families)
+    source = f"ycb-tools shapes --count {args.count} --seed {args.seed} --families {families}"
+    table = write_shapes(args.out, shapes, source)
+    print(f"wrote {len(shapes)} meshes to {args.out / 'meshes'} and their symmetries to {table}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from ycb_tools.sensor import DEPTH_MODELS
     from ycb_tools.synth import APPEARANCES, LAYOUTS, SynthConfig
 
-    parser, sub = new_parser("ycb-tools", "dataset commands: synth, check, align-meshes, merge")
+    parser, sub = new_parser(
+        "ycb-tools", "dataset commands: synth, check, align-meshes, merge, realism, shapes"
+    )
 
     synth = sub.add_parser(
         "synth", help="render YCB meshes (or --meshes DIR) into a YCB-Video-format dataset"
@@ -219,6 +264,13 @@ def build_parser() -> argparse.ArgumentParser:
     synth.add_argument("--seed", type=int, default=d.seed, help="dataset seed")
     synth.add_argument("--meshes", type=Path, help="folder of your own mesh files (metres)")
     synth.add_argument("--classes", nargs="*", help="YCB-Video classes to use (default: all)")
+    synth.add_argument(
+        "--symmetries",
+        type=Path,
+        help="symmetry table of the --meshes (e.g. the symmetries.json of ycb-tools shapes): "
+        "its entries for the run's objects go to OUT/symmetries.json, which training and "
+        "evaluation read before the registry",
+    )
     synth.add_argument("--workers", type=int, default=1, help="rendering processes")
     synth.add_argument("--layout", choices=LAYOUTS, default=d.layout)
     synth.add_argument(
@@ -339,6 +391,26 @@ def build_parser() -> argparse.ArgumentParser:
     merge.add_argument("roots", type=Path, nargs="+", metavar="ROOT", help="dataset roots")
     merge.add_argument("--out", type=Path, required=True, help="merged root to write (links)")
     merge.set_defaults(run=_merge)
+
+    from ycb_tools.shapes import FAMILIES, TRAINING_FAMILIES, VALIDATION_FAMILIES
+
+    shapes = sub.add_parser(
+        "shapes",
+        help="generate object meshes with symmetries known by construction "
+        "(OUT/meshes/*.ply, OUT/symmetries.json)",
+    )
+    shapes.add_argument("--out", type=Path, required=True, help="folder to write")
+    shapes.add_argument("--count", type=int, required=True, help="number of shapes")
+    shapes.add_argument("--seed", type=int, default=0, help="shape i depends on (seed, i)")
+    shapes.add_argument(
+        "--families",
+        nargs="+",
+        default=list(TRAINING_FAMILIES),
+        metavar="FAMILY",
+        help=f"of {', '.join(FAMILIES)} (default: all but the validation families "
+        f"{', '.join(VALIDATION_FAMILIES)})",
+    )
+    shapes.set_defaults(run=_shapes)
     return parser
 
 

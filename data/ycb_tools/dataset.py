@@ -215,11 +215,10 @@ class PoseDataset(Dataset):
         return len(self.index)
 
     def symmetries(self, dataset: YCBVideo, class_id: int) -> SymmetryAnnotation:
-        """Model-frame annotation of a class (by name, from the registry); none if unknown."""
-        name = dataset.class_names[class_id - 1]
-        if name in registry.CLASS_NAMES:
-            return registry.symmetries(name)
-        return _no_symmetries()
+        """Model-frame annotation of a class (:meth:`YCBVideo.symmetries`: the root's own
+        table, else the registry); none if neither has it."""
+        found = dataset.symmetries(class_id)
+        return _no_symmetries() if found is None else found
 
     def __getitem__(self, i: int) -> dict:
         k, name, class_id, _ = self.index[i]

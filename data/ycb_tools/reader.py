@@ -12,6 +12,7 @@ the file; nothing is skipped silently.
 
 from __future__ import annotations
 
+import json
 import logging
 from collections.abc import Sequence
 from functools import cached_property
@@ -562,8 +563,49 @@ class YCBVideo:
             self._points[class_id] = read_points_xyz(self.root / "models" / name / "points.xyz")
         return self._points[class_id]
 
+    @cached_property
+    def symmetry_table(self) -> dict[str, registry.SymmetryAnnotation]:
+        """The root's own annotations (``symmetries.json``, :func:`read_symmetry_table`) by
+        class name; empty without the file."""
+        path = self.root / SYMMETRY_TABLE
+        return read_symmetry_table(path) if path.exists() else {}
+
+    def symmetries(self, class_id: int) -> registry.SymmetryAnnotation | None:
+        """Model-frame symmetries of a class: the root's table's, else the registry's (a
+        YCB-Video name); None when neither annotates it."""
+        if not 1 <= class_id <= self.num_classes:
+            raise ValueError(f"class id {class_id} is outside 1..{self.num_classes}")
+        name = self.class_names[class_id - 1]
+        if name in self.symmetry_table:
+            return self.symmetry_table[name]
+        if name in registry.CLASS_NAMES:
+            return registry.symmetries(name)
+        return None
+
     def __repr__(self) -> str:
         return f"YCBVideo({str(self.root)!r})"
+
+
+SYMMETRY_TABLE = "symmetries.json"
+"""A root's own symmetry annotations (``ycb-tools synth --symmetries``), beside
+``image_sets/``."""
+
+
+def read_symmetry_table(path: str | Path) -> dict[str, registry.SymmetryAnnotation]:
+    """The annotations of a symmetry table in the registry's format (``{"objects": {name:
+    {"reflections": [...], "rotations": [...]}}}``, metres, model frame), by name.
+
+    Raises:
+        YCBFormatError: an unreadable file or one not in that format (named).
+    """
+    path = Path(path)
+    try:
+        objects = json.loads(path.read_text())["objects"]
+        return {name: registry.annotation_from_entry(e) for name, e in objects.items()}
+    except OSError as e:
+        raise YCBFormatError(path, f"cannot read symmetry table ({e.strerror})") from None
+    except (ValueError, KeyError, TypeError, AttributeError) as e:
+        raise YCBFormatError(path, f"not a symmetry table ({type(e).__name__}: {e})") from None
 
 
 def listed_frames(dataset: YCBVideo, list_file: str | Path, max_frames: int = 0) -> list[str]:

@@ -200,21 +200,45 @@ def _vectors(rows: list, unit: bool = False) -> np.ndarray:
     return a
 
 
+def annotation_from_entry(entry: dict) -> SymmetryAnnotation:
+    """An object's entry of a symmetry table (``{"reflections": [{"point", "normal", ...}],
+    "rotations": [{"point", "axis", "order", ...}]}``, metres) as an annotation; extra keys
+    (residuals) are ignored."""
+    refl = entry["reflections"]
+    rot = entry["rotations"]
+    return SymmetryAnnotation(
+        reflection_points=_vectors([r["point"] for r in refl]),
+        reflection_normals=_vectors([r["normal"] for r in refl], unit=True),
+        rotation_points=_vectors([r["point"] for r in rot]),
+        rotation_axes=_vectors([r["axis"] for r in rot], unit=True),
+        rotation_orders=np.asarray([int(r["order"]) for r in rot], dtype=np.int64),
+    )
+
+
+def entry_from_annotation(annotation: SymmetryAnnotation) -> dict:
+    """The symmetry table's entry of an annotation (the inverse of
+    :func:`annotation_from_entry`, without residuals)."""
+
+    def row(v: np.ndarray) -> list[float]:
+        return [round(float(x), 9) + 0.0 for x in v]
+
+    a = annotation
+    return {
+        "reflections": [
+            {"point": row(p), "normal": row(n)}
+            for p, n in zip(a.reflection_points, a.reflection_normals, strict=True)
+        ],
+        "rotations": [
+            {"point": row(p), "axis": row(x), "order": int(k)}
+            for p, x, k in zip(a.rotation_points, a.rotation_axes, a.rotation_orders, strict=True)
+        ],
+    }
+
+
 @cache
 def _symmetry_table() -> dict[str, SymmetryAnnotation]:
     table = _table("ycbv_symmetries.json")["objects"]
-    out = {}
-    for name, entry in table.items():
-        refl = entry["reflections"]
-        rot = entry["rotations"]
-        out[name] = SymmetryAnnotation(
-            reflection_points=_vectors([r["point"] for r in refl]),
-            reflection_normals=_vectors([r["normal"] for r in refl], unit=True),
-            rotation_points=_vectors([r["point"] for r in rot]),
-            rotation_axes=_vectors([r["axis"] for r in rot], unit=True),
-            rotation_orders=np.asarray([int(r["order"]) for r in rot], dtype=np.int64),
-        )
-    return out
+    return {name: annotation_from_entry(entry) for name, entry in table.items()}
 
 
 def symmetries(class_id_or_name: int | str) -> SymmetryAnnotation:

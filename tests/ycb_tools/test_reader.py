@@ -3,6 +3,7 @@ refuse bad files clearly."""
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -430,3 +431,46 @@ def test_bad_intrinsics_files_in_read_intrinsics(bad_intrinsics_file, refused):
 def test_missing_intrinsics_file_in_read_intrinsics(tmp_path, refused):
     path = tmp_path / "no_K.json"
     refused(YCBFormatError, lambda: read_intrinsics(path), str(path), "file is missing")
+
+
+# ------------------------------------------------------------------ symmetry tables
+
+
+def test_a_root_s_own_symmetry_table_comes_before_the_registry(tmp_path):
+    from ycb_tools.reader import SYMMETRY_TABLE, YCBVideo
+
+    (tmp_path / "image_sets").mkdir()
+    (tmp_path / "image_sets" / "classes.txt").write_text("024_bowl\nmy_cup\nmy_other\n")
+    entry = {"reflections": [{"point": [0, 0, 0.01], "normal": [0, 2, 0]}],
+             "rotations": [{"point": [0, 0, 0], "axis": [0, 0, 1], "order": 4}]}  # fmt: skip
+    (tmp_path / SYMMETRY_TABLE).write_text(json.dumps({"objects": {"my_cup": entry}}))
+    dataset = YCBVideo(tmp_path)
+    bowl = dataset.symmetries(1)
+    assert bowl is not None
+    np.testing.assert_array_equal(
+        bowl.rotation_orders, registry.symmetries("024_bowl").rotation_orders
+    )
+    cup = dataset.symmetries(2)
+    assert cup is not None and cup.num_reflections == 1 and cup.rotation_orders.tolist() == [4]
+    np.testing.assert_allclose(cup.reflection_normals, [[0, 1, 0]])  # made unit
+    assert dataset.symmetries(3) is None
+    with pytest.raises(ValueError, match="outside 1..3"):
+        dataset.symmetries(4)
+
+
+BAD_TABLES = ["{", "{}", '{"objects": {"a": {"reflections": 3}}}']
+
+
+@pytest.mark.parametrize("text", BAD_TABLES)
+def test_a_bad_symmetry_table_is_named(tmp_path, text):
+    from ycb_tools.reader import YCBVideo, read_symmetry_table
+
+    path = tmp_path / "symmetries.json"
+    path.write_text(text)
+    with pytest.raises(YCBFormatError, match="not a symmetry table") as e:
+        read_symmetry_table(path)
+    assert str(path) in str(e.value)
+    with pytest.raises(YCBFormatError):
+        YCBVideo(tmp_path).symmetries(1)
+    with pytest.raises(YCBFormatError, match="cannot read symmetry table"):
+        read_symmetry_table(tmp_path / "none.json")
