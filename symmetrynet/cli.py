@@ -82,27 +82,43 @@ def _predict(args: argparse.Namespace) -> int:
     import numpy as np
 
     from symmetrynet.predictor import SymmetryPredictor
-    from symmetrynet.viz import draw_symmetries
+    from symmetrynet.viz import draw_segmentation, draw_symmetries
     from ycb_tools.clikit import check_output_file
     from ycb_tools.files import write_bytes_atomic
     from ycb_tools.writer import encode_png
 
     check_output_file(args.out, "--out")
     check_output_file(args.viz, "--viz")
+    check_output_file(args.segment, "--segment")
     rgb, depth, mask, K = _inputs(args)
     predictor = SymmetryPredictor.load(args.checkpoint, args.device, verify=not args.no_verify)
-    found = predictor.predict(rgb, depth, mask, K)
-    text = json.dumps({"symmetries": [s.to_dict() for s in found]}, indent=1) + "\n"
-    png = None
-    if args.viz:  # encoded before anything is written: no JSON without its image
+    result: dict = {}
+    pictures = []  # encoded before anything is written: no JSON without its images
+    if args.segment:
+        seg = predictor.segment(rgb, depth, mask, K)
+        found = seg.symmetries
+        result["segments"] = [
+            {"label": k, "symmetries": list(syms), "pixels": n}
+            for k, (syms, n) in enumerate(zip(seg.segments, seg.counts(), strict=True), start=1)
+        ]
+        result["outlier_pixels"] = int((seg.labels == 0).sum())
+        image = draw_segmentation(rgb, seg.labels)
+        pictures.append(
+            (args.segment, encode_png(np.ascontiguousarray(image[..., ::-1]), args.segment))
+        )
+    else:
+        found = predictor.predict(rgb, depth, mask, K)
+    result = {"symmetries": [s.to_dict() for s in found], **result}
+    text = json.dumps(result, indent=1) + "\n"
+    if args.viz:
         image = draw_symmetries(rgb, depth, mask, K, found)
-        png = encode_png(np.ascontiguousarray(image[..., ::-1]), args.viz)
+        pictures.append((args.viz, encode_png(np.ascontiguousarray(image[..., ::-1]), args.viz)))
     if args.out:
         write_bytes_atomic(args.out, text.encode())
     else:
         print(text, end="")
-    if png is not None:
-        write_bytes_atomic(args.viz, png)
+    for path, png in pictures:
+        write_bytes_atomic(path, png)
     return 0
 
 
@@ -183,6 +199,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--class-id", type=int, help="object of the frame (1-based)")
     p.add_argument("--mask", type=Path, help="mask PNG (non-zero = object)")
     p.add_argument("--no-verify", action="store_true", help="skip the visibility check")
+    p.add_argument(
+        "--segment",
+        type=Path,
+        help="PNG of the symmetry-induced segmentation: the mask's parts whose points support "
+        "the same symmetries, each in a colour, outliers grey (the JSON lists the segments)",
+    )
     p.set_defaults(run=_predict)
 
     e = sub.add_parser("export", help="write the weights and config of a run for inference")

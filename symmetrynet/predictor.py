@@ -44,6 +44,14 @@ from symmetrynet.model import (
     PointPredictions,
     SymmetryNet,
 )
+from symmetrynet.segment import (
+    SUPPORT,
+    Segmentation,
+    follow_supports,
+    label_pixels,
+    point_supports,
+    segments_of,
+)
 from symmetrynet.verify import FreeSpace, VerificationConfig, verify
 from ycb_tools.observation import check_inputs, observe_object
 
@@ -318,6 +326,38 @@ class SymmetryPredictor:
         Raises:
             ValueError: bad inputs (named), or fewer valid depth points than ``min_points``.
         """
+        obs, cand, depth, K = self._run(rgb, depth, mask, K, seed)
+        return postprocess(obs.points, cand, depth, K, self.config)
+
+    def segment(
+        self,
+        rgb: np.ndarray,
+        depth: np.ndarray,
+        mask: np.ndarray,
+        K: np.ndarray,
+        seed: int = 0,
+        support: float = SUPPORT,
+    ) -> Segmentation:
+        """:meth:`predict`'s symmetries and the segments of ``mask`` whose points support the
+        same of them (symmetry-induced segmentation, :mod:`symmetrynet.segment`; ``support``:
+        the largest RMS dense distance, over the RMS radius of the points, of a supporting
+        prediction). Inputs as :meth:`predict`: rgb (H, W, 3) uint8, depth (H, W) metres,
+        mask (H, W) bool, K (3, 3); the segmentation's labels are (H, W).
+
+        Raises:
+            ValueError: as :meth:`predict`.
+        """
+        obs, cand, depth, K = self._run(rgb, depth, mask, K, seed)
+        found = postprocess(obs.points, cand, depth, K, self.config)
+        voted = aggregate(obs.points, cand, self.config.aggregation)
+        supports = point_supports(obs.points, cand, voted, support)
+        supports = follow_supports(obs.points, voted, supports, found)
+        point_labels, segments = segments_of(supports)
+        labels = label_pixels(np.asarray(mask, bool), obs.rows, obs.cols, point_labels)
+        return Segmentation(found, segments, point_labels, labels)
+
+    def _run(self, rgb, depth, mask, K, seed: int):
+        """(observation, candidates, checked depth, checked K) of one object."""
         if mask is None:
             raise ValueError("mask is required: (H, W) bool, the object's pixels")
         rgb, depth, checked, K = check_inputs(rgb, depth, mask, K)
@@ -336,4 +376,4 @@ class SymmetryPredictor:
                 matches=False,
             )
         cand = candidates(points, pred, cfg.aggregation.anchor)[0]
-        return postprocess(obs.points, cand, depth, K, cfg)
+        return obs, cand, depth, K

@@ -60,3 +60,29 @@ def draw_symmetries(
                 (x0, y0), (x1, y1) = np.round(project(ends, K)).astype(int)
                 cv2.line(out, (int(x0), int(y0)), (int(x1), int(y1)), GREEN, 3, cv2.LINE_AA)
     return cv2.addWeighted(overlay, alpha, out, 1 - alpha, 0)
+
+
+SEGMENT_COLOURS = np.array(
+    [(230, 40, 40), (40, 220, 60), (50, 110, 240), (240, 200, 30), (200, 60, 220), (30, 210, 210),
+     (250, 130, 30), (140, 90, 40)], np.uint8
+)  # fmt: skip
+"""Colours of segments 1, 2, ... (cycled); outliers are grey."""
+GREY = np.array((128, 128, 128), np.uint8)
+
+
+def draw_segmentation(rgb: np.ndarray, labels: np.ndarray, alpha: float = 0.55) -> np.ndarray:
+    """(H, W, 3) uint8 copy of ``rgb`` with each segment of ``labels`` (H, W) int (-1 outside
+    the mask, 0 outliers, k >= 1 segments) blended in its colour, outliers in grey, and the
+    segments' outlines drawn."""
+    labels = np.asarray(labels)
+    out = rgb.copy()
+    inside = labels >= 0
+    colour = np.zeros_like(rgb)
+    colour[labels == 0] = GREY
+    for k in range(1, int(labels.max(initial=0)) + 1):
+        colour[labels == k] = SEGMENT_COLOURS[(k - 1) % len(SEGMENT_COLOURS)]
+    blend = (1 - alpha) * rgb[inside].astype(np.float32) + alpha * colour[inside]
+    out[inside] = np.clip(blend + 0.5, 0, 255).astype(np.uint8)
+    edges = cv2.morphologyEx(labels.astype(np.int16), cv2.MORPH_GRADIENT, np.ones((3, 3), np.uint8))
+    out[(edges != 0) & inside] = (255, 255, 255)
+    return out
