@@ -93,6 +93,9 @@ class PredictConfig:
             itself (:func:`symmetrynet.detect.axes_from_planes`); such an axis drops no plane.
         plane_axis_support: the share of turned points that must land within 2.5 mm of the
             surface.
+        refine_sample, refine_evaluations: the points the refinement's cost is taken on and
+            its Nelder-Mead evaluations a symmetry; plane_axis_sample: the points an axis
+            from a plane is refined on.
     """
 
     num_points: int = 1000
@@ -103,8 +106,11 @@ class PredictConfig:
     refine_cap: float = 0.01
     refine_occluded: float = 0.3
     refine_confidence: bool = False
+    refine_sample: int = 600
+    refine_evaluations: int = 80
     plane_axes: bool = True
     plane_axis_support: float = 0.45
+    plane_axis_sample: int = 300
     aggregation: AggregationConfig = field(default_factory=AggregationConfig)
     verification: VerificationConfig = field(default_factory=VerificationConfig)
 
@@ -256,12 +262,20 @@ def postprocess(
             "weigh_confidence": config.refine_confidence,
             "free_space": free,
             "occluded": config.refine_occluded,
+            "evaluations": config.refine_evaluations,
         }
         if config.plane_axes:
             extra.extend(
-                axes_from_planes(points, found, cand.centre, config.plane_axis_support, **refine)
+                axes_from_planes(
+                    points,
+                    found,
+                    cand.centre,
+                    config.plane_axis_support,
+                    sample=config.plane_axis_sample,
+                    **refine,
+                )  # fmt: skip
             )
-        found = refine_symmetries(points, found, **refine)
+        found = refine_symmetries(points, found, sample=config.refine_sample, **refine)
     if config.aggregation.drop_implied:
         found = drop_implied_planes(found)
     found += extra

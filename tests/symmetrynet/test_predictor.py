@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from symmetrynet.engine.checkpoint import CheckpointError
+from symmetrynet.geometry import Reflection
 from symmetrynet.model import ModelConfig, SymmetryNet
 from symmetrynet.predictor import SymmetryPredictor
 from ycb_tools.reader import YCBVideo
@@ -128,3 +129,31 @@ def test_bad_intrinsics_arrays(untrained, bad_arrays, refused, case):
 def test_a_one_pixel_mask_is_too_few_points(untrained, bad_arrays, refused):
     one = bad_arrays.one
     refused(ValueError, lambda: _predict(untrained, bad_arrays, mask=one), "fewer than 50")
+
+
+def test_the_refinement_settings_reach_the_refinement(untrained, frame, monkeypatch):
+    """``refine_sample``, ``refine_evaluations`` and ``plane_axis_sample`` are what the
+    refinement and the axes from planes run with."""
+    from symmetrynet import predictor as module
+
+    seen = []
+
+    def refine(points, found, sample, evaluations, **kw):
+        seen.append(("refine", sample, evaluations))
+        return list(found)
+
+    def axes(points, found, centre, support, sample, evaluations, **kw):
+        seen.append(("axes", sample, evaluations))
+        return []
+
+    monkeypatch.setattr(module, "refine_symmetries", refine)
+    monkeypatch.setattr(module, "axes_from_planes", axes)
+    cfg = untrained.config
+    monkeypatch.setattr(untrained, "config", module.PredictConfig(
+        **{**cfg.__dict__, "refine_sample": 123, "refine_evaluations": 7, "plane_axis_sample": 45}
+    ))  # fmt: skip
+    monkeypatch.setattr(
+        module, "aggregate", lambda *a, **k: [Reflection(np.zeros(3), np.eye(3)[0], 0.5)]
+    )
+    untrained.predict(frame.rgb, frame.depth, frame.mask(MUG), frame.K)
+    assert ("refine", 123, 7) in seen and ("axes", 45, 7) in seen
