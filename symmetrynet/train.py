@@ -29,6 +29,7 @@ from symmetrynet.model import SymmetryNet
 from symmetrynet.predictor import CHECKPOINT_KIND, aggregate, candidates
 from symmetrynet.targets import build_targets, symmetry_centre
 from ycb_eval.symmetry_metrics import MatchRecords, match, pr_curve
+from ycb_tools import registry
 from ycb_tools.batch import Batch
 from ycb_tools.dataset import PoseDataset, SampleConfig, make_datasets
 
@@ -235,6 +236,10 @@ def _datasets(cfg: TrainConfig) -> tuple[PoseDataset, PoseDataset | None]:
         num_points=cfg.train_points or cfg.predict.num_points,
         crop_size=cfg.predict.crop_size,
         roll_deg=cfg.roll_deg,
+        # the GT of a sample is padded to the network's slots (the paper assigns every GT
+        # symmetry to a slot): an object with more symmetries than slots is refused, named
+        max_reflections=max(cfg.model.num_reflections, registry.MAX_REFLECTIONS),
+        max_rotations=max(cfg.model.num_rotations, registry.MAX_ROTATIONS),
     )
     train_set, val_set = make_datasets(cfg.data, cfg.train_list, cfg.val_list, sample)
     if val_set is not None:  # validation sees what inference sees

@@ -14,6 +14,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+from symmetrynet.config import TrainConfig
 from symmetrynet.engine.checkpoint import load_checkpoint
 from symmetrynet.geometry import Reflection, Rotation
 from symmetrynet.model import ModelConfig, SymmetryNet
@@ -21,6 +22,7 @@ from symmetrynet.predictor import CHECKPOINT_KIND
 from symmetrynet.targets import symmetry_centre
 from symmetrynet.train import _brief, gt_symmetries, point_errors, train, train_step
 from ycb_tools.dataset import PoseDataset, SampleConfig
+from ycb_tools.reader import YCBVideo
 
 SMALL = ModelConfig(color_channels=16, global_dim=64, embed_dim=8)
 
@@ -141,3 +143,41 @@ def test_roll_augmentation_turns_cloud_pose_and_symmetries_together(symnet_data:
     torch.testing.assert_close(sb["ref_normal"][valid].double(), normals, atol=1e-5, rtol=0)
     assert turn[0, 0] < 1 - 1e-6  # it did turn
     assert torch.equal(sa["choose"], sb["choose"])  # every point keeps its pixel
+
+
+# ------------------------------------------------------------------ objects of many planes
+
+
+@pytest.fixture(scope="module")
+def shape_data(render_dataset, tmp_path_factory) -> Path:
+    """4 rendered frames of 3 procedural shapes (a solid of revolution, a prism of 4 to 7
+    planes, a box) with the root's own symmetry table."""
+    from ycb_tools.shapes import make_shapes, write_shapes
+
+    shapes = make_shapes(3, seed=2)
+    tmp = tmp_path_factory.mktemp("shape_data")
+    root = render_dataset(tmp / "data", (), 4, 5, meshes={s.name: s.mesh for s in shapes},
+                          objects=(2, 3))  # fmt: skip
+    table = write_shapes(tmp / "set", shapes, "test")
+    shutil.copy(table, root / "symmetries.json")
+    return root
+
+
+def test_training_takes_as_many_plane_slots_as_the_objects_need(shape_data, tmp_path):
+    """The prism has more planes than the default 3 slots: with ``--reflection-slots 8`` a
+    run trains and saves an 8-slot network; with the default the sample is refused by name."""
+    from ycb_tools import registry
+
+    planes = max(YCBVideo(shape_data).symmetries(c).num_reflections for c in (1, 2, 3))
+    assert planes > registry.MAX_REFLECTIONS
+    slots8 = dataclasses.replace(SMALL, num_reflections=8)
+    cfg = TrainConfig(data=str(shape_data), train_list=str(shape_data / "image_sets/train.txt"),
+                      val_list="", out=str(tmp_path / "run"), epochs=1, batch_size=2,
+                      device="cpu", model=slots8)  # fmt: skip
+    cfg.predict.num_points = 64
+    train(copy.deepcopy(cfg))
+    saved = load_checkpoint(tmp_path / "run" / "last.pt", CHECKPOINT_KIND)
+    assert saved["config"]["model"]["num_reflections"] == 8
+    cfg3 = dataclasses.replace(cfg, out=str(tmp_path / "run3"), model=SMALL)
+    with pytest.raises(ValueError, match="reflections and .* rotations; slots are 3/1"):
+        train(copy.deepcopy(cfg3))
