@@ -127,6 +127,15 @@ def gate_depth(depth: np.ndarray, mask: np.ndarray, gate: float) -> np.ndarray:
     return valid & (np.abs(depth - median) < gate)
 
 
+def sample_indices(count: int, num_points: int, rng: np.random.Generator) -> np.ndarray:
+    """(num_points,) indices into ``count`` items: a random permutation's first ones,
+    wrap-padded when there are fewer."""
+    pick = rng.permutation(count)[:num_points]
+    if len(pick) < num_points:
+        pick = np.pad(pick, (0, num_points - len(pick)), mode="wrap")
+    return pick
+
+
 def fill_depth_holes(depth: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """(H, W) float32 copy of ``depth`` (H, W) metres in which each pixel of ``mask`` (H, W)
     bool without depth takes the depth of the nearest pixel of the mask that has one (image
@@ -180,9 +189,7 @@ def refinement_points(
     rows, cols = np.nonzero(keep)
     if len(rows) == 0:
         raise ValueError("no valid depth in the mask")
-    pick = rng.permutation(len(rows))[:num_points]
-    if len(pick) < num_points:
-        pick = np.pad(pick, (0, num_points - len(pick)), mode="wrap")
+    pick = sample_indices(len(rows), num_points, rng)
     return backproject(depth, K, rows[pick], cols[pick])
 
 
@@ -216,9 +223,7 @@ def observe_object(
         gated = np.nonzero(gate_depth(depth, mask, depth_gate))
         if len(gated[0]) >= min_points:
             rows, cols = gated
-    pick = rng.permutation(len(rows))[:num_points]
-    if len(pick) < num_points:
-        pick = np.pad(pick, (0, num_points - len(pick)), mode="wrap")
+    pick = sample_indices(len(rows), num_points, rng)
     rows, cols = rows[pick], cols[pick]
     points = backproject(depth, K, rows, cols)
 
