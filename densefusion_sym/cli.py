@@ -150,6 +150,10 @@ def _export(args: argparse.Namespace) -> int:
     # the run's own paths mean nothing to another installation: kept as names only
     for key in ("data", "train_list", "val_list", "out", "symnet_checkpoint", "init_checkpoint"):
         config[key] = Path(config[key]).name if config.get(key) else ""
+    config["extra_data"] = [
+        {k: Path(v).name if v else "" for k, v in extra.items()}
+        for extra in config.get("extra_data", [])
+    ]
     export_weights(args.checkpoint, args.out, CHECKPOINT_KIND, not args.fp32, config)
     print(f"wrote {args.out} ({args.out.stat().st_size / 1e6:.1f} MB)")
     return 0

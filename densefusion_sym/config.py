@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass, field
 from densefusion_sym.model import SYM_FEATURES, SYM_MODES
 from densefusion_sym.posenet import PoseNetConfig
 from symmetrynet.engine.checkpoint import dataclass_from_dict
-from symmetrynet.engine.options import check_run_options
+from symmetrynet.engine.options import ExtraData, check_run_options, extra_data_from_dicts
 from symmetrynet.losses import LossConfig
 from symmetrynet.model import ModelConfig
 from symmetrynet.predictor import PredictConfig, predict_config_from_dict
@@ -65,6 +65,8 @@ class TrainConfig:
 
     Attributes:
         data, train_list, val_list, out: dataset root, list files, run folder.
+        extra_data: more roots whose frames are mixed with ``data``'s (e.g. real frames
+            beside renders); each keeps its own models.
         sym: "none", "frozen" or "joint" (see :mod:`densefusion_sym.model`).
         sym_features: with symmetry features on, which: "points" (every point's own slot
             features: the default, measurably better), "summary" (the summary vector, the
@@ -100,6 +102,7 @@ class TrainConfig:
     data: str = ""
     train_list: str = ""
     val_list: str = ""
+    extra_data: list[ExtraData] = field(default_factory=list)
     out: str = "runs/dfsym"
     sym: str = "joint"
     sym_features: str = "points"
@@ -176,5 +179,6 @@ def train_config_from_dict(d: dict) -> TrainConfig:
         "symnet_model": dataclass_from_dict(ModelConfig, d.pop("symnet_model", {})),
         "symnet_loss": dataclass_from_dict(LossConfig, d.pop("symnet_loss", {})),
         "symnet_predict": predict_config_from_dict(d.pop("symnet_predict", {})),
+        "extra_data": extra_data_from_dicts(d.pop("extra_data", [])),
     }
     return dataclass_from_dict(TrainConfig, {**d, **parts})

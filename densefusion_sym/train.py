@@ -29,6 +29,7 @@ from densefusion_sym.posenet import PoseOutput
 from symmetrynet.engine.distributed import Context, gather
 from symmetrynet.engine.fit import EpochEnd, run_training
 from symmetrynet.engine.fit import train_step as engine_step
+from symmetrynet.engine.options import data_sources
 from symmetrynet.engine.precision import autocast, float32
 from symmetrynet.losses import symmetry_loss
 from symmetrynet.targets import build_targets
@@ -366,4 +367,4 @@ def _datasets(cfg: TrainConfig) -> tuple[PoseDataset, PoseDataset | None]:
         num_points=cfg.num_points, num_model_points=cfg.num_model_points,
         crop_size=cfg.crop_size, min_points=cfg.min_points, depth_gate=cfg.depth_gate,
     )  # fmt: skip
-    return make_datasets(cfg.data, cfg.train_list, cfg.val_list, sample)
+    return make_datasets(data_sources(cfg), sample)

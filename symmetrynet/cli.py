@@ -16,6 +16,8 @@ def train_flags() -> tuple:
     from symmetrynet.losses import LOSS_SHAPES
 
     return (
+        Flag("--init", "init_checkpoint", "start from the network of a symnet train "
+             "checkpoint or exported weights (fresh optimiser and schedule), to fine-tune"),
         Flag("--points", "predict.num_points", "points per object"),
         Flag("--crop-size", "predict.crop_size", "side of the RGB crop"),
         Flag("--no-rgb", "model.use_rgb", "ablation: geometry only", negate=True),

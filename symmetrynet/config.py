@@ -6,7 +6,7 @@ import math
 from dataclasses import asdict, dataclass, field
 
 from symmetrynet.engine.checkpoint import dataclass_from_dict
-from symmetrynet.engine.options import check_run_options
+from symmetrynet.engine.options import ExtraData, check_run_options, extra_data_from_dicts
 from symmetrynet.losses import LossConfig
 from symmetrynet.model import ModelConfig
 from symmetrynet.predictor import PredictConfig, predict_config_from_dict
@@ -19,6 +19,12 @@ class TrainConfig:
     Attributes:
         data: dataset root (YCB-Video layout).
         train_list, val_list: list files of frames (val_list may be empty: no validation).
+        extra_data: more roots whose frames are mixed with ``data``'s, each with its own
+            classes, models and symmetry table (procedural shapes beside the 21 YCB-Video
+            objects, say).
+        init_checkpoint: a ``symnet train`` checkpoint or exported weights (the shipped ones)
+            whose network this run starts from, with a fresh optimiser, schedule and epochs
+            (to fine-tune on more or other data); its ModelConfig must be this run's.
         out: run folder (checkpoints ``last.pt`` and ``best.pt``, ``log.jsonl``).
         epochs, batch_size, lr: Adam with the paper's lr 1e-4; the paper's batch is 32.
         workers: DataLoader worker processes.
@@ -44,6 +50,8 @@ class TrainConfig:
     data: str = ""
     train_list: str = ""
     val_list: str = ""
+    extra_data: list[ExtraData] = field(default_factory=list)
+    init_checkpoint: str = ""
     out: str = "runs/symnet"
     epochs: int = 10
     batch_size: int = 8
@@ -85,4 +93,6 @@ def train_config_from_dict(d: dict) -> TrainConfig:
     model = dataclass_from_dict(ModelConfig, d.pop("model", {}))
     loss = dataclass_from_dict(LossConfig, d.pop("loss", {}))
     predict = predict_config_from_dict(d.pop("predict", {}))
-    return dataclass_from_dict(TrainConfig, {**d, "model": model, "loss": loss, "predict": predict})
+    extra = extra_data_from_dicts(d.pop("extra_data", []))
+    parts = {"model": model, "loss": loss, "predict": predict, "extra_data": extra}
+    return dataclass_from_dict(TrainConfig, {**d, **parts})

@@ -10,6 +10,8 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
+from dataclasses import asdict
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -19,13 +21,15 @@ from torch import nn
 from torch.utils.data import DataLoader
 
 from symmetrynet.config import TrainConfig, train_config_from_dict
+from symmetrynet.engine.checkpoint import checkpoint_contents, dataclass_from_dict, load_checkpoint
 from symmetrynet.engine.distributed import Context, gather
 from symmetrynet.engine.fit import EpochEnd, run_training
 from symmetrynet.engine.fit import train_step as engine_step
+from symmetrynet.engine.options import data_sources
 from symmetrynet.engine.precision import autocast, float32
 from symmetrynet.geometry import Reflection, Rotation, Symmetry
 from symmetrynet.losses import symmetry_loss
-from symmetrynet.model import SymmetryNet
+from symmetrynet.model import ModelConfig, SymmetryNet
 from symmetrynet.predictor import CHECKPOINT_KIND, aggregate, candidates
 from symmetrynet.targets import build_targets, symmetry_centre
 from ycb_eval.symmetry_metrics import MatchRecords, match, pr_curve
@@ -185,8 +189,34 @@ def train(
     (or {})."""
     return run_training(
         cfg, CHECKPOINT_KIND, train_config_from_dict, lambda: _datasets(cfg),
-        lambda ctx, resumed: SymmetryNetTask(cfg, ctx), resume, progress,
+        lambda ctx, resumed: SymmetryNetTask(cfg, ctx, resumed), resume, progress,
     )  # fmt: skip
+
+
+def load_init(
+    model: SymmetryNet, path: str | Path, config: ModelConfig, device: torch.device | str = "cpu"
+) -> None:
+    """Load the network weights of ``path`` (a ``symnet train`` checkpoint or exported
+    weights, float16 ones included) into ``model``, whose ModelConfig is ``config``.
+
+    Raises:
+        CheckpointError: the file is missing, not a SymmetryNet checkpoint, or unusable.
+        ValueError: its network was built with other settings (each named, both values).
+    """
+    state = load_checkpoint(path, CHECKPOINT_KIND, map_location=device)
+    with checkpoint_contents(path):
+        theirs = dataclass_from_dict(ModelConfig, state["config"]["model"])
+    differ = [
+        f"{k} ({getattr(theirs, k)!r} there, {v!r} here)"
+        for k, v in asdict(config).items()
+        if getattr(theirs, k) != v
+    ]
+    if differ:
+        differ_text = ", ".join(differ)
+        raise ValueError(f"{path}: init_checkpoint has other network settings: {differ_text}")
+    with checkpoint_contents(path):
+        model.load_state_dict(state["model"])
+    logger.info("network initialised from %s", path)
 
 
 class SymmetryNetTask:
@@ -197,9 +227,11 @@ class SymmetryNetTask:
     kind = CHECKPOINT_KIND
     find_unused = False
 
-    def __init__(self, cfg: TrainConfig, ctx: Context):
+    def __init__(self, cfg: TrainConfig, ctx: Context, resumed: bool = False):
         self.cfg, self.ctx = cfg, ctx
         self.model = SymmetryNet(cfg.model).to(ctx.device)
+        if cfg.init_checkpoint and not resumed:  # a resumed run's weights are its own
+            load_init(self.model, cfg.init_checkpoint, cfg.model, ctx.device)
         self.loss = SymmetryNetWithLoss(self.model, cfg)
         self.adam = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
         step, gamma = (cfg.lr_step_epochs, cfg.lr_gamma) if cfg.lr_step_epochs else (1, 1.0)
@@ -241,7 +273,7 @@ def _datasets(cfg: TrainConfig) -> tuple[PoseDataset, PoseDataset | None]:
         max_reflections=max(cfg.model.num_reflections, registry.MAX_REFLECTIONS),
         max_rotations=max(cfg.model.num_rotations, registry.MAX_ROTATIONS),
     )
-    train_set, val_set = make_datasets(cfg.data, cfg.train_list, cfg.val_list, sample)
+    train_set, val_set = make_datasets(data_sources(cfg), sample)
     if val_set is not None:  # validation sees what inference sees
         val_set.config.num_points = cfg.predict.num_points
     return train_set, val_set

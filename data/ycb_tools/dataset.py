@@ -305,11 +305,17 @@ class PoseDataset(Dataset):
 
 
 def make_datasets(
-    data: str, train_list: str, val_list: str, sample: SampleConfig
+    sources: Sequence[tuple[str | Path, str | Path, str | Path]], sample: SampleConfig
 ) -> tuple[PoseDataset, PoseDataset | None]:
-    """The augmented training set and (when ``val_list`` is given) the plain validation set."""
-    train = PoseDataset([(data, train_list)], sample, augment=True)
+    """The augmented training set and (when a source has a val list) the plain validation set
+    of ``sources``, (root, train list, val list) triples whose frames are mixed (a val list ""
+    = no validation frames from that root); each root keeps its own classes, models and
+    symmetry table."""
+    if not sources:
+        raise ValueError("sources is empty: give at least one (root, train list, val list)")
+    train = PoseDataset([(root, train_list) for root, train_list, _ in sources], sample)
+    vals = [(root, val_list) for root, _, val_list in sources if val_list]
     val = None
-    if val_list:
-        val = PoseDataset([(data, val_list)], sample.without_augmentation(), augment=False)
+    if vals:
+        val = PoseDataset(vals, sample.without_augmentation(), augment=False)
     return train, val

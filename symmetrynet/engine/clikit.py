@@ -84,6 +84,14 @@ def add_training_arguments(
     field in ``defaults`` (the trainer's default config)."""
     parser.add_argument("--data", type=Path, help="dataset root")
     parser.add_argument("--train-list", type=Path, help="list file of training frames")
+    parser.add_argument(
+        "--extra-data",
+        nargs="+",
+        action="append",
+        metavar="ROOT TRAIN_LIST [VAL_LIST]",
+        help="one more dataset root whose frames are mixed with --data's, its training list "
+        "and optionally its validation list (repeatable)",
+    )
     parser.add_argument("--out", type=Path, help="run folder")
     parser.add_argument("--resume", type=Path, help="continue the run in this folder")
     for flag in (*RUN_FLAGS, *flags):
@@ -133,11 +141,23 @@ def config_from_arguments(
     values = defaults.to_dict()
     for name in _REQUIRED:
         values[name] = str(getattr(args, name))
+    values["extra_data"] = [_extra_data(given) for given in args.extra_data or ()]
     for flag in (*RUN_FLAGS, *flags):
         value = getattr(args, flag.dest)
         if value is not None:  # None: not given
             _set_field(values, flag.field, (not value) if flag.negate else value)
     return from_dict(values)
+
+
+def _extra_data(given: Sequence[str]) -> dict:
+    """The ``extra_data`` entry of one ``--extra-data ROOT TRAIN_LIST [VAL_LIST]``."""
+    if len(given) not in (2, 3):
+        raise ValueError(
+            f"--extra-data takes ROOT TRAIN_LIST [VAL_LIST], got {len(given)} values: "
+            + " ".join(given)
+        )
+    keys = ("root", "train_list", "val_list")
+    return dict(zip(keys, given, strict=False))
 
 
 def _set_field(values: dict, field: str, value: Any) -> None:
@@ -166,6 +186,7 @@ def train_command(
     if args.resume:
         given = [f for f in (*RUN_FLAGS, *flags) if getattr(args, f.dest) is not None]
         fixed = [f"--{n.replace('_', '-')}" for n in _REQUIRED if getattr(args, n)]
+        fixed += ["--extra-data"] if args.extra_data else []
         fixed += [f.name for f in given if not f.resumable]
         if fixed:
             allowed = ", ".join(f.name for f in (*RUN_FLAGS, *flags) if f.resumable)

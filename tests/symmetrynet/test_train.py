@@ -181,3 +181,61 @@ def test_training_takes_as_many_plane_slots_as_the_objects_need(shape_data, tmp_
     cfg3 = dataclasses.replace(cfg, out=str(tmp_path / "run3"), model=SMALL)
     with pytest.raises(ValueError, match="reflections and .* rotations; slots are 3/1"):
         train(copy.deepcopy(cfg3))
+
+
+def test_a_run_mixes_roots_each_with_its_own_symmetries(symnet_data, shape_data, tmp_path):
+    """``extra_data``: the procedural shapes' root beside the YCB-Video renders. The training
+    set holds both roots' objects (as many as the two alone), each sample carries its own
+    root's symmetries (the prism's planes from the shapes' table, the can's axis from the
+    registry), validation comes only from the roots with a val list, and an 8-slot run
+    trains on the mix."""
+    from symmetrynet.engine.options import ExtraData, data_sources
+    from ycb_tools.dataset import make_datasets
+
+    cfg = TrainConfig(
+        data=str(symnet_data), train_list=str(symnet_data / "image_sets/train.txt"),
+        val_list=str(symnet_data / "image_sets/test.txt"), out=str(tmp_path / "mix"),
+        extra_data=[ExtraData(str(shape_data), str(shape_data / "image_sets/train.txt"))],
+        epochs=1, batch_size=2, max_val_samples=4, device="cpu",
+        model=dataclasses.replace(SMALL, num_reflections=8),
+    )  # fmt: skip
+    cfg.predict.num_points = 64
+    sample = SampleConfig(num_points=64, max_reflections=8)
+    train_set, val_set = make_datasets(data_sources(cfg), sample)
+    alone = [
+        PoseDataset([(root, root / "image_sets/train.txt")], sample)
+        for root in (symnet_data, shape_data)
+    ]
+    assert len(train_set) == len(alone[0]) + len(alone[1])
+    planes = {(s["class_id"].item(), s["frame"]): s["ref_valid"].sum().item() for s in train_set}
+    shapes = YCBVideo(shape_data)
+    assert max(planes.values()) == max(shapes.symmetries(c).num_reflections for c in (2, 3))
+    assert max(planes.values()) > 3  # no YCB-Video object has more than 3
+    assert [s.root for s in val_set.sources] == [symnet_data]
+    summary = train(copy.deepcopy(cfg))
+    assert summary["objects"] == 4
+    saved = load_checkpoint(tmp_path / "mix" / "last.pt", CHECKPOINT_KIND)
+    assert saved["config"]["extra_data"][0]["root"] == str(shape_data)
+
+
+def test_init_starts_a_run_from_a_checkpoints_network(symnet_run, symnet_config, tmp_path):
+    """``init_checkpoint``: a new run starts from the network of ``symnet_run`` (with an lr
+    too small to move it, its parameters stay those weights); other network settings are
+    refused by name."""
+    from symmetrynet.train import load_init
+
+    start = load_checkpoint(symnet_run.folder / "last.pt", CHECKPOINT_KIND)["model"]
+    init = str(symnet_run.folder / "last.pt")
+    cfg = dataclasses.replace(symnet_config(tmp_path / "ft", init_checkpoint=init), lr=1e-30)
+    train(copy.deepcopy(cfg))
+    after = load_checkpoint(tmp_path / "ft" / "last.pt", CHECKPOINT_KIND)["model"]
+    net = SymmetryNet(SMALL)
+    names = [n for n, _ in net.named_parameters()]
+    assert all(torch.allclose(after[n], start[n], atol=1e-12) for n in names)
+    fresh = dataclasses.replace(symnet_config(tmp_path / "fresh"), lr=1e-30)
+    train(copy.deepcopy(fresh))
+    scratch = load_checkpoint(tmp_path / "fresh" / "last.pt", CHECKPOINT_KIND)["model"]
+    assert not all(torch.allclose(scratch[n], start[n]) for n in names)
+    other = SymmetryNet(dataclasses.replace(SMALL, num_reflections=5))
+    with pytest.raises(ValueError, match="num_reflections \\(3 there, 5 here\\)"):
+        load_init(other, symnet_run.folder / "last.pt", other.config)

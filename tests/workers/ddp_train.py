@@ -54,7 +54,7 @@ def build(which: str, batch_size: int, ctx):
 
 def training_set(data: Path):
     sample = SampleConfig(num_points=POINTS, num_model_points=100, crop_size=CROP)
-    return make_datasets(str(data), str(data / "image_sets" / "train.txt"), "", sample)[0]
+    return make_datasets([(data, data / "image_sets" / "train.txt", "")], sample)[0]
 
 
 def run(which: str, data: Path, out: Path, steps: int, batch_size: int) -> None:

@@ -49,7 +49,7 @@ def test_every_flag_default_is_the_config_default(name):
             assert action.type is type(value), flag.name
             assert f"default {value}" in action.help or "(default: none)" in action.help
     # every option of the train subcommand is a config flag or one of the run's own four
-    own = {"--help", "--data", "--train-list", "--out", "--resume"}
+    own = {"--help", "--data", "--train-list", "--extra-data", "--out", "--resume"}
     assert set(by_flag) - own == {f.name for f in flags}
 
 
@@ -59,6 +59,38 @@ def test_a_run_without_flags_gets_the_default_config(name):
     args = _train_parser(cli).parse_args(REQUIRED)
     cfg = config_from_arguments(args, config(), from_dict, cli.train_flags())
     assert cfg.to_dict() == config(data="D", train_list="L", out="O").to_dict()
+
+
+@pytest.mark.parametrize("name", TRAINERS)
+def test_extra_data_flags_become_the_configs_extra_roots(name):
+    """Each ``--extra-data ROOT TRAIN_LIST [VAL_LIST]`` is one more source of the run, after
+    ``--data``'s, and survives the config's round trip through a checkpoint's dict."""
+    from symmetrynet.engine.options import ExtraData, data_sources
+
+    cli, config, from_dict = TRAINERS[name]
+    argv = [*REQUIRED, "--extra-data", "S", "S/t.txt", "S/v.txt", "--extra-data", "R", "R/t"]
+    args = _train_parser(cli).parse_args(argv)
+    cfg = config_from_arguments(args, config(), from_dict, cli.train_flags())
+    assert cfg.extra_data == [ExtraData("S", "S/t.txt", "S/v.txt"), ExtraData("R", "R/t", "")]
+    assert data_sources(cfg) == [("D", "L", ""), ("S", "S/t.txt", "S/v.txt"), ("R", "R/t", "")]
+    assert from_dict(cfg.to_dict()).extra_data == cfg.extra_data
+
+
+@pytest.mark.parametrize(
+    ("values", "message"),
+    [(["S"], "takes ROOT TRAIN_LIST \\[VAL_LIST\\], got 1 values: S"),
+     (["S", "a", "b", "c"], "got 4 values"),
+     (["", "a"], "extra_data\\[0\\] needs a root and a train list")],
+)  # fmt: skip
+def test_bad_extra_data_is_named(values, message):
+    args = _train_parser(symnet_cli).parse_args([*REQUIRED, "--extra-data", *values])
+    with pytest.raises(ValueError, match=message):
+        config_from_arguments(args, SymTrainConfig(), sym_from_dict, symnet_cli.train_flags())
+
+
+def test_a_saved_extra_data_entry_with_unknown_keys_is_named():
+    with pytest.raises(ValueError, match="extra_data\\[0\\]: expected root, train_list"):
+        sym_from_dict({**SymTrainConfig().to_dict(), "extra_data": [{"path": "S"}]})
 
 
 def test_each_flag_sets_its_own_field():
@@ -115,3 +147,10 @@ def test_the_progress_bar_of_a_run_resumed_mid_epoch_starts_where_it_stands(caps
     err = capsys.readouterr().err
     assert "203/689" in err and "1/689" in err
     assert " 3/689" not in err  # not counted from zero
+
+
+def test_extra_data_with_resume_is_refused(tmp_path, capsys):
+    """A resumed run keeps its own roots: ``--extra-data`` with ``--resume`` exits 2, named."""
+    argv = ["train", "--resume", str(tmp_path), "--extra-data", "S", "S/t.txt"]
+    assert symnet_cli.main(argv) == 2
+    assert "--extra-data: a resumed run keeps its own settings" in capsys.readouterr().err
