@@ -41,7 +41,6 @@ DATA=${DATA:-$CACHE/data_real_all}
 EPOCHS=${EPOCHS:-28}
 DECAY=${DECAY:-$((EPOCHS - 6))}
 SYMNET=${SYMNET:-symmetrynet/weights/symmetrynet_ycb.pt}
-SHARED=${YCB_SHARED_DATA:-$(cd .. && pwd)/shared/data}
 EXPORT=${EXPORT:-1}
 # bfloat16 forwards where the CPU computes them natively; elsewhere emulated bfloat16 is about
 # 10x slower than float32 (symmetrynet.engine.precision.cpu_has_native_bf16)
@@ -51,11 +50,7 @@ STAGES=${STAGES-4500:7:5 9000:3:1}
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 
 render() {  # render ROOT FRAMES: the realistic renders (resumes; adds frames to a smaller root)
-    [ "$(cat "$1/image_sets/train.txt" "$1/image_sets/test.txt" 2> /dev/null | wc -l)" = "$2" ] ||
-        "$VENV/bin/ycb-tools" synth --out "$1" --frames "$2" --seed 12 --workers 2 \
-            --textures "$SHARED/ycbv_textures/models" --points "$SHARED/ycbv_mini/models" \
-            --sensor-noise xtion --camera-effects --specular 0.4 --distractors 6 --walls \
-            --shadows --mask-noise
+    bash scripts/render_realistic.sh "$1" "$2"
 }
 render "$DATA" 1500
 

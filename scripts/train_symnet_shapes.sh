@@ -1,0 +1,75 @@
+#!/usr/bin/env bash
+# SymmetryNet for objects it has not seen: procedural shapes whose symmetries are known by
+# construction, then the shapes and the 21 YCB-Video objects together.
+#   1. DATA/train_set: 240 shapes of the training families (ycb-tools shapes, seed 100), rendered
+#      into DATA/train_data (3000 frames, random appearance, Xtion depth, camera effects,
+#      highlights, distractors, walls, shadows, imperfect masks); DATA/val_set: 60 shapes of
+#      the validation families (superquadric, stack: never trained on), rendered into
+#      DATA/val_data (300 frames, 90 % test; DATA/val_data/image_sets/test40.txt: the first 40);
+#      the realistic renders of the 21 objects (scripts/render_realistic.sh, REAL_DATA);
+#   2. stage 1: SymmetryNet from scratch on the shapes, 7 reflection slots (a prism has up
+#      to 7 planes), the shipped recipe's flags, STAGE1_EPOCHS epochs (RUNS/symnet_shapes);
+#   3. stage 2: from stage 1 (symnet train --init), on the shapes and REAL_DATA at once
+#      (--extra-data), lr 5e-4, x0.3 every 3 epochs, STAGE2_EPOCHS epochs (RUNS/symnet_mix),
+#      validated on both roots' held-out views.
+# Every step resumes: run it again after an interruption.
+#
+#   bash scripts/train_symnet_shapes.sh        # about 7 min of rendering, then ~10 min an
+#                                              # epoch (stage 1), ~16 (stage 2) on 2 CPU cores
+#
+# Environment: CACHE (default ~/.cache/densefusion-sym), DATA (CACHE/shapes), REAL_DATA
+# (CACHE/data_real_all), RUNS (CACHE/runs), STAGE1_EPOCHS (2), STAGE2_EPOCHS (5), THREADS (2).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+VENV=${VENV:-.venv}
+CACHE=${CACHE:-$HOME/.cache/densefusion-sym}
+DATA=${DATA:-$CACHE/shapes}
+REAL_DATA=${REAL_DATA:-$CACHE/data_real_all}
+RUNS=${RUNS:-$CACHE/runs}
+STAGE1_EPOCHS=${STAGE1_EPOCHS:-2}
+STAGE2_EPOCHS=${STAGE2_EPOCHS:-5}
+export OMP_NUM_THREADS=${THREADS:-2} MKL_NUM_THREADS=${THREADS:-2}
+LOOK=(--sensor-noise xtion --camera-effects --specular 0.4 --distractors 6 --walls --shadows
+    --mask-noise --workers 2)
+
+shapes() {  # shapes SET COUNT SEED [FAMILY ...]
+    local set=$1 count=$2 seed=$3
+    shift 3
+    local families=()
+    [ $# = 0 ] || families=(--families "$@")
+    [ -f "$DATA/$set/symmetries.json" ] ||
+        "$VENV/bin/ycb-tools" shapes --out "$DATA/$set" --count "$count" --seed "$seed" \
+            "${families[@]}"
+}
+render() {  # render SET ROOT FRAMES SEED [SYNTH ARGS]
+    local set=$1 root=$2 frames=$3 seed=$4
+    shift 4
+    [ "$(cat "$root/image_sets/train.txt" "$root/image_sets/test.txt" 2> /dev/null | wc -l)" = "$frames" ] ||
+        "$VENV/bin/ycb-tools" synth --out "$root" --frames "$frames" --seed "$seed" \
+            --meshes "$DATA/$set/meshes" --symmetries "$DATA/$set/symmetries.json" "${LOOK[@]}" "$@"
+}
+shapes train_set 240 100
+shapes val_set 60 200 superquadric stack
+render train_set "$DATA/train_data" 3000 21
+render val_set "$DATA/val_data" 300 22 --test-fraction 0.9
+head -n 40 "$DATA/val_data/image_sets/test.txt" > "$DATA/val_data/image_sets/test40.txt"
+bash scripts/render_realistic.sh "$REAL_DATA" 1500
+
+FLAGS=(--reflection-slots 7 --batch-size 8 --train-points 500 --points 1000 --workers 1
+    --max-val 150 --checkpoint-every 200 --seed 0)
+train() {  # train RUN EPOCHS [FIRST-RUN ARGS]: resume RUN, or start it
+    local run=$1 epochs=$2
+    shift 2
+    if [ -f "$run/last.pt" ]; then
+        "$VENV/bin/symnet" train --resume "$run" --epochs "$epochs"
+    else
+        "$VENV/bin/symnet" train --out "$run" --epochs "$epochs" "${FLAGS[@]}" "$@"
+    fi
+}
+TRAIN=("$DATA/train_data" "$DATA/train_data/image_sets/train.txt" "$DATA/train_data/image_sets/test.txt")
+train "$RUNS/symnet_shapes" "$STAGE1_EPOCHS" --data "${TRAIN[0]}" --train-list "${TRAIN[1]}" \
+    --val-list "${TRAIN[2]}" --lr 1e-3 --lr-step 5 --lr-gamma 0.3
+train "$RUNS/symnet_mix" "$STAGE2_EPOCHS" --init "$RUNS/symnet_shapes/last.pt" \
+    --data "${TRAIN[0]}" --train-list "${TRAIN[1]}" --val-list "${TRAIN[2]}" \
+    --extra-data "$REAL_DATA" "$REAL_DATA/image_sets/train.txt" "$REAL_DATA/image_sets/test.txt" \
+    --lr 5e-4 --lr-step 3 --lr-gamma 0.3
