@@ -1,7 +1,8 @@
 """SymmetryNet per-object inference time at N = 1000 points, batch 1: network forward,
 aggregation (the configured method, and DBSCAN over every point's slot outputs for
-comparison), the continuous axes the planes point at (``axes_from_planes``), refinement of the
-aggregated symmetries against the points and the depth image, and visibility verification (of
+comparison), refinement of the aggregated symmetries against the points and the depth image
+(those confident enough), the continuous axes the refined planes point at
+(``axes_from_planes``), and visibility verification (of
 all of them, and of one reflection and one continuous rotation alone), in milliseconds; and the
 time of one training step (``symmetrynet.train.train_step``) at batch 1 and 8.
 
@@ -56,7 +57,7 @@ def run(
         predictor = SymmetryPredictor(SymmetryNet(), device=device)
     cfg = predictor.config
     frame = YCBVideo(root).frame("0000/000001")
-    names = ("forward", "aggregation", "aggregation_dbscan", "plane_axes", "refinement",
+    names = ("forward", "aggregation", "aggregation_dbscan", "refinement", "plane_axes",
              "verification", "verification_reflection", "verification_rotation")  # fmt: skip
     times: dict[str, list[float]] = {k: [] for k in names}
     dbscan = AggregationConfig(method="dbscan", anchor=cfg.aggregation.anchor)
@@ -79,11 +80,17 @@ def run(
         t.append(time.perf_counter())
         ver = cfg.verification
         free = FreeSpace(frame.depth, frame.K, ver.margin, ver.window)
-        refine = {"cap": cfg.refine_cap, "free_space": free, "occluded": cfg.refine_occluded}
-        axes = axes_from_planes(obs.points, found, cand.centre, cfg.plane_axis_support, **refine)
+        refine = {"cap": cfg.refine_cap, "free_space": free, "occluded": cfg.refine_occluded,
+                  "method": cfg.refine_method, "iterations": cfg.refine_iterations,
+                  "evaluations": cfg.refine_evaluations}  # fmt: skip
+        sure = [(s.confidence or 0.0) >= cfg.refine_min_confidence for s in found]
+        weak = [s for s, ok in zip(found, sure, strict=True) if not ok]
+        found = [s for s, ok in zip(found, sure, strict=True) if ok]
+        found = refine_symmetries(obs.points, found, sample=cfg.refine_sample, **refine) + weak
         t.append(time.perf_counter())
-        if cfg.refine and found:
-            found = refine_symmetries(obs.points, found, **refine) + axes
+        refine["iterations"] = cfg.plane_axis_iterations
+        found += axes_from_planes(obs.points, found, cand.centre, cfg.plane_axis_support,
+                                  sample=cfg.plane_axis_sample, **refine)  # fmt: skip
         t.append(time.perf_counter())
         verify(found, obs.points, frame.depth, frame.K, cfg.verification)
         t.append(time.perf_counter())

@@ -96,6 +96,10 @@ the threshold (a mean of ``sample_size`` = 100 distances is good to about 6%).""
 _POLISH_DEG, _POLISH_FEV, _POLISH_POINTS = 0.5, 40, 1500
 """Initial step (degrees), evaluations and points (a subsample when there are more) of the
 last Nelder-Mead, which polishes an accepted symmetry."""
+_NORMAL_NEIGHBOURS = 10
+_DAMPING = 1e-3
+"""Relative damping of the point-to-plane Gauss-Newton steps."""
+"""Points whose spread gives a cloud point's surface normal (point-to-plane refinement)."""
 
 
 @dataclass(frozen=True)
@@ -283,6 +287,54 @@ def _local_minima(directions: np.ndarray, scores: np.ndarray, k: int = 8) -> np.
 
 
 @dataclass
+class _Surface:
+    """A cloud's k-d tree, scale and normals: what refining several symmetries of the same
+    points (a predictor's planes, then its axes from planes) shares."""
+
+    tree: cKDTree
+    diameter: float
+    spacing: float
+    _normals: np.ndarray | None = None
+
+    def normals(self, points: np.ndarray) -> np.ndarray:
+        """(N, 3) unit surface normals of the points (those of the tree): the least-variance
+        direction of each point's ``_NORMAL_NEIGHBOURS`` nearest points (sign arbitrary),
+        computed once."""
+        if self._normals is None:
+            k = min(_NORMAL_NEIGHBOURS, len(points))
+            _, idx = self.tree.query(points, k=k)
+            nb = points[idx] - points[idx].mean(axis=1, keepdims=True)
+            _, vectors = np.linalg.eigh(nb.transpose(0, 2, 1) @ nb)
+            self._normals = vectors[:, :, 0]
+        return self._normals
+
+
+_SURFACES: dict[bytes, _Surface] = {}
+"""The surfaces of the last few clouds, by their points' bytes (a pure function of them)."""
+_SURFACES_KEPT = 4
+
+
+def _surface(pts: np.ndarray) -> _Surface:
+    key = pts.tobytes()
+    found = _SURFACES.get(key)
+    if found is not None:
+        return found
+    diameter = _diameter(pts)
+    if not diameter > 0:
+        raise ValueError("points must not all coincide")
+    tree = cKDTree(pts)
+    d, _ = tree.query(pts, k=2)
+    spacing = float(d[:, 1].mean())
+    if not spacing > 0:  # duplicated points: fall back to the first distinct neighbour
+        spacing = float(np.median(tree.query(pts, k=min(len(pts), 8))[0][:, 1:]))
+    found = _Surface(tree, diameter, max(spacing, 1e-9 * diameter))
+    while len(_SURFACES) >= _SURFACES_KEPT:
+        _SURFACES.pop(next(iter(_SURFACES)))
+    _SURFACES[key] = found
+    return found
+
+
+@dataclass
 class _Cloud:
     """The working cloud, its k-d tree, scale and subsamples."""
 
@@ -297,6 +349,13 @@ class _Cloud:
     workers: int
     threshold: float = math.inf  # largest accepted mean residual, metres
     cap: float = math.inf  # truncation of the distances while searching, metres
+    surface: _Surface | None = None
+
+    @property
+    def normals(self) -> np.ndarray:
+        """(N, 3) unit surface normals of the points (:meth:`_Surface.normals`)."""
+        assert self.surface is not None
+        return self.surface.normals(self.points)
 
     def nn(self, moved: np.ndarray, cap: float | None = None) -> np.ndarray:
         """Nearest-neighbour distances (...,) of the points moved (..., 3)."""
@@ -382,19 +441,10 @@ def _refine_plane(
     """Nelder-Mead over (tilt, tilt, offset) of a plane, scoring the cost of pts moved
     (default :func:`_truncated_cost`); returns (point, normal)."""
     cost = cost or _truncated_cost(cloud)
-    e1, e2 = _basis(n0)
-    D = cloud.diameter
-
-    def plane(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        n = n0 + x[0] * e1 + x[1] * e2
-        n = n / np.linalg.norm(n)
-        return p0 + x[2] * D * n0, n
-
-    def f(x: np.ndarray) -> float:
-        return cost(reflect_points_np(pts, *plane(x)))
-
+    plane = _PlaneMotion(p0, n0, cloud.diameter)
     step = math.radians(step_deg)
-    return plane(_nelder_mead(f, 3, [step, step, step / 4], fev))
+    return plane.shape(_nelder_mead(lambda x: cost(plane.move(x, pts)), 3,
+                                    [step, step, step / 4], fev))  # fmt: skip
 
 
 def _refine_axis(
@@ -410,18 +460,117 @@ def _refine_axis(
     """Nelder-Mead over (tilt, tilt, shift, shift) of an axis, scoring the cost of pts rotated
     by angles (default :func:`_truncated_cost`)."""
     cost = cost or _truncated_cost(cloud)
-    e1, e2 = _basis(a0)
-    D = cloud.diameter
-
-    def axis(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        a = a0 + x[0] * e1 + x[1] * e2
-        return p0 + D * (x[2] * e1 + x[3] * e2), a / np.linalg.norm(a)
-
-    def f(x: np.ndarray) -> float:
-        return cost(_rotate(pts, *axis(x), angles))
-
+    axis = _AxisMotion(p0, a0, angles, cloud.diameter)
     step = math.radians(step_deg)
-    return axis(_nelder_mead(f, 4, [step, step, step / 4, step / 4], fev))
+    steps = [step, step, step / 4, step / 4]
+    return axis.shape(_nelder_mead(lambda x: cost(axis.move(x, pts)), 4, steps, fev))
+
+
+def _point_to_plane(
+    cloud: _Cloud, motion: _PlaneMotion | _AxisMotion, radii: np.ndarray, pts: np.ndarray
+) -> np.ndarray:
+    """Parameters x of ``motion`` from 0 that move the points pts (M, 3) onto the cloud's
+    surface, as point-to-plane ICP does: for each inlier radius in turn (metres, shrinking),
+    each moved point is paired with its nearest cloud point if within the radius,
+    and one damped Gauss-Newton step (the motion's exact Jacobian; damping 1e-3 x the mean
+    diagonal of J^T J) minimises the pairs' distances along the cloud's normals, (m - q) . n_q,
+    with the pairs fixed. Points farther than the radius (out of sight on a partial view) do not
+    count. Stops early when fewer than 2 x dim pairs are left. One step a pairing rather than
+    ``scipy.optimize.least_squares`` to convergence: with the pairs fixed the problem is
+    nearly linear, and least_squares' own overhead (~5 ms a call, measured) is ten times the
+    step."""
+    dim = motion.dim
+    x = np.zeros(dim)
+    normals = cloud.normals
+    eye = np.eye(dim)
+    for radius in radii:
+        moved = motion.move(x, pts).reshape(-1, 3)
+        d, idx = cloud.tree.query(moved, distance_upper_bound=radius)
+        pair = np.isfinite(d)
+        if pair.sum() < 2 * dim:
+            break
+        q, n = cloud.points[idx[pair]], normals[idx[pair]]
+        r = np.einsum("ij,ij->i", moved[pair] - q, n)
+        J = np.einsum("icd,ic->id", motion.jacobian(x, pts).reshape(-1, 3, dim)[pair], n)
+        A = J.T @ J
+        A += _DAMPING * max(float(np.trace(A)) / dim, 1e-12) * eye
+        x = x - np.linalg.solve(A, J.T @ r)
+    return x
+
+
+class _PlaneMotion:
+    """A plane of parameters x = (tilt, tilt, offset / diameter) about (p0, n0): n = (n0 + x0 e1
+    + x1 e2) / norm, p = p0 + x2 diameter n0; points reflected in it."""
+
+    dim = 3
+
+    def __init__(self, p0: np.ndarray, n0: np.ndarray, diameter: float):
+        self.p0, self.n0, self.diameter = p0, n0, diameter
+        self.e1, self.e2 = _basis(n0)
+
+    def shape(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(point, unit normal)."""
+        n = self.n0 + x[0] * self.e1 + x[1] * self.e2
+        return self.p0 + x[2] * self.diameter * self.n0, n / np.linalg.norm(n)
+
+    def move(self, x: np.ndarray, pts: np.ndarray) -> np.ndarray:
+        """pts (M, 3) reflected: (M, 3)."""
+        return reflect_points_np(pts, *self.shape(x))
+
+    def jacobian(self, x: np.ndarray, pts: np.ndarray) -> np.ndarray:
+        """(M, 3, 3): d move / d x. With d = y - p, m = y - 2 (d . n) n: a tilt turns n by dn
+        = (I - n n^T) e / |n0 + ...|, dm = -2 ((d . dn) n + (d . n) dn); the offset moves p
+        by diameter n0, dm = 2 diameter (n0 . n) n."""
+        raw = self.n0 + x[0] * self.e1 + x[1] * self.e2
+        p, n = self.shape(x)
+        d = pts - p
+        dn = [(e - (e @ n) * n) / np.linalg.norm(raw) for e in (self.e1, self.e2)]
+        dist = d @ n
+        cols = [-2 * ((d @ v)[:, None] * n + dist[:, None] * v) for v in dn]
+        cols.append(np.broadcast_to(2 * self.diameter * (self.n0 @ n) * n, d.shape))
+        return np.stack(cols, axis=-1)
+
+
+class _AxisMotion:
+    """An axis of parameters x = (tilt, tilt, shift / diameter, shift / diameter) about
+    (p0, a0): a = (a0 + x0 e1 + x1 e2) / norm, p = p0 + diameter (x2 e1 + x3 e2); points
+    rotated about it by each of angles (K,) radians."""
+
+    dim = 4
+
+    def __init__(self, p0: np.ndarray, a0: np.ndarray, angles: np.ndarray, diameter: float):
+        self.p0, self.a0, self.diameter = p0, a0, diameter
+        self.angles = np.asarray(angles, dtype=np.float64)
+        self.e1, self.e2 = _basis(a0)
+
+    def shape(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(point, unit axis)."""
+        a = self.a0 + x[0] * self.e1 + x[1] * self.e2
+        return self.p0 + self.diameter * (x[2] * self.e1 + x[3] * self.e2), a / np.linalg.norm(a)
+
+    def move(self, x: np.ndarray, pts: np.ndarray) -> np.ndarray:
+        """pts (M, 3) rotated by each angle: (K, M, 3)."""
+        return _rotate(pts, *self.shape(x), self.angles)
+
+    def jacobian(self, x: np.ndarray, pts: np.ndarray) -> np.ndarray:
+        """(K, M, 3, 4): d move / d x. With d = y - p and R d = c d + s (a x d) + (1 - c)
+        (a . d) a: a tilt turns a by da = (I - a a^T) e / |a0 + ...|, dm = s (da x d) + (1 - c)
+        ((da . d) a + (a . d) da); a shift u of p gives dm = u - R u."""
+        raw = self.a0 + x[0] * self.e1 + x[1] * self.e2
+        p, a = self.shape(x)
+        d = pts - p
+        c, s = np.cos(self.angles)[:, None, None], np.sin(self.angles)[:, None, None]
+        along = (d @ a)[None, :, None]
+        cols = []
+        for e in (self.e1, self.e2):
+            da = (e - (e @ a) * a) / np.linalg.norm(raw)
+            cols.append(s * np.cross(da, d)[None] + (1 - c) * ((d @ da)[None, :, None] * a
+                                                               + along * da))  # fmt: skip
+        R = _rotation_matrices(a[None], self.angles)[0]  # (K, 3, 3)
+        for e in (self.e1, self.e2):
+            u = self.diameter * e
+            cols.append(np.broadcast_to((u - R @ u)[:, None, :], (len(self.angles), *d.shape)))
+        return np.stack(cols, axis=-1)
 
 
 # ---------------------------------------------------------------------------- rotations
@@ -743,24 +892,18 @@ def _cloud(points: np.ndarray, cfg: DetectorConfig) -> _Cloud:
         return p if len(p) <= m else p[np.sort(rng.choice(len(p), m, replace=False))]
 
     pts = subsample(points, cfg.max_points)
-    diameter = _diameter(pts)
-    if not diameter > 0:
-        raise ValueError("points must not all coincide")
-    tree = cKDTree(pts)
-    d, _ = tree.query(pts, k=2)
-    spacing = float(d[:, 1].mean())
-    if not spacing > 0:  # duplicated points: fall back to the first distinct neighbour
-        spacing = float(np.median(tree.query(pts, k=min(len(pts), 8))[0][:, 1:]))
+    surface = _surface(pts)
     return _Cloud(
         pts,
-        tree,
+        surface.tree,
         pts.mean(axis=0),
-        diameter,
-        max(spacing, 1e-9 * diameter),
+        surface.diameter,
+        surface.spacing,
         subsample(pts, cfg.sample_size),
         subsample(pts, cfg.refine_sample_size),
         subsample(pts, _POLISH_POINTS),
         cfg.workers,
+        surface=surface,
     )
 
 
@@ -941,6 +1084,10 @@ def _refinement_cost(
     return cost
 
 
+REFINE_METHODS = ("point-to-plane", "nelder-mead")
+"""How :func:`refine_symmetries` moves a proposal (its docstring)."""
+
+
 def refine_symmetries(
     points: Any,
     symmetries: Sequence[Reflection | Rotation],
@@ -953,10 +1100,12 @@ def refine_symmetries(
     sample: int = 600,
     free_space: Callable[[np.ndarray], np.ndarray] | None = None,
     occluded: float = 1.0,
+    method: str = "point-to-plane",
+    iterations: int = 4,
 ) -> list[Reflection | Rotation]:
-    """Proposed symmetries (e.g. SymmetryNet's), each moved to the nearest local minimum of
-    the cost of the observed points (N, 3) (camera frame, metres) it moves: Nelder-Mead over
-    tilt and offset from the proposal, simplex steps ``step_deg`` degrees.
+    """Proposed symmetries (e.g. SymmetryNet's), each moved toward the nearest local minimum
+    of the cost of the observed points (N, 3) (camera frame, metres) it moves, over tilt and
+    offset from the proposal, on a seeded subsample of ``sample`` points.
 
     The cost of a moved point is its distance to the nearest observed point truncated at
     ``occluded`` x ``cap`` metres, or ``cap`` when ``free_space`` (a function of (M, 3) points
@@ -966,30 +1115,63 @@ def refine_symmetries(
     candidate, and the free-space cost makes a candidate that carries points where the camera
     sees through dearer than one that carries them out of sight. With ``free_space`` None and
     ``occluded`` 1 the cost is the truncated nearest-neighbour residual. Measured on 432
-    held-out rendered objects (the shipped network's proposals, verification on): reflection
-    best F1 0.62 with that residual at cap 1 cm, 0.65 at 5 mm, 0.68 with the free-space cost
-    (cap 1 cm, occluded 0.2 to 0.3).
+    held-out rendered objects (the shipped network's proposals, Nelder-Mead, verification on):
+    reflection best F1 0.62 with that residual at cap 1 cm, 0.65 at 5 mm, 0.68 with the
+    free-space cost (cap 1 cm, occluded 0.2 to 0.3).
+
+    ``method``:
+    - ``"point-to-plane"`` (default): ``iterations`` rounds of point-to-plane least squares
+      (the moved points paired with their nearest observed points within a radius shrinking
+      from 2 x cap to 0.4 x cap, distances along the observed surface's normals, as
+      point-to-plane ICP; one Gauss-Newton step a round), after which the result is kept only
+      if it lowers the cost above (with the free space) on the subsample; else the proposal
+      stays.
+    - ``"nelder-mead"``: Nelder-Mead on that cost, simplex steps ``step_deg`` degrees,
+      ``evaluations`` cost evaluations a symmetry.
+    Measured with the shipped network in the predictor (verification on, best F1 reflection /
+    rotation, ``scripts/symnet_variants.py``): on the 133 objects of the 31 real development
+    frames point-to-plane 0.487 / 0.065, Nelder-Mead 0.485 / 0.000; on 186 held-out rendered
+    objects (the first 40 test frames of the realistic renders) 0.415 / 0.704 against
+    0.429 / 0.602; the post-processing takes about an eighth of Nelder-Mead's time. On 93 GT
+    planes of rendered views (no sensor noise) nudged by 5 degrees and 3 mm, point-to-plane
+    brings 66 back (dense error < 0.25), Nelder-Mead with the free-space cost 76: on a partial
+    view the surface-distance fit alone can prefer a plane that maps more of the visible
+    surface onto itself, which only the free-space cost tells apart.
 
     A rotation is scored at 2 pi j / k (j = 1..k // 2) for order k, at
     ``continuous_angles_deg`` when continuous (small turns). Orders and the order of the list
     are kept; so are the confidences, unless ``weigh_confidence``: then each is multiplied by
     1 - c / cap, c the refined cost on all points (how well the observed points support it).
-    The cost is minimised on a seeded subsample of ``sample`` points.
     """
     if not cap > 0:
         raise ValueError(f"cap must be > 0 metres, got {cap}")
     if not 0 < occluded <= 1:
         raise ValueError(f"occluded must be in (0, 1], got {occluded}")
+    if method not in REFINE_METHODS:
+        raise ValueError(f"method must be one of {REFINE_METHODS}, got {method!r}")
+    if iterations < 1:
+        raise ValueError(f"iterations must be >= 1, got {iterations}")
     if not symmetries:
         return []
     cfg = DetectorConfig(seed=seed, refine_sample_size=sample)
     cloud = _cloud(_as_points(points), cfg)
     cost = _refinement_cost(cloud, cap, occluded, free_space)
+    radii = np.geomspace(2 * cap, 0.4 * cap, iterations)
+
+    def point_to_plane(motion: _PlaneMotion | _AxisMotion) -> tuple[np.ndarray, np.ndarray]:
+        x = _point_to_plane(cloud, motion, radii, cloud.refine)
+        zero = np.zeros(motion.dim)
+        moved, start = motion.move(x, cloud.refine), motion.move(zero, cloud.refine)
+        return motion.shape(x if cost(moved) <= cost(start) else zero)
+
     out: list[Reflection | Rotation] = []
     for sym in symmetries:
         if isinstance(sym, Reflection):
-            p, n = _refine_plane(cloud, sym.point, sym.normal, cloud.refine, step_deg,
-                                 evaluations, cost)  # fmt: skip
+            if method == "point-to-plane":
+                p, n = point_to_plane(_PlaneMotion(sym.point, sym.normal, cloud.diameter))
+            else:
+                p, n = _refine_plane(cloud, sym.point, sym.normal, cloud.refine, step_deg,
+                                     evaluations, cost)  # fmt: skip
             moved = reflect_points_np(cloud.points, p, n)
             out.append(Reflection(p, n, _weighed(cost, moved, sym.confidence,
                                                  weigh_confidence, cap)))  # fmt: skip
@@ -998,8 +1180,11 @@ def refine_symmetries(
                 angles = 2 * np.pi * np.arange(1, sym.order // 2 + 1) / sym.order
             else:
                 angles = np.radians(continuous_angles_deg)
-            p, a = _refine_axis(cloud, sym.point, sym.axis, angles, cloud.refine, step_deg,
-                                evaluations, cost)  # fmt: skip
+            if method == "point-to-plane":
+                p, a = point_to_plane(_AxisMotion(sym.point, sym.axis, angles, cloud.diameter))
+            else:
+                p, a = _refine_axis(cloud, sym.point, sym.axis, angles, cloud.refine, step_deg,
+                                    evaluations, cost)  # fmt: skip
             moved = _rotate(cloud.points, p, a, angles)
             conf = _weighed(cost, moved, sym.confidence, weigh_confidence, cap)
             out.append(Rotation(p, a, sym.order, conf))
@@ -1043,7 +1228,7 @@ def axes_from_planes(
     screen: float = 0.2,
     tolerance: float = 0.0025,
     same_deg: float = 15.0,
-    sample: int = 300,
+    sample: int = 150,
     **refine: Any,
 ) -> list[Rotation]:
     """Continuous axes that the planes among ``symmetries`` point at: each plane's normal,
@@ -1054,12 +1239,17 @@ def axes_from_planes(
     finds a plane across its axis, like a can's mid-plane, but no axis. A hypothesis is kept
     when :func:`turn_support` (at ``tolerance``) is above ``screen`` as proposed and above
     ``support`` once refined (:func:`refine_symmetries` on ``sample`` points, with the keyword
-    arguments ``refine``); its confidence is ``weight`` x the plane's x that support (below the
-    network's own axes). Measured on 112 views of the bowl held out of training: rotation
-    best F1 0.0 -> 0.80; on 432 views of the training objects (``data_val``) rotation AP
-    0.86 -> 0.95, best F1 0.89 either way (weight 0.5: 0.86, 1: 0.84; the false axes are
-    mostly mugs whose handle is out of sight). Refining on 300 points rather than 600 costs
-    nothing measurable there and saves about a third of the time.
+    arguments ``refine``), the support counted on a seeded subsample of ``sample`` points; its
+    confidence is ``weight`` x the plane's x that support (below the network's own axes).
+    Measured on 112 views of the bowl held out of training: rotation best F1 0.0 -> 0.80; on 432
+    views of the training objects (``data_val``) rotation AP 0.86 -> 0.95, best F1 0.89 either
+    way (weight 0.5: 0.86, 1: 0.84; the false axes are mostly mugs whose handle is out of
+    sight). Refining on 300 points rather than 600 costs nothing measurable there and saves
+    about a third of the time. The predictor passes its refined planes and one point-to-plane
+    round on 150 points (support counted on those 150): on the real development frames the
+    same best F1 as four rounds on 300 from the unrefined planes with support on all points
+    (reflection 0.487, rotation 0.065), on 186 held-out rendered objects rotation 0.704
+    against 0.725, in about 0.8x the predictor's time (``scripts/symnet_variants.py``).
     """
     pts = _as_points(points)
     centre = np.asarray(centre, dtype=np.float64)
@@ -1071,12 +1261,15 @@ def axes_from_planes(
         if isinstance(s, Reflection) and all(abs(float(s.normal @ a)) <= cos_same for a in axes)
     ]
     tree = cKDTree(pts)
-    proposals = [r for r in proposals if _turn_support(pts, tree, r, tolerance) > screen]
+    probe = pts  # the points whose turns are counted: a seeded subsample of ``sample``
+    if len(pts) > sample:
+        probe = pts[np.sort(np.random.default_rng(0).choice(len(pts), sample, replace=False))]
+    proposals = [r for r in proposals if _turn_support(probe, tree, r, tolerance) > screen]
     out = []
     # refining keeps each symmetry's kind: the proposals are rotations, so are the results
     refined = cast(list[Rotation], refine_symmetries(pts, proposals, sample=sample, **refine))
     for r in refined:
-        share = _turn_support(pts, tree, r, tolerance)
+        share = _turn_support(probe, tree, r, tolerance)
         if share > support:
             out.append(Rotation(r.point, r.axis, 0, weight * (r.confidence or 0.0) * share))
     return out

@@ -28,14 +28,14 @@ from symmetrynet.aggregate import (
     aggregate_slot_rotations,
     drop_implied_planes,
 )
-from symmetrynet.detect import axes_from_planes, refine_symmetries
+from symmetrynet.detect import REFINE_METHODS, axes_from_planes, refine_symmetries
 from symmetrynet.engine.checkpoint import (
     checkpoint_contents,
     dataclass_from_dict,
     load_checkpoint,
     shipped_weights,
 )
-from symmetrynet.geometry import Symmetry
+from symmetrynet.geometry import Rotation, Symmetry
 from symmetrynet.model import (
     TYPE_BOTH,
     TYPE_REFLECTION,
@@ -76,7 +76,7 @@ class PredictConfig:
             points' truncated nearest-neighbour residual before verification
             (:func:`symmetrynet.detect.refine_symmetries`). Measured on 150 held-out rendered
             objects (an early model): best F1 0.21 -> 0.50 (reflections), 0.23 -> 0.41
-            (rotations); about 25 ms per symmetry on a 2-core CPU.
+            (rotations, Nelder-Mead); point-to-plane about 6 ms per symmetry on one core.
         refine_cap: metres; the cost of a moved point that lands in seen-empty space (the
             verification's margin and window), and the largest truncation.
         refine_occluded: the distance of any other moved point to the nearest observed one
@@ -88,14 +88,22 @@ class PredictConfig:
             (on the 12 planes of the real frames, 0.64 at 0.3, 0.55 at 0.25).
         refine_confidence: multiply each refined symmetry's confidence by how well the
             observed points support it (1 - cost / refine_cap).
-        plane_axes: with ``refine``, also take each aggregated plane's normal through the
+        plane_axes: with ``refine``, also take each refined plane's normal through the
             predicted centre for a continuous axis, kept when the observed surface turns onto
             itself (:func:`symmetrynet.detect.axes_from_planes`); such an axis drops no plane.
         plane_axis_support: the share of turned points that must land within 2.5 mm of the
             surface.
-        refine_sample, refine_evaluations: the points the refinement's cost is taken on and
-            its Nelder-Mead evaluations a symmetry; plane_axis_sample: the points an axis
-            from a plane is refined on.
+        refine_min_confidence: aggregated symmetries less confident than this are kept as
+            aggregated, not refined (on the real development frames and 186 held-out
+            rendered objects, 0.05 leaves every best F1 as it was; 0.15 lost rotations).
+        refine_method: ``"point-to-plane"`` (least squares along the observed surface's
+            normals, then kept only if it lowers the cost above) or ``"nelder-mead"`` (on
+            that cost); :func:`symmetrynet.detect.refine_symmetries`.
+        refine_sample, refine_iterations, refine_evaluations: the points the refinement runs
+            on, its point-to-plane rounds and its Nelder-Mead evaluations a symmetry;
+            plane_axis_sample, plane_axis_iterations: the points an axis from a plane is
+            refined (and its support counted) on, and its point-to-plane rounds (the plane
+            is refined already: one round polishes the axis).
     """
 
     num_points: int = 1000
@@ -106,13 +114,30 @@ class PredictConfig:
     refine_cap: float = 0.01
     refine_occluded: float = 0.3
     refine_confidence: bool = False
+    refine_method: str = "point-to-plane"
+    refine_min_confidence: float = 0.05
     refine_sample: int = 600
+    refine_iterations: int = 4
     refine_evaluations: int = 80
     plane_axes: bool = True
     plane_axis_support: float = 0.45
-    plane_axis_sample: int = 300
+    plane_axis_sample: int = 150
+    plane_axis_iterations: int = 1
     aggregation: AggregationConfig = field(default_factory=AggregationConfig)
     verification: VerificationConfig = field(default_factory=VerificationConfig)
+
+    def __post_init__(self) -> None:
+        if self.refine_method not in REFINE_METHODS:
+            raise ValueError(
+                f"refine_method must be one of {REFINE_METHODS}, got {self.refine_method!r}"
+            )
+        if not 0.0 <= self.refine_min_confidence <= 1.0:
+            raise ValueError(
+                f"refine_min_confidence must be in [0, 1], got {self.refine_min_confidence}"
+            )
+        for name in ("refine_iterations", "plane_axis_iterations"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
 
 
 @dataclass
@@ -250,12 +275,12 @@ def postprocess(
     (``config.aggregation.drop_implied``), then verified against the depth image (H, W, metres)
     with intrinsics K (3, 3) when ``config.verify`` (and a depth image is given). The
     refinement counts points carried into the image's seen-empty space as misfits (see
-    ``PredictConfig.refine_occluded``); with ``config.plane_axes`` the axes the planes point
-    at are added after the implied planes are dropped. ``free_space``: the image's
+    ``PredictConfig.refine_occluded``); with ``config.plane_axes`` the axes the refined planes
+    point at are added after the implied planes are dropped. ``free_space``: the image's
     :func:`frame_free_space`, built once for all the objects of a frame (else here)."""
     found = aggregate(points, cand, config.aggregation)
     free = free_space if free_space is not None else frame_free_space(depth, K, config)
-    extra: list[Symmetry] = []
+    extra: list[Rotation] = []
     if config.refine and found:
         refine: dict[str, Any] = {
             "cap": config.refine_cap,
@@ -263,19 +288,20 @@ def postprocess(
             "free_space": free,
             "occluded": config.refine_occluded,
             "evaluations": config.refine_evaluations,
+            "method": config.refine_method,
+            "iterations": config.refine_iterations,
         }
+        worth = [i for i, s in enumerate(found)
+                 if (s.confidence or 0.0) >= config.refine_min_confidence]  # fmt: skip
+        refined = refine_symmetries(points, [found[i] for i in worth],
+                                    sample=config.refine_sample, **refine)  # fmt: skip
+        found = list(found)
+        for i, s in zip(worth, refined, strict=True):
+            found[i] = s
         if config.plane_axes:
-            extra.extend(
-                axes_from_planes(
-                    points,
-                    found,
-                    cand.centre,
-                    config.plane_axis_support,
-                    sample=config.plane_axis_sample,
-                    **refine,
-                )  # fmt: skip
-            )
-        found = refine_symmetries(points, found, sample=config.refine_sample, **refine)
+            axes = {**refine, "iterations": config.plane_axis_iterations}
+            extra = axes_from_planes(points, found, cand.centre, config.plane_axis_support,
+                                     sample=config.plane_axis_sample, **axes)  # fmt: skip
     if config.aggregation.drop_implied:
         found = drop_implied_planes(found)
     found += extra

@@ -376,9 +376,11 @@ def test_ycb_model_recovers_the_registry(name, ycb_detections):
     assert better == [], f"{name}: extra detections better than the annotated ones: {better}"
 
 
-def test_refine_symmetries_pulls_proposals_onto_the_symmetry():
+@pytest.mark.parametrize("method", ["point-to-plane", "nelder-mead"])
+def test_refine_symmetries_pulls_proposals_onto_the_symmetry(method):
     """A plane proposal 4 degrees and 3 mm off, and an axis proposal 4 degrees off, on a
-    box's surface samples, come back within 1 degree and 1 mm; the rest is kept."""
+    box's surface samples, come back within 1 degree and 1 mm by either method; the rest is
+    kept."""
     import trimesh
 
     from symmetrynet.detect import refine_symmetries
@@ -388,22 +390,67 @@ def test_refine_symmetries_pulls_proposals_onto_the_symmetry():
     a = math.radians(4)
     plane = Reflection([0.003, 0.0, 0.0], [math.cos(a), math.sin(a), 0.0], 0.7)
     axis = Rotation([0.0, 0.0, 0.0], [math.sin(a), 0.0, math.cos(a)], 2, 0.4)
-    out = refine_symmetries(points, [plane, axis])
+    out = refine_symmetries(points, [plane, axis], method=method)
     assert isinstance(out[0], Reflection) and out[0].confidence == 0.7
     assert math.degrees(math.acos(abs(out[0].normal[0]))) < 1.0
     assert abs(out[0].point @ out[0].normal) < 0.001
     assert isinstance(out[1], Rotation) and out[1].order == 2 and out[1].confidence == 0.4
     assert math.degrees(math.acos(abs(out[1].axis[2]))) < 1.0
-    assert refine_symmetries(points, []) == []
+    assert refine_symmetries(points, [], method=method) == []
     with pytest.raises(ValueError, match="cap"):
-        refine_symmetries(points, [plane], cap=0.0)
+        refine_symmetries(points, [plane], cap=0.0, method=method)
+
+
+def test_point_to_plane_refinement_is_precise_on_a_partial_box():
+    """On the visible half of a box (the points above its mid-height, as a camera over it
+    sees them), a plane proposal 9 degrees and 4 mm off and an order-2 axis proposal 9 degrees
+    and 3 mm off: point-to-plane brings the plane within 0.2 degree and 0.5 mm and the axis
+    within 0.3 degree (measured 0.09 and 0.14 degree), closer than Nelder-Mead's 80
+    evaluations (0.45 and 0.53 degree); a proposal already on the symmetry stays on it
+    (measured 0.0 and 0.18 degree)."""
+    import trimesh
+
+    from symmetrynet.detect import refine_symmetries
+
+    box = trimesh.creation.box(extents=(0.10, 0.06, 0.04))
+    points, _ = trimesh.sample.sample_surface(box, 3000, seed=1)
+    points = points[points[:, 2] > -0.019][:1000]
+    a = math.radians(9)
+    plane = Reflection([0.004, 0.0, 0.0], [math.cos(a), math.sin(a), 0.0])
+    axis = Rotation([0.003, 0.002, 0.0], [math.sin(a), 0.0, math.cos(a)], 2)
+
+    def errors(out):
+        return (math.degrees(math.acos(min(1.0, abs(out[0].normal[0])))),
+                abs(out[0].point @ out[0].normal),
+                math.degrees(math.acos(min(1.0, abs(out[1].axis[2])))))  # fmt: skip
+
+    p_plane, p_offset, p_axis = errors(refine_symmetries(points, [plane, axis]))
+    n_plane, _, n_axis = errors(refine_symmetries(points, [plane, axis], method="nelder-mead"))
+    assert p_plane < 0.2 and p_offset < 0.0005 and p_axis < 0.3
+    assert p_plane < n_plane and p_axis < n_axis
+    exact = [Reflection([0.0, 0.0, 0.0], [1.0, 0.0, 0.0]), Rotation([0, 0, 0], [0, 0, 1.0], 2)]
+    e_plane, e_offset, e_axis = errors(refine_symmetries(points, exact))
+    assert e_plane < 0.2 and e_offset < 0.0005 and e_axis < 0.3
+
+
+def test_refine_symmetries_names_bad_settings():
+    from symmetrynet.detect import refine_symmetries
+
+    points = np.random.default_rng(0).normal(size=(100, 3))
+    plane = Reflection([0.0, 0.0, 0.0], [1.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="method must be one of .*'gauss'"):
+        refine_symmetries(points, [plane], method="gauss")
+    with pytest.raises(ValueError, match="iterations must be >= 1, got 0"):
+        refine_symmetries(points, [plane], iterations=0)
 
 
 def test_axes_from_planes_finds_the_axis_a_plane_points_at():
     """A bowl (a paraboloid of revolution, the part with y > -3 cm): a plane across its axis,
     tilted 5 degrees, yields a continuous axis that matches the true one (dense error < 0.25)
-    with confidence weight x plane confidence x support; a plane along an axis already found is
-    not tried again; the face planes of a box seen from a corner (three faces) yield none."""
+    with confidence weight x plane confidence x support (counted on a 150-point subsample:
+    within 0.05 of the support on all points; measured 0.573 against 0.551); a plane along an
+    axis already found is not tried again; the face planes of a box seen from a corner (three
+    faces) yield none."""
     import trimesh
 
     from symmetrynet.detect import axes_from_planes, turn_support
@@ -421,7 +468,7 @@ def test_axes_from_planes_finds_the_axis_a_plane_points_at():
     assert dense_symmetry_error(found[0], truth, points) < 0.25
     support = turn_support(points, found[0])
     assert support > 0.45
-    assert found[0].confidence == pytest.approx(0.25 * 0.6 * support)
+    assert found[0].confidence == pytest.approx(0.25 * 0.6 * support, abs=0.25 * 0.6 * 0.05)
     known = Rotation([0.0, 0.0, 0.0], [0.1, 0.0, 1.0] / np.hypot(0.1, 1.0), 0, 0.9)
     assert axes_from_planes(points, [across, known], [0.003, 0.0, 0.03]) == []
 

@@ -132,28 +132,70 @@ def test_a_one_pixel_mask_is_too_few_points(untrained, bad_arrays, refused):
 
 
 def test_the_refinement_settings_reach_the_refinement(untrained, frame, monkeypatch):
-    """``refine_sample``, ``refine_evaluations`` and ``plane_axis_sample`` are what the
-    refinement and the axes from planes run with."""
+    """``refine_method``, ``refine_sample``, ``refine_iterations``, ``refine_evaluations``,
+    ``plane_axis_sample`` and ``plane_axis_iterations`` are what the refinement and the axes
+    from planes run with; the axes come from the refined planes."""
     from symmetrynet import predictor as module
 
     seen = []
 
-    def refine(points, found, sample, evaluations, **kw):
-        seen.append(("refine", sample, evaluations))
-        return list(found)
+    refined = Reflection(np.zeros(3), np.eye(3)[1], 0.5)
 
-    def axes(points, found, centre, support, sample, evaluations, **kw):
-        seen.append(("axes", sample, evaluations))
+    def refine(points, found, sample, evaluations, method, iterations, **kw):
+        seen.append(("refine", sample, evaluations, method, iterations))
+        return [refined]
+
+    def axes(points, found, centre, support, sample, evaluations, method, iterations, **kw):
+        seen.append(("axes", sample, evaluations, method, iterations, found == [refined]))
         return []
 
     monkeypatch.setattr(module, "refine_symmetries", refine)
     monkeypatch.setattr(module, "axes_from_planes", axes)
     cfg = untrained.config
-    monkeypatch.setattr(untrained, "config", module.PredictConfig(
-        **{**cfg.__dict__, "refine_sample": 123, "refine_evaluations": 7, "plane_axis_sample": 45}
-    ))  # fmt: skip
+    changes = {"refine_sample": 123, "refine_evaluations": 7, "plane_axis_sample": 45,
+               "refine_method": "nelder-mead", "refine_iterations": 3,
+               "plane_axis_iterations": 2}  # fmt: skip
+    monkeypatch.setattr(untrained, "config", module.PredictConfig(**{**cfg.__dict__, **changes}))
     monkeypatch.setattr(
         module, "aggregate", lambda *a, **k: [Reflection(np.zeros(3), np.eye(3)[0], 0.5)]
     )
     untrained.predict(frame.rgb, frame.depth, frame.mask(MUG), frame.K)
-    assert ("refine", 123, 7) in seen and ("axes", 45, 7) in seen
+    assert ("refine", 123, 7, "nelder-mead", 3) in seen
+    assert ("axes", 45, 7, "nelder-mead", 2, True) in seen
+
+
+def test_only_confident_symmetries_are_refined(untrained, frame, monkeypatch):
+    """Aggregated symmetries below ``refine_min_confidence`` are kept as aggregated, in their
+    place in the list; the others are refined."""
+    from symmetrynet import predictor as module
+
+    weak = Reflection(np.zeros(3), np.eye(3)[0], 0.01)
+    strong = Reflection(np.zeros(3), np.eye(3)[1], 0.5)
+    moved = Reflection(np.ones(3), np.eye(3)[2], 0.5)
+    asked = []
+
+    def refine(points, found, **kw):
+        asked.append(list(found))
+        return [moved for _ in found]
+
+    monkeypatch.setattr(module, "refine_symmetries", refine)
+    monkeypatch.setattr(module, "aggregate", lambda *a, **k: [weak, strong])
+    cfg = module.PredictConfig(**{**untrained.config.__dict__, "plane_axes": False,
+                                  "verify": False, "refine_min_confidence": 0.05})  # fmt: skip
+    monkeypatch.setattr(untrained, "config", cfg)
+    out = untrained.predict(frame.rgb, frame.depth, frame.mask(MUG), frame.K)
+    assert asked == [[strong]] and out == [weak, moved]
+
+
+def test_bad_refinement_settings_are_named():
+    from symmetrynet.predictor import PredictConfig, predict_config_from_dict
+
+    with pytest.raises(ValueError, match="refine_method must be one of .*'newton'"):
+        PredictConfig(refine_method="newton")
+    with pytest.raises(ValueError, match="refine_iterations must be >= 1, got 0"):
+        predict_config_from_dict({"refine_iterations": 0})
+    with pytest.raises(ValueError, match="plane_axis_iterations must be >= 1, got -1"):
+        PredictConfig(plane_axis_iterations=-1)
+    with pytest.raises(ValueError, match=r"refine_min_confidence must be in \[0, 1\], got 2"):
+        PredictConfig(refine_min_confidence=2)
+    assert PredictConfig().refine_method == "point-to-plane"

@@ -302,21 +302,26 @@ def test_refinement_with_free_space_keeps_planes_of_partial_views(rendered_cases
     refined: with the free-space cost (points carried out of sight cost at most 0.3 of those
     carried into seen-empty space) the refined plane is the GT one (dense error < 0.25) more
     often than with the plain truncated residual, which drifts to planes that map more of
-    the visible surface onto itself. Measured: 76 of 93 planes with the free-space cost, 59
-    with the plain residual."""
+    the visible surface onto itself. Measured (Nelder-Mead): 76 of 93 planes with the
+    free-space cost, 59 with the plain residual; the default point-to-plane refinement (whose
+    fit the free-space cost only vets) 66."""
     from symmetrynet.detect import refine_symmetries
     from symmetrynet.geometry import dense_symmetry_error
 
     rng = np.random.default_rng(2)
     cases = [c for c in rendered_cases if isinstance(c[3], Reflection)]
     assert len(cases) >= 80
-    plain = with_free = 0
+    plain = with_free = point_to_plane = 0
     for points, depth, K, gt in cases:
         start = [_nudged(gt, rng)]
-        a = refine_symmetries(points, start, cap=0.01)[0]
-        b = refine_symmetries(points, start, cap=0.01, occluded=0.3,
-                              free_space=FreeSpace(depth, K, 0.01, 5))[0]  # fmt: skip
+        free = FreeSpace(depth, K, 0.01, 5)
+        a = refine_symmetries(points, start, cap=0.01, method="nelder-mead")[0]
+        b = refine_symmetries(points, start, cap=0.01, occluded=0.3, free_space=free,
+                              method="nelder-mead")[0]  # fmt: skip
+        c = refine_symmetries(points, start, cap=0.01, occluded=0.3, free_space=free)[0]
         plain += dense_symmetry_error(a, gt, points) < 0.25
         with_free += dense_symmetry_error(b, gt, points) < 0.25
+        point_to_plane += dense_symmetry_error(c, gt, points) < 0.25
     assert with_free >= 0.7 * len(cases), f"{with_free} of {len(cases)}"
     assert with_free >= plain + 0.05 * len(cases), f"{with_free} vs {plain} of {len(cases)}"
+    assert point_to_plane >= 0.65 * len(cases), f"{point_to_plane} of {len(cases)}"
