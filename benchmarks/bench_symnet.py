@@ -26,10 +26,16 @@ from common import default_root, emit, fixed_batches, step_times, synchronize
 
 from symmetrynet.aggregate import AggregationConfig
 from symmetrynet.config import TrainConfig
-from symmetrynet.detect import axes_from_planes, refine_symmetries
 from symmetrynet.geometry import Reflection, Rotation
 from symmetrynet.model import SymmetryNet
-from symmetrynet.predictor import PredictConfig, SymmetryPredictor, aggregate, candidates
+from symmetrynet.predictor import (
+    PredictConfig,
+    SymmetryPredictor,
+    aggregate,
+    candidates,
+    refine_aggregated,
+    refined_plane_axes,
+)
 from symmetrynet.train import train_step
 from symmetrynet.verify import FreeSpace, verify
 from ycb_tools.dataset import PoseDataset, SampleConfig
@@ -80,17 +86,9 @@ def run(
         t.append(time.perf_counter())
         ver = cfg.verification
         free = FreeSpace(frame.depth, frame.K, ver.margin, ver.window)
-        refine = {"cap": cfg.refine_cap, "free_space": free, "occluded": cfg.refine_occluded,
-                  "method": cfg.refine_method, "iterations": cfg.refine_iterations,
-                  "evaluations": cfg.refine_evaluations}  # fmt: skip
-        sure = [(s.confidence or 0.0) >= cfg.refine_min_confidence for s in found]
-        weak = [s for s, ok in zip(found, sure, strict=True) if not ok]
-        found = [s for s, ok in zip(found, sure, strict=True) if ok]
-        found = refine_symmetries(obs.points, found, sample=cfg.refine_sample, **refine) + weak
+        found = refine_aggregated(obs.points, found, cfg, free)
         t.append(time.perf_counter())
-        refine["iterations"] = cfg.plane_axis_iterations
-        found += axes_from_planes(obs.points, found, cand.centre, cfg.plane_axis_support,
-                                  sample=cfg.plane_axis_sample, **refine)  # fmt: skip
+        found += refined_plane_axes(obs.points, found, cand.centre, cfg, free)
         t.append(time.perf_counter())
         verify(found, obs.points, frame.depth, frame.K, cfg.verification)
         t.append(time.perf_counter())

@@ -262,6 +262,50 @@ def frame_free_space(
     return FreeSpace(depth, K, config.verification.margin, config.verification.window)
 
 
+def _refine_settings(config: PredictConfig, free: FreeSpace | None) -> dict[str, Any]:
+    """The keyword arguments of :func:`symmetrynet.detect.refine_symmetries` that ``config``
+    sets (the sample and the plane axes' rounds aside)."""
+    return {
+        "cap": config.refine_cap,
+        "weigh_confidence": config.refine_confidence,
+        "free_space": free,
+        "occluded": config.refine_occluded,
+        "evaluations": config.refine_evaluations,
+        "method": config.refine_method,
+        "iterations": config.refine_iterations,
+    }
+
+
+def refine_aggregated(
+    points: np.ndarray, found: list[Symmetry], config: PredictConfig, free: FreeSpace | None
+) -> list[Symmetry]:
+    """The aggregated symmetries of an object of points (N, 3), each of confidence >=
+    ``config.refine_min_confidence`` refined against the points and the free space ``free``,
+    the others kept as they are, in their places."""
+    worth = [i for i, s in enumerate(found)
+             if (s.confidence or 0.0) >= config.refine_min_confidence]  # fmt: skip
+    refined = refine_symmetries(points, [found[i] for i in worth], sample=config.refine_sample,
+                                **_refine_settings(config, free))  # fmt: skip
+    out = list(found)
+    for i, s in zip(worth, refined, strict=True):
+        out[i] = s
+    return out
+
+
+def refined_plane_axes(
+    points: np.ndarray,
+    found: list[Symmetry],
+    centre: np.ndarray,
+    config: PredictConfig,
+    free: FreeSpace | None,
+) -> list[Rotation]:
+    """The continuous axes the refined planes among ``found`` point at, through the predicted
+    ``centre`` (3,) (:func:`symmetrynet.detect.axes_from_planes` with ``config``'s settings)."""
+    refine = {**_refine_settings(config, free), "iterations": config.plane_axis_iterations}
+    return axes_from_planes(points, found, centre, config.plane_axis_support,
+                            sample=config.plane_axis_sample, **refine)  # fmt: skip
+
+
 def postprocess(
     points: np.ndarray,
     cand: Candidates,
@@ -282,26 +326,9 @@ def postprocess(
     free = free_space if free_space is not None else frame_free_space(depth, K, config)
     extra: list[Rotation] = []
     if config.refine and found:
-        refine: dict[str, Any] = {
-            "cap": config.refine_cap,
-            "weigh_confidence": config.refine_confidence,
-            "free_space": free,
-            "occluded": config.refine_occluded,
-            "evaluations": config.refine_evaluations,
-            "method": config.refine_method,
-            "iterations": config.refine_iterations,
-        }
-        worth = [i for i, s in enumerate(found)
-                 if (s.confidence or 0.0) >= config.refine_min_confidence]  # fmt: skip
-        refined = refine_symmetries(points, [found[i] for i in worth],
-                                    sample=config.refine_sample, **refine)  # fmt: skip
-        found = list(found)
-        for i, s in zip(worth, refined, strict=True):
-            found[i] = s
+        found = refine_aggregated(points, found, config, free)
         if config.plane_axes:
-            axes = {**refine, "iterations": config.plane_axis_iterations}
-            extra = axes_from_planes(points, found, cand.centre, config.plane_axis_support,
-                                     sample=config.plane_axis_sample, **axes)  # fmt: skip
+            extra = refined_plane_axes(points, found, cand.centre, config, free)
     if config.aggregation.drop_implied:
         found = drop_implied_planes(found)
     found += extra
