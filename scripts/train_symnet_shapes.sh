@@ -14,18 +14,38 @@
 #      validated on both roots' held-out views.
 # Every step resumes: run it again after an interruption.
 #
-#   bash scripts/train_symnet_shapes.sh        # about 7 min of rendering, then ~10 min an
-#                                              # epoch (stage 1), ~16 (stage 2) on 2 CPU cores
+#   bash scripts/train_symnet_shapes.sh          # about 7 min of rendering, then ~10 min an
+#                                                # epoch (stage 1), ~16 (stage 2) on 2 CPU cores
+#   bash scripts/train_symnet_shapes.sh holdout  # stage 2 on renders without 024_bowl,
+#       # 006_mustard_bottle and 036_wood_block (CACHE/data_real_holdout, --seed 13: its test
+#       # frames always show one of them), from the same stage 1 (RUNS/symnet_mix_holdout)
+#   bash scripts/train_symnet_shapes.sh norgb    # both stages without the colour branch
+#       # (--no-rgb: RUNS/symnet_shapes_norgb, RUNS/symnet_mix_norgb)
 #
 # Environment: CACHE (default ~/.cache/densefusion-sym), DATA (CACHE/shapes), REAL_DATA
 # (CACHE/data_real_all), RUNS (CACHE/runs), STAGE1_EPOCHS (2), STAGE2_EPOCHS (5), THREADS (2).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+WHICH=${1:-all}
 VENV=${VENV:-.venv}
 CACHE=${CACHE:-$HOME/.cache/densefusion-sym}
 DATA=${DATA:-$CACHE/shapes}
 REAL_DATA=${REAL_DATA:-$CACHE/data_real_all}
 RUNS=${RUNS:-$CACHE/runs}
+MODEL=() STAGE1=symnet_shapes STAGE2=symnet_mix
+case "$WHICH" in
+    all) ;;
+    holdout)
+        REAL_DATA=$CACHE/data_real_holdout STAGE2=symnet_mix_holdout
+        ;;
+    norgb)
+        MODEL=(--no-rgb) STAGE1=symnet_shapes_norgb STAGE2=symnet_mix_norgb
+        ;;
+    *)
+        echo "usage: $0 [all|holdout|norgb]" >&2
+        exit 2
+        ;;
+esac
 STAGE1_EPOCHS=${STAGE1_EPOCHS:-2}
 STAGE2_EPOCHS=${STAGE2_EPOCHS:-5}
 export OMP_NUM_THREADS=${THREADS:-2} MKL_NUM_THREADS=${THREADS:-2}
@@ -53,10 +73,15 @@ shapes val_set 60 200 superquadric stack
 render train_set "$DATA/train_data" 3000 21
 render val_set "$DATA/val_data" 300 22 --test-fraction 0.9
 head -n 40 "$DATA/val_data/image_sets/test.txt" > "$DATA/val_data/image_sets/test40.txt"
-bash scripts/render_realistic.sh "$REAL_DATA" 1500
+if [ "$WHICH" = holdout ]; then
+    SEED=13 bash scripts/render_realistic.sh "$REAL_DATA" 1500 \
+        --holdout-objects 024_bowl 006_mustard_bottle 036_wood_block
+else
+    bash scripts/render_realistic.sh "$REAL_DATA" 1500
+fi
 
 FLAGS=(--reflection-slots 7 --batch-size 8 --train-points 500 --points 1000 --workers 1
-    --max-val 150 --checkpoint-every 200 --seed 0)
+    --max-val 150 --checkpoint-every 200 --seed 0 "${MODEL[@]}")
 train() {  # train RUN EPOCHS [FIRST-RUN ARGS]: resume RUN, or start it
     local run=$1 epochs=$2
     shift 2
@@ -67,9 +92,9 @@ train() {  # train RUN EPOCHS [FIRST-RUN ARGS]: resume RUN, or start it
     fi
 }
 TRAIN=("$DATA/train_data" "$DATA/train_data/image_sets/train.txt" "$DATA/train_data/image_sets/test.txt")
-train "$RUNS/symnet_shapes" "$STAGE1_EPOCHS" --data "${TRAIN[0]}" --train-list "${TRAIN[1]}" \
+train "$RUNS/$STAGE1" "$STAGE1_EPOCHS" --data "${TRAIN[0]}" --train-list "${TRAIN[1]}" \
     --val-list "${TRAIN[2]}" --lr 1e-3 --lr-step 5 --lr-gamma 0.3
-train "$RUNS/symnet_mix" "$STAGE2_EPOCHS" --init "$RUNS/symnet_shapes/last.pt" \
+train "$RUNS/$STAGE2" "$STAGE2_EPOCHS" --init "$RUNS/$STAGE1/last.pt" \
     --data "${TRAIN[0]}" --train-list "${TRAIN[1]}" --val-list "${TRAIN[2]}" \
     --extra-data "$REAL_DATA" "$REAL_DATA/image_sets/train.txt" "$REAL_DATA/image_sets/test.txt" \
     --lr 5e-4 --lr-step 3 --lr-gamma 0.3
