@@ -96,7 +96,9 @@ def _predict(args: argparse.Namespace) -> int:
     check_output_file(args.viz, "--viz")
     check_output_file(args.segment, "--segment")
     rgb, depth, mask, K = _inputs(args)
-    predictor = SymmetryPredictor.load(args.checkpoint, args.device, verify=not args.no_verify)
+    predictor = SymmetryPredictor.load(
+        args.checkpoint, args.device, verify=not args.no_verify, depth_gate=args.depth_gate
+    )
     result: dict = {}
     pictures = []  # encoded before anything is written: no JSON without its images
     if args.segment:
@@ -188,7 +190,11 @@ def _annotate(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from symmetrynet.config import TrainConfig
-    from symmetrynet.engine.clikit import add_predict_arguments, add_train_command
+    from symmetrynet.engine.clikit import (
+        add_depth_gate_argument,
+        add_predict_arguments,
+        add_train_command,
+    )
     from ycb_tools.clikit import new_parser
 
     parser, sub = new_parser("symnet", __doc__)
@@ -204,6 +210,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--class-id", type=int, help="object of the frame (1-based)")
     p.add_argument("--mask", type=Path, help="mask PNG (non-zero = object)")
     p.add_argument("--no-verify", action="store_true", help="skip the visibility check")
+    add_depth_gate_argument(p, "the checkpoint's")
     p.add_argument(
         "--segment",
         type=Path,

@@ -4,10 +4,11 @@ by :mod:`ycb_eval.symmetry_eval` (``ycb-eval symmetry``).
 - Every GT object of every frame is one object; its GT symmetries are the dataset's own
   annotation (``symmetries.json`` of its root) or the registry's, carried to the camera by the
   GT pose (:func:`ycb_eval.symmetry_eval.gt_symmetries`).
-- The dense error is taken over the ``num_points`` points the predictor sampled from the GT
-  mask (the same seed, ``num_points``, ``crop_size`` and ``min_points`` as
-  ``predictor.config``, so :func:`ycb_tools.observation.observe_object` returns the very same
-  points).
+- The dense error is taken over ``num_points`` points sampled from the GT mask's valid
+  depth with the predictor's seed, ``num_points``, ``crop_size`` and ``min_points``
+  (:func:`ycb_tools.observation.observe_object`): the very points an ungated predictor sees.
+  A predictor's ``depth_gate`` changes what it sees, not the points it is scored on, so that
+  gated and ungated predictors meet the same normaliser.
 - Objects with fewer valid depth pixels in the mask than the predictor's ``min_points`` are
   skipped (logged, counted under ``"skipped"``).
 - The geometric baseline runs :func:`symmetrynet.detect.detect_symmetries` on the same points,

@@ -12,7 +12,8 @@ intrinsics; class-agnostic (no class id is needed).
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -71,6 +72,9 @@ class PredictConfig:
         num_points: points sampled from the mask.
         crop_size: side of the resized RGB crop.
         min_points: fewest valid depth pixels in the mask.
+        depth_gate: metres; > 0: only the mask's points within this distance of its median
+            depth (:func:`ycb_tools.observation.gate_depth`: a real mask's edges hold the
+            background's depth), unless fewer than ``min_points`` are left; 0: all of them.
         verify: run the visibility-based verification.
         refine: move each aggregated symmetry to the nearest local minimum of the observed
             points' truncated nearest-neighbour residual before verification
@@ -109,6 +113,7 @@ class PredictConfig:
     num_points: int = 1000
     crop_size: int = 160
     min_points: int = 50
+    depth_gate: float = 0.0
     verify: bool = True
     refine: bool = True
     refine_cap: float = 0.01
@@ -135,6 +140,8 @@ class PredictConfig:
             raise ValueError(
                 f"refine_min_confidence must be in [0, 1], got {self.refine_min_confidence}"
             )
+        if not 0.0 <= self.depth_gate < math.inf:
+            raise ValueError(f"depth_gate must be >= 0 metres, got {self.depth_gate}")
         for name in ("refine_iterations", "plane_axis_iterations"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -365,15 +372,22 @@ class SymmetryPredictor:
 
     @classmethod
     def load(
-        cls, checkpoint: str | Path | None, device: str = "cpu", verify: bool = True
+        cls,
+        checkpoint: str | Path | None,
+        device: str = "cpu",
+        verify: bool = True,
+        depth_gate: float | None = None,
     ) -> SymmetryPredictor:
         """The checkpoint's predictor, or the shipped one when ``checkpoint`` is None; with
-        ``verify`` False the visibility verification is switched off."""
+        ``verify`` False the visibility verification is switched off; ``depth_gate``
+        (metres, 0 = off) replaces the checkpoint's :attr:`PredictConfig.depth_gate`."""
         if checkpoint is None:
             predictor = cls.pretrained(device)
         else:
             predictor = cls.from_checkpoint(checkpoint, device)
         predictor.config.verify = predictor.config.verify and verify
+        if depth_gate is not None:
+            predictor.config = replace(predictor.config, depth_gate=depth_gate)
         return predictor
 
     def predict(
@@ -432,7 +446,7 @@ class SymmetryPredictor:
         cfg = self.config
         obs = observe_object(
             rgb, depth, K, mask, cfg.num_points, cfg.crop_size, np.random.default_rng(seed),
-            min_points=cfg.min_points,
+            min_points=cfg.min_points, depth_gate=cfg.depth_gate,
         )  # fmt: skip
         points = torch.from_numpy(obs.points).float()[None].to(self.device)
         with torch.no_grad():

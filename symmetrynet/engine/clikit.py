@@ -308,13 +308,15 @@ def _metres(value: str) -> float:
     return metres
 
 
-def add_depth_gate_argument(parser: argparse.ArgumentParser) -> None:
-    """``--depth-gate M`` of a pose inference command (``args.depth_gate``, None when not
-    given: the checkpoint's gate, or the shipped models' own)."""
+def add_depth_gate_argument(
+    parser: argparse.ArgumentParser, default: str = "the checkpoint's, 0.15 for the shipped weights"
+) -> None:
+    """``--depth-gate M`` of an inference command (``args.depth_gate``, None when not given:
+    the checkpoint's gate, or the shipped models' own, which ``default`` names in the help)."""
     parser.add_argument(
         "--depth-gate", metavar="M", type=_metres, default=None,
-        help="use only the mask's points within M metres of its median depth (0: all; "
-        "default: the checkpoint's, 0.15 for the shipped weights)",
+        help=f"use only the mask's points within M metres of its median depth (0: all; "
+        f"default: {default})",
     )  # fmt: skip
 
 

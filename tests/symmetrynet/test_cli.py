@@ -97,6 +97,34 @@ def test_predict_with_a_bad_checkpoint_exits_2_naming_it(
     assert message in err and "Traceback" not in err
 
 
+def test_predict_depth_gate_reaches_the_predictor(
+    symnet_run, ycb_sample_root: Path, tmp_path: Path, monkeypatch
+):
+    seen = []
+    load = SymmetryPredictor.load.__func__
+
+    def spy(cls, *args, **kwargs):
+        predictor = load(cls, *args, **kwargs)
+        seen.append(predictor.config.depth_gate)
+        return predictor
+
+    monkeypatch.setattr(SymmetryPredictor, "load", classmethod(spy))
+    base = ["predict", "--checkpoint", str(symnet_run.folder / "best.pt"), "--root",
+            str(ycb_sample_root), "--frame", "0000/000001", "--class-id", "8"]  # fmt: skip
+    assert main([*base, "--depth-gate", "0.07", "--out", str(tmp_path / "a.json")]) == 0
+    assert main([*base, "--out", str(tmp_path / "b.json")]) == 0
+    saved = SymmetryPredictor.from_checkpoint(symnet_run.folder / "best.pt").config.depth_gate
+    assert seen == [0.07, saved]
+
+
+def test_predict_refuses_a_negative_depth_gate(ycb_sample_root: Path, capsys):
+    base = ["predict", "--root", str(ycb_sample_root), "--frame", "0000/000001", "--class-id", "8"]
+    with pytest.raises(SystemExit) as exit_info:
+        main([*base, "--depth-gate", "-1"])
+    assert exit_info.value.code == 2
+    assert "--depth-gate" in capsys.readouterr().err
+
+
 # ---------------------------------------------------------------------------- symnet export
 
 

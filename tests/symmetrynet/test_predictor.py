@@ -199,3 +199,37 @@ def test_bad_refinement_settings_are_named():
     with pytest.raises(ValueError, match=r"refine_min_confidence must be in \[0, 1\], got 2"):
         PredictConfig(refine_min_confidence=2)
     assert PredictConfig().refine_method == "point-to-plane"
+
+
+def test_the_depth_gate_drops_the_background_a_mask_edge_holds(untrained, frame, monkeypatch):
+    """A real mask's edge holds the background's depth: with ``depth_gate`` the network sees
+    only the points near the mask's median depth, without it every valid point."""
+    import symmetrynet.predictor as module
+
+    depth = np.asarray(frame.depth, np.float32).copy()
+    mask = frame.mask(MUG)
+    rows, cols = np.nonzero(mask & (depth > 0))
+    depth[rows[::5], cols[::5]] = 2.5  # a fifth of the mask on a far wall
+    seen = []
+    run = module.SymmetryPredictor._run
+
+    def spy(self, *args, **kwargs):
+        obs, *rest = run(self, *args, **kwargs)
+        seen.append(obs.points[:, 2].max())
+        return (obs, *rest)
+
+    monkeypatch.setattr(module.SymmetryPredictor, "_run", spy)
+    for gate in (0.0, 0.1):
+        cfg = module.PredictConfig(**{**untrained.config.__dict__, "depth_gate": gate})
+        monkeypatch.setattr(untrained, "config", cfg)
+        untrained.predict(frame.rgb, depth, mask, frame.K)
+    median = float(np.median(frame.depth[mask & (frame.depth > 0)]))
+    assert seen[0] > 2.4, seen
+    assert seen[1] < median + 0.1, (seen, median)
+
+
+def test_a_negative_depth_gate_is_named():
+    from symmetrynet.predictor import PredictConfig
+
+    with pytest.raises(ValueError, match="depth_gate must be >= 0 metres, got -0.1"):
+        PredictConfig(depth_gate=-0.1)
