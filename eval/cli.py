@@ -100,7 +100,9 @@ def _symmetry(args: argparse.Namespace) -> int:
 
     threshold = {"paper": PAPER_THRESHOLD, "released": RELEASED_THRESHOLD}[args.threshold]
     check_output_folder(args.out, "--out")  # made when the report is written
-    predictor = SymmetryPredictor.load(args.checkpoint, args.device, verify=not args.no_verify)
+    predictor = SymmetryPredictor.load(
+        args.checkpoint, args.device, verify=not args.no_verify, depth_gate=args.depth_gate
+    )
     dataset = YCBVideo(args.root)
     names = listed_frames(dataset, args.list)
     frames = (dataset.frame(n) for n in names)
@@ -218,6 +220,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--checkpoint", type=Path, help="symnet train checkpoint (default: the shipped weights)"
     )
     s.add_argument("--no-verify", action="store_true", help="skip the visibility verification")
+    add_depth_gate_argument(s, "the checkpoint's; the scores stay on all of the mask's points")
     s.add_argument("--out", type=Path, required=True, help="report folder")
     s.add_argument(
         "--baseline",

@@ -365,6 +365,27 @@ def test_symmetry_report_md(symmetry_run):
     assert "Per class, geometric (released)" in md and "| 061_foam_brick | 1 | 2 |" in md
 
 
+def test_symmetry_depth_gate_reaches_the_predictor(setup, tmp_path, monkeypatch):
+    from symmetrynet.predictor import SymmetryPredictor
+
+    dataset, _, _, symnet = setup
+    list_file = tmp_path / "one.txt"
+    list_file.write_text("0000/000001\n")
+    seen = []
+    load = SymmetryPredictor.load.__func__
+
+    def spy(cls, *args, **kwargs):
+        predictor = load(cls, *args, **kwargs)
+        seen.append(predictor.config.depth_gate)
+        return predictor
+
+    monkeypatch.setattr(SymmetryPredictor, "load", classmethod(spy))
+    argv = ["symmetry", "--root", str(dataset.root), "--list", str(list_file), "--checkpoint",
+            str(symnet), "--out", str(tmp_path / "sym"), "--max-objects", "1"]  # fmt: skip
+    assert _run([*argv, "--depth-gate", "0.05"])[0] == 0
+    assert seen == [0.05]
+
+
 def test_symmetry_max_objects_caps_the_objects_and_no_baseline_is_scored(symmetry_run):
     assert symmetry_run.capped["objects"] == 1 and "baseline" not in symmetry_run.capped
 
