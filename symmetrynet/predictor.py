@@ -74,7 +74,12 @@ class PredictConfig:
         min_points: fewest valid depth pixels in the mask.
         depth_gate: metres; > 0: only the mask's points within this distance of its median
             depth (:func:`ycb_tools.observation.gate_depth`: a real mask's edges hold the
-            background's depth), unless fewer than ``min_points`` are left; 0: all of them.
+            background's depth; the real mustard bottle's points span half a metre), unless
+            fewer than ``min_points`` are left; 0: all of them. The shipped network with 0.1
+            against 0 (best F1 reflection / rotation, scored on all of the mask's points):
+            31 real development frames 0.741 / 0.600 against 0.487 / 0.065, held-out
+            realistic renders 0.505 / 0.759 against 0.415 / 0.704, random-look renders
+            0.628 / 0.881 against 0.638 / 0.881.
         verify: run the visibility-based verification.
         refine: move each aggregated symmetry to the nearest local minimum of the observed
             points' truncated nearest-neighbour residual before verification
@@ -113,7 +118,7 @@ class PredictConfig:
     num_points: int = 1000
     crop_size: int = 160
     min_points: int = 50
-    depth_gate: float = 0.0
+    depth_gate: float = 0.1
     verify: bool = True
     refine: bool = True
     refine_cap: float = 0.01
