@@ -172,6 +172,8 @@ def _demo(args: argparse.Namespace) -> int:
             "root",
             "train_list",
             "test_list",
+            "real_root",
+            "real_list",
             "frames",
             "symnet_epochs",
             "pose_epochs",
@@ -179,6 +181,9 @@ def _demo(args: argparse.Namespace) -> int:
             "model_points",
             "batch_size",
             "max_test_frames",
+            "max_real_frames",
+            "max_symmetry_objects",
+            "budget_min",
             "workers",
             "seed",
             "device",
@@ -197,7 +202,7 @@ def _demo(args: argparse.Namespace) -> int:
         if bar is None or done < bar.n:
             if bar is not None:
                 bar.close()
-            bar = bars[stage] = tqdm(total=total, desc=f"demo: {stage}", file=sys.stderr)
+            bar = bars[stage] = tqdm(total=total or None, desc=f"demo: {stage}", file=sys.stderr)
         bar.update(done - bar.n)
         shown = {k: f"{v:.3f}" for k, v in info.items() if k in ("total", "dis", "pose")}
         if shown:
@@ -208,8 +213,9 @@ def _demo(args: argparse.Namespace) -> int:
     finally:
         for bar in bars.values():
             bar.close()
-    print(result["table"])
-    print(f"report: {Path(cfg.out) / 'report'} ({result['timings_s']['total_s'] / 60:.1f} min)")
+    print(result["report"])
+    minutes = result["timings_s"]["total_s"] / 60
+    print(f"report: {Path(cfg.out) / 'report'} ({minutes:.1f} min of {cfg.budget_min:g})")
     return 0
 
 
@@ -262,24 +268,51 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser(
         "demo",
-        help="synthesise data, train SymmetryNet and DenseFusion-sym (and plain DenseFusion), "
-        "evaluate, write a report",
+        help="score the shipped models on fresh renders (and real frames with --real-root), "
+        "then check that training works, within a time budget; write a report",
     )
-    dc = DemoConfig()  # the defaults shown; the values come from DemoConfig (or .quick)
+    dc, dq = DemoConfig(), DemoConfig.quick()  # the defaults shown; the values come from them
     d.add_argument("--out", type=Path, help=f"run folder (default {dc.out})")
     d.add_argument(
-        "--quick", action="store_true", help="a first look (about half a minute on 2 cores)"
-    )
+        "--quick", action="store_true",
+        help=f"a first look (a budget of {dq.budget_min:g} min, smaller sizes)",
+    )  # fmt: skip
+    d.add_argument(
+        "--budget-min", type=float,
+        help=f"minutes for the whole run; the training stages share what the evaluations of "
+        f"the shipped models leave (default {dc.budget_min:g}, --quick {dq.budget_min:g})",
+    )  # fmt: skip
     d.add_argument("--root", type=Path, help="a YCB-Video root instead of synthetic data")
     d.add_argument("--train-list", type=Path, help="with --root (default image_sets/train.txt)")
     d.add_argument("--test-list", type=Path, help="with --root (default image_sets/test.txt)")
+    d.add_argument(
+        "--real-root", type=Path,
+        help="a YCB-Video root of real frames the shipped models are also scored on (read "
+        "where it is; e.g. the root scripts/real_dev_root.sh prints)",
+    )  # fmt: skip
+    d.add_argument(
+        "--real-list", type=Path,
+        help="with --real-root: its frames (default image_sets/real.txt where it exists, "
+        "else image_sets/test.txt)",
+    )  # fmt: skip
+    d.add_argument(
+        "--max-real-frames", type=int,
+        help=f"real frames scored (0 = all; default all, --quick {dq.max_real_frames})",
+    )  # fmt: skip
+    d.add_argument(
+        "--max-symmetry-objects", type=int,
+        help=f"objects of each symmetry evaluation (0 = all; default "
+        f"{dc.max_symmetry_objects}, --quick {dq.max_symmetry_objects})",
+    )  # fmt: skip
     d.add_argument("--frames", type=int, help=f"synthetic frames (default {dc.frames})")
     d.add_argument(
-        "--symnet-epochs", type=int, help=f"SymmetryNet epochs (default {dc.symnet_epochs})"
-    )
+        "--symnet-epochs", type=int,
+        help=f"most SymmetryNet epochs, within its budget (default {dc.symnet_epochs})",
+    )  # fmt: skip
     d.add_argument(
-        "--pose-epochs", type=int, help=f"pose network epochs (default {dc.pose_epochs})"
-    )
+        "--pose-epochs", type=int,
+        help=f"most pose network epochs, within its budget (default {dc.pose_epochs})",
+    )  # fmt: skip
     d.add_argument("--points", type=int, help=f"points per object (default {dc.points})")
     d.add_argument(
         "--model-points", type=int, help=f"model points in the loss (default {dc.model_points})"
@@ -287,9 +320,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--batch-size", type=int, help=f"(default {dc.batch_size})")
     d.add_argument("--max-test-frames", type=int, help="test frames evaluated (default all)")
     d.add_argument("--no-baseline", action="store_true", help="skip plain DenseFusion")
-    d.add_argument(
-        "--no-shipped", action="store_true", help="do not evaluate the shipped pose weights"
-    )
+    d.add_argument("--no-shipped", action="store_true", help="do not evaluate the shipped models")
     d.add_argument("--workers", type=int, help=f"rendering processes (default {dc.workers})")
     d.add_argument("--seed", type=int, help=f"(default {dc.seed})")
     d.add_argument("--device", choices=DEVICE_NAMES, help=f"(default {dc.device})")

@@ -95,6 +95,10 @@ class TrainConfig:
         device: "auto" (CUDA when available), "cpu" or "cuda"; under torchrun each process
             takes ``cuda:LOCAL_RANK``.
         checkpoint_every: also write ``last.pt`` every this many steps (0 = once an epoch).
+        max_seconds: stop the run after the step at which this many seconds of training
+            (wall time, from the start of this process's first epoch) have passed; mid-epoch,
+            ``last.pt`` is written there and a resumed run (which may change or drop the limit)
+            goes on from it (0 = no limit; :func:`symmetrynet.engine.fit.run_epochs`).
         amp: mixed precision of the forward passes: "none", "bf16" or "fp16" (CUDA).
         sync_bn: synchronise batch norm (SymmetryNet's) across torchrun processes (CUDA).
     """
@@ -123,6 +127,7 @@ class TrainConfig:
     symmetric_list: str = registry.DEFAULT_SYMMETRIC_LIST
     max_val_samples: int = 200
     checkpoint_every: int = 0
+    max_seconds: float = 0.0
     amp: str = "none"
     sync_bn: bool = False
     network: PoseNetConfig = field(default_factory=PoseNetConfig)
@@ -157,6 +162,8 @@ class TrainConfig:
             raise ValueError(f"depth_gate must be >= 0 metres, got {self.depth_gate}")
         if not 0 < self.lr < math.inf:
             raise ValueError(f"lr must be > 0 and finite, got {self.lr}")
+        if not 0 <= self.max_seconds < math.inf:
+            raise ValueError(f"max_seconds must be >= 0 and finite, got {self.max_seconds}")
         registry.symmetric_class_list(self.symmetric_list)
         check_run_options(self)
         p = self.symnet_predict

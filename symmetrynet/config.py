@@ -35,6 +35,10 @@ class TrainConfig:
         lr_step_epochs, lr_gamma: multiply the lr by ``lr_gamma`` every ``lr_step_epochs``
             epochs (0 = constant lr, the paper).
         checkpoint_every: also write ``last.pt`` every this many steps (0 = once an epoch).
+        max_seconds: stop the run after the step at which this many seconds of training
+            (wall time, from the start of this process's first epoch) have passed; mid-epoch,
+            ``last.pt`` is written there and a resumed run (which may change or drop the limit)
+            goes on from it (0 = no limit; :func:`symmetrynet.engine.fit.run_epochs`).
         amp: mixed precision of the forward passes: "none", "bf16" or "fp16" (CUDA).
         sync_bn: synchronise batch norm across the processes of a torchrun run (CUDA).
         train_points: points per training sample (0 = ``predict.num_points``); the network
@@ -63,6 +67,7 @@ class TrainConfig:
     lr_step_epochs: int = 0
     lr_gamma: float = 0.1
     checkpoint_every: int = 0
+    max_seconds: float = 0.0
     amp: str = "none"
     sync_bn: bool = False
     train_points: int = 0
@@ -82,6 +87,8 @@ class TrainConfig:
             raise ValueError(f"train_points must be >= 0, got {self.train_points}")
         if not 0 <= self.roll_deg <= 180:
             raise ValueError(f"roll_deg must be in [0, 180] degrees, got {self.roll_deg}")
+        if not 0 <= self.max_seconds < math.inf:
+            raise ValueError(f"max_seconds must be >= 0 and finite, got {self.max_seconds}")
         check_run_options(self)
 
     def to_dict(self) -> dict:

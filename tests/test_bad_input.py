@@ -623,15 +623,36 @@ DEMO_FLAGS = {
     "--workers 0": (["--workers", "0"], "workers must be >= 1"),
     "--max-test-frames -1": (["--max-test-frames", "-1"], "max_test_frames must be >= 0"),
     "--device gpu": (["--device", "gpu"], "argument --device: invalid choice"),
+    "--budget-min 0": (["--budget-min", "0"], "budget_min must be > 0, got 0.0"),
+    "--max-real-frames -1": (["--max-real-frames", "-1"], "max_real_frames must be >= 0"),
+    "--max-symmetry-objects -1": (
+        ["--max-symmetry-objects", "-1"],
+        "max_symmetry_objects must be >= 0",
+    ),
+    "--real-list without --real-root": (["--real-list", "real.txt"], "needs real_root"),
+    "--real-root missing": (
+        ["--real-root", "no_such_real_root"],
+        "no_such_real_root: real-frame root not found (--real-root)",
+    ),
+    "--real-root without its list": (
+        ["--real-root", "{root}"],
+        "image_sets/test.txt: list file not found (nor image_sets/real.txt; give --real-list)",
+    ),
+    "--real-list missing": (
+        ["--real-root", "{root}", "--real-list", "no_such_list.txt"],
+        "no_such_list.txt: list file not found (--real-list)",
+    ),
 }
 
 
 @pytest.mark.parametrize("case", list(DEMO_FLAGS))
 def test_demo_flags_out_of_range(kit, tmp_path, capsys, case):
     """Refused before any data is made or read (with --root the demo would otherwise fail
-    on the missing image_sets/test.txt)."""
+    on the missing image_sets/test.txt; the real frames are checked before it); ``{root}``
+    is the sample root (no image_sets/real.txt nor test.txt)."""
     flags, expected = DEMO_FLAGS[case]
     out = tmp_path / "demo"
+    flags = [str(kit.root) if f == "{root}" else f for f in flags]
     argv = ["demo", "--root", kit.root, "--out", out, *flags]
     fails(capsys, "dfsym", argv, expected, outputs=[out])
 

@@ -1,7 +1,7 @@
 """The training engine both trainers run: :func:`fit` takes a trainer's :class:`Task` (its
 networks, loss, optimiser and end-of-epoch work) and runs the epochs: resume, one step per
 batch with the non-finite-loss stop, checkpoints at the step interval and each epoch's end,
-the JSON-lines log.
+the JSON-lines log, the stop at a time limit (``max_seconds`` of the config).
 
 Every rank of a torchrun run calls :func:`fit`; rank 0 writes the checkpoints and the log.
 """
@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -76,16 +77,23 @@ def run_epoch(
     progress: Callable[[int, int, dict], None] | None = None,
     checkpoint: Callable[[], None] | None = None,
     every: int = 0,
+    stop: Callable[[], bool] | None = None,
 ) -> dict[str, float]:
     """Call ``step`` on every batch of ``loader`` (the rest of an epoch of ``steps`` batches,
     from ``position.step``); ``checkpoint`` after every ``every`` global steps within the
     epoch. Returns the mean of each loss part over the epoch and the ranks.
+
+    ``stop`` (called on every rank after each step but the epoch's last, see
+    :func:`time_limit`): when it says True the epoch ends there, ``checkpoint`` is called (a
+    mid-epoch checkpoint that a resumed run goes on from) and ``position.step`` stays under
+    ``steps``, which tells the caller that the epoch did not finish.
 
     A non-finite loss (``FloatingPointError`` from ``step``) stops with the epoch, the step
     and the last good checkpoint named; nothing is saved after it.
     """
     totals = dict(position.totals)
     local = dict.fromkeys(totals, 0.0)  # this rank's sums since the epoch (re)started
+    stopped = False
     for batch in loader:
         try:
             losses = step(batch)
@@ -101,6 +109,9 @@ def run_epoch(
         position.global_step += 1
         if progress:
             progress(position.step, steps, losses)
+        if stop is not None and position.step < steps and stop():
+            stopped = True
+            break
         if checkpoint and every and position.global_step % every == 0 and position.step < steps:
             reduced = mean_over_ranks(local, ctx)
             position.totals = {k: totals.get(k, 0.0) + v for k, v in reduced.items()}
@@ -108,7 +119,24 @@ def run_epoch(
     reduced = mean_over_ranks(local, ctx)
     totals = {k: totals.get(k, 0.0) + v for k, v in reduced.items()}
     position.totals = totals
+    if stopped and checkpoint:
+        checkpoint()
     return {k: v / max(1, steps) for k, v in totals.items()}
+
+
+def time_limit(seconds: float, ctx: Context) -> Callable[[], bool] | None:
+    """None when ``seconds`` is 0 (no limit); else ``() -> bool``: whether ``seconds`` of wall
+    time have passed since this call, by the mean clock of the ranks, so that every rank
+    gets the same answer (call it on every rank at the same step)."""
+    if not seconds:
+        return None
+    start = time.monotonic()
+
+    def reached() -> bool:
+        elapsed = mean_over_ranks({"elapsed": time.monotonic() - start}, ctx)["elapsed"]
+        return elapsed >= seconds
+
+    return reached
 
 
 def run_epochs(
@@ -123,8 +151,14 @@ def run_epochs(
     progress: Callable[[int, int, dict], None] | None = None,
 ) -> None:
     """The epochs of a run from ``position`` to ``cfg.epochs`` (a trainer's config: out,
-    epochs, batch_size, workers, seed, checkpoint_every), into ``cfg.out`` (its log trimmed
-    to the epochs before ``position``, the temporary files of a killed run's writes removed).
+    epochs, batch_size, workers, seed, checkpoint_every, max_seconds), into ``cfg.out`` (its
+    log trimmed to the epochs before ``position``, the temporary files of a killed run's
+    writes removed).
+
+    With ``cfg.max_seconds`` > 0 the run stops after the step at which that many seconds
+    have passed since this call: mid-epoch, ``"last.pt"`` is written there (as at the
+    ``checkpoint_every`` interval; no validation, no log line) and a resumed run goes on from
+    it; at an epoch's end (validated, logged, checkpointed as always) no further epoch starts.
 
     Args:
         step: one optimisation step on a batch; returns its loss parts.
@@ -146,6 +180,7 @@ def run_epochs(
         if ctx.is_main:
             save("last.pt", {})
 
+    stop = time_limit(cfg.max_seconds, ctx)
     while position.epoch < cfg.epochs:
         epoch = position.epoch
         loader, steps = epoch_loader(
@@ -153,8 +188,12 @@ def run_epochs(
         )
         means = run_epoch(
             loader, steps, step, position, ctx, out, progress if ctx.is_main else None,
-            save_last, cfg.checkpoint_every,
+            save_last, cfg.checkpoint_every, stop,
         )  # fmt: skip
+        if position.step < steps:  # stopped by the time limit
+            logger.info("time limit of %g s reached at epoch %d step %d; last.pt saved there",
+                        cfg.max_seconds, epoch, position.step)  # fmt: skip
+            return
         sync_buffers(model, ctx)
         record, improved, val = end_epoch(epoch, means)
         position.epoch, position.step, position.totals = epoch + 1, 0, {}
@@ -164,6 +203,9 @@ def run_epochs(
             if improved:
                 save("best.pt", val)
             save("last.pt", val)
+        if stop is not None and position.epoch < cfg.epochs and stop():
+            logger.info("time limit of %g s reached after epoch %d", cfg.max_seconds, epoch)
+            return
 
 
 def train_step(
@@ -261,7 +303,8 @@ def fit(
 
     Args:
         cfg: the trainer's config: out, epochs, batch_size, workers, seed, max_val_samples,
-            checkpoint_every, amp, sync_bn and ``to_dict()``, saved in every checkpoint.
+            checkpoint_every, max_seconds (the time limit of :func:`run_epochs`), amp, sync_bn
+            and ``to_dict()``, saved in every checkpoint.
         ctx: this process's place in the run (:func:`symmetrynet.engine.distributed.in_group`).
         progress: called after every step with (step in epoch, steps per epoch, losses),
             on rank 0.
@@ -317,6 +360,11 @@ def fit(
     return summary
 
 
+LIMITS: tuple[str, ...] = ("max_seconds",)
+"""The config fields of a run's length besides ``epochs`` that every resumed run may change
+(a run stopped by its time limit goes on with another, or none)."""
+
+
 def run_training(
     cfg: Any,
     kind: str,
@@ -340,7 +388,7 @@ def run_training(
         make_task: (process context, resumed) -> the task; ``resumed`` says that its
             weights will come from the checkpoint.
         resume: continue from ``cfg.out/last.pt`` (its config must match, except the epochs,
-            the precision, ``derived`` and ``changeable``; see
+            the time limit, the precision, ``derived`` and ``changeable``; see
             :func:`symmetrynet.engine.state.load_resume_state`): at the epoch and step it was
             saved at, with the task's state and the RNG states.
         progress: called after every step with (step in epoch, steps per epoch, losses).
@@ -353,7 +401,7 @@ def run_training(
         state = None
         if resume:
             state = load_resume_state(
-                Path(cfg.out), kind, cfg, from_dict, ctx.device, derived, changeable
+                Path(cfg.out), kind, cfg, from_dict, ctx.device, derived, (*changeable, *LIMITS)
             )
         task = make_task(ctx, state is not None)
         return fit(cfg, task, ctx, train_set, val_set, state, progress)

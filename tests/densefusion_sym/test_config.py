@@ -44,6 +44,8 @@ def test_frozen_needs_a_symmetrynet_checkpoint():
         ({"device": "tpu"}, "device must be auto, cpu or cuda, got 'tpu'"),
         ({"seed": -1}, "seed must be >= 0, got -1"),
         ({"max_val_samples": -1}, "max_val_samples must be >= 0, got -1"),
+        ({"max_seconds": -1.0}, "max_seconds must be >= 0 and finite, got -1.0"),
+        ({"max_seconds": math.inf}, "max_seconds must be >= 0 and finite, got inf"),
     ],
     ids=lambda v: next(iter(v)) if isinstance(v, dict) else None,
 )

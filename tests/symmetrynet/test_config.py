@@ -23,6 +23,8 @@ from symmetrynet.model import ModelConfig
         ({"device": "gpu"}, "device must be auto, cpu or cuda, got 'gpu'"),
         ({"train_points": -1}, "train_points must be >= 0, got -1"),
         ({"roll_deg": 181.0}, r"roll_deg must be in \[0, 180\] degrees, got 181.0"),
+        ({"max_seconds": -1.0}, "max_seconds must be >= 0 and finite, got -1.0"),
+        ({"max_seconds": math.inf}, "max_seconds must be >= 0 and finite, got inf"),
         ({"seed": -1}, "seed must be >= 0, got -1"),  # the run options' checks
     ],
 )

@@ -1,4 +1,5 @@
-"""symmetrynet.engine.fit: steps, epochs, the non-finite-loss stop, killed runs resumed."""
+"""symmetrynet.engine.fit: steps, epochs, the non-finite-loss stop, the time limit, killed
+runs resumed."""
 
 from __future__ import annotations
 
@@ -18,9 +19,10 @@ import torch
 from densefusion_sym.train import train as train_pose
 from symmetrynet import train as symnet_train
 from symmetrynet.cli import main as symnet_main
+from symmetrynet.engine import fit
 from symmetrynet.engine.checkpoint import load_checkpoint
 from symmetrynet.engine.distributed import Context
-from symmetrynet.engine.fit import non_finite_message, run_epoch, train_step
+from symmetrynet.engine.fit import non_finite_message, run_epoch, time_limit, train_step
 from symmetrynet.engine.state import Position
 from symmetrynet.predictor import CHECKPOINT_KIND as SYMNET_KIND
 
@@ -107,6 +109,46 @@ def test_an_epoch_stops_at_a_non_finite_loss_naming_the_step(tmp_path: Path):
     with pytest.raises(FloatingPointError) as raised:
         run_epoch([1, 2, 3], 3, step, position, Context(), tmp_path)
     assert str(raised.value) == message
+
+
+def test_an_epoch_told_to_stop_checkpoints_where_it_stopped(tmp_path: Path):
+    seen, saved, asked = [], [], []
+    position = Position()
+
+    def step(batch: int) -> dict:
+        seen.append(batch)
+        return {"total": float(batch)}
+
+    def stop() -> bool:
+        asked.append(position.step)
+        return position.step == 2
+
+    def checkpoint() -> None:
+        saved.append((position.step, dict(position.totals)))
+
+    run_epoch([1, 2, 3, 4, 5], 5, step, position, Context(), tmp_path,
+              checkpoint=checkpoint, every=2, stop=stop)  # fmt: skip
+    assert seen == [1, 2] and asked == [1, 2]
+    assert saved == [(2, {"total": 3.0})]  # once, though step 2 is also at the interval
+    assert (position.step, position.global_step, position.totals) == (2, 2, {"total": 3.0})
+
+
+def test_the_last_step_of_an_epoch_is_not_asked_to_stop(tmp_path: Path):
+    asked, saved = [], []
+    position = Position()
+    run_epoch([1.0, 2.0], 2, lambda b: {"total": b}, position, Context(), tmp_path,
+              checkpoint=lambda: saved.append(1), stop=lambda: not asked.append(1))  # fmt: skip
+    assert asked == [1] and position.step == 1 and saved == [1]  # stopped after step 1 of 2
+    position = Position()
+    means = run_epoch([1.0], 1, lambda b: {"total": b}, position, Context(), tmp_path,
+                      stop=lambda: pytest.fail("asked at the epoch's end"))  # fmt: skip
+    assert means == {"total": 1.0} and position.step == 1
+
+
+def test_a_time_limit_says_whether_its_seconds_have_passed():
+    assert time_limit(0.0, Context()) is None
+    assert time_limit(1e-9, Context())() is True
+    assert time_limit(3600.0, Context())() is False
 
 
 # ------------------------------------------------------------------ the non-finite-loss stop
@@ -333,3 +375,56 @@ def test_a_resumed_run_refuses_flags_that_are_not_resumable(pose_config, tmp_pat
     assert "--lr, --sym: a resumed run keeps its own settings" in err
     assert "--epochs, --amp, --refine-start-epoch" in err
     assert (tmp_path / "run" / "last.pt").read_bytes() == before
+
+
+# ------------------------------------------------------------------------ the time limit
+
+
+@pytest.fixture(scope="module")
+def timed_pose(pose_config, interrupted_pose, tmp_path_factory) -> SimpleNamespace:
+    """The 2 epochs of ``interrupted_pose`` with a time limit spent at the first step
+    (``files``, ``at_stop``: the run folder and its checkpoint's position then), then resumed
+    without the limit."""
+    run = tmp_path_factory.mktemp("pose_timed") / "run"
+    train_pose(pose_config(run, max_seconds=1e-9))
+    files = sorted(p.name for p in run.iterdir())
+    state = load_checkpoint(run / "last.pt", "densefusion_sym")
+    at_stop = {"position": state["position"], "max_seconds": state["config"]["max_seconds"]}
+    train_pose(pose_config(run), resume=True)
+    return SimpleNamespace(run=run, files=files, at_stop=at_stop, full=interrupted_pose.full)
+
+
+def test_a_spent_time_limit_stops_after_the_first_step_with_last_pt_there(timed_pose):
+    position = timed_pose.at_stop["position"]
+    assert (position["epoch"], position["step"], position["global_step"]) == (0, 1, 1)
+    assert timed_pose.at_stop["max_seconds"] == 1e-9
+    assert timed_pose.files == ["last.pt"]  # no epoch ended: no validation, log or best.pt
+
+
+def test_a_run_stopped_by_its_time_limit_resumes_to_the_uninterrupted_run(timed_pose, read_log):
+    a = load_checkpoint(timed_pose.full / "last.pt", "densefusion_sym")
+    b = load_checkpoint(timed_pose.run / "last.pt", "densefusion_sym")
+    assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
+    assert a["position"] == b["position"] and a["schedule"] == b["schedule"]
+    assert b["config"]["max_seconds"] == 0.0  # the resumed run's own limit, none
+    assert [r["stage"] for r in read_log(timed_pose.run)] == ["estimator", "refiner"]
+
+
+def test_a_time_limit_reached_at_an_epoch_end_starts_no_further_epoch(
+    pose_config, interrupted_pose, tmp_path: Path, monkeypatch, read_log
+):
+    """The limit is asked after every step but an epoch's last, then after the epoch's end:
+    here it is first reached there, after epoch 0's validation and checkpoints."""
+    full = load_checkpoint(interrupted_pose.full / "last.pt", "densefusion_sym")["position"]
+    steps = full["global_step"] // 2  # per epoch
+    asked = []
+
+    def limit(seconds: float, ctx: Context):
+        return lambda: asked.append(seconds) or len(asked) >= steps
+
+    monkeypatch.setattr(fit, "time_limit", limit)
+    train_pose(pose_config(tmp_path / "run", max_seconds=60.0))
+    position = load_checkpoint(tmp_path / "run" / "last.pt", "densefusion_sym")["position"]
+    assert (position["epoch"], position["step"], position["global_step"]) == (1, 0, steps)
+    assert [r["epoch"] for r in read_log(tmp_path / "run")] == [0] and len(asked) == steps
+    assert (tmp_path / "run" / "best.pt").is_file()
