@@ -16,6 +16,8 @@
 #
 # Reports go to CACHE/eval/NAME_SET/ (metrics.json, report.md); one line per set is printed:
 # best F1 reflection / rotation of the network and of the baseline (paper convention).
+# GATE=M: the predictor sees only the points within M metres of the mask's median depth
+# (ycb-eval symmetry --depth-gate; default: the export's).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV=${VENV:-.venv}
@@ -65,7 +67,7 @@ for set in "${SETS[@]}"; do
     esac
     OUT=$CACHE/eval/${NAME}_$set
     "$VENV/bin/ycb-eval" symmetry --root "$ROOT" --list "$LIST" --checkpoint "$WEIGHTS" \
-        --baseline geometric --out "$OUT" --seed 0 > /dev/null
+        --baseline geometric --out "$OUT" --seed 0 ${GATE:+--depth-gate "$GATE"} > /dev/null
     "$VENV/bin/python" - "$OUT/metrics.json" "$NAME" "$set" << 'EOF'
 import json, sys
 
