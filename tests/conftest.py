@@ -470,3 +470,21 @@ def tiny_checkpoints(tmp_path_factory):
         paths[wanted, "missing file"] = base / "none.pt"  # never written
     bad = {key: (path, CHECKPOINT_PROBLEMS[key[1]]) for key, path in paths.items()}
     return SimpleNamespace(symnet=symnet, dfsym=dfsym, bad=bad)
+
+
+@pytest.fixture
+def loaded_depth_gates(monkeypatch) -> list:
+    """The ``depth_gate`` of every predictor ``SymmetryPredictor.load`` returns from now on
+    (a list that fills as the test runs)."""
+    from symmetrynet.predictor import SymmetryPredictor
+
+    seen: list = []
+    load = SymmetryPredictor.load.__func__
+
+    def spy(cls, *args, **kwargs):
+        predictor = load(cls, *args, **kwargs)
+        seen.append(predictor.config.depth_gate)
+        return predictor
+
+    monkeypatch.setattr(SymmetryPredictor, "load", classmethod(spy))
+    return seen

@@ -98,17 +98,9 @@ def test_predict_with_a_bad_checkpoint_exits_2_naming_it(
 
 
 def test_predict_depth_gate_reaches_the_predictor(
-    symnet_run, ycb_sample_root: Path, tmp_path: Path, monkeypatch
+    symnet_run, ycb_sample_root: Path, tmp_path: Path, loaded_depth_gates
 ):
-    seen = []
-    load = SymmetryPredictor.load.__func__
-
-    def spy(cls, *args, **kwargs):
-        predictor = load(cls, *args, **kwargs)
-        seen.append(predictor.config.depth_gate)
-        return predictor
-
-    monkeypatch.setattr(SymmetryPredictor, "load", classmethod(spy))
+    seen = loaded_depth_gates
     base = ["predict", "--checkpoint", str(symnet_run.folder / "best.pt"), "--root",
             str(ycb_sample_root), "--frame", "0000/000001", "--class-id", "8"]  # fmt: skip
     assert main([*base, "--depth-gate", "0.07", "--out", str(tmp_path / "a.json")]) == 0

@@ -365,21 +365,11 @@ def test_symmetry_report_md(symmetry_run):
     assert "Per class, geometric (released)" in md and "| 061_foam_brick | 1 | 2 |" in md
 
 
-def test_symmetry_depth_gate_reaches_the_predictor(setup, tmp_path, monkeypatch):
-    from symmetrynet.predictor import SymmetryPredictor
-
+def test_symmetry_depth_gate_reaches_the_predictor(setup, tmp_path, loaded_depth_gates):
     dataset, _, _, symnet = setup
     list_file = tmp_path / "one.txt"
     list_file.write_text("0000/000001\n")
-    seen = []
-    load = SymmetryPredictor.load.__func__
-
-    def spy(cls, *args, **kwargs):
-        predictor = load(cls, *args, **kwargs)
-        seen.append(predictor.config.depth_gate)
-        return predictor
-
-    monkeypatch.setattr(SymmetryPredictor, "load", classmethod(spy))
+    seen = loaded_depth_gates
     argv = ["symmetry", "--root", str(dataset.root), "--list", str(list_file), "--checkpoint",
             str(symnet), "--out", str(tmp_path / "sym"), "--max-objects", "1"]  # fmt: skip
     assert _run([*argv, "--depth-gate", "0.05"])[0] == 0
