@@ -84,9 +84,9 @@ def _realism(args: argparse.Namespace) -> int:
     frames = [dataset.frame(n) for n in names]
     height, width = frames[0].shape
     models = {
-        "exact": lambda d, rgb, K, rng: d,
-        "simple": lambda d, rgb, K, rng: add_sensor_noise(d, K, rng),
-        "xtion": lambda d, rgb, K, rng: xtion_depth(d, K, rng, rgb=rgb),
+        "exact": lambda d, rgb, albedo, K, rng: d,
+        "simple": lambda d, rgb, albedo, K, rng: add_sensor_noise(d, K, rng),
+        "xtion": lambda d, rgb, albedo, K, rng: xtion_depth(d, K, rng, rgb=rgb, albedo=albedo),
     }
     with Renderer(width, height) as renderer:
         add_objects(renderer, prepared)

@@ -63,6 +63,7 @@ class DepthStats:
         interior, inner: [holes, pixels] in the object interiors and in the bands inside
             their edges (:func:`band_masks`; outside the edges the background is the real
             depth in every source, so it is not compared).
+        objects: class id -> [holes, pixels] in that object's interiors.
         behind: [pixels more than :data:`OUTLIER` behind the object, valid pixels] of the
             masks: background depth inside them (misregistration, mixed pixels).
         residuals: per bin of :data:`DEPTH_BINS`, the residuals (metres) of valid pixels, for
@@ -71,12 +72,14 @@ class DepthStats:
 
     interior: list[int] = field(default_factory=lambda: [0, 0])
     inner: list[int] = field(default_factory=lambda: [0, 0])
+    objects: dict[int, list[int]] = field(default_factory=dict)
     behind: list[int] = field(default_factory=lambda: [0, 0])
     residuals: list[list[np.ndarray]] = field(default_factory=lambda: [[] for _ in DEPTH_BINS[:-1]])
     fine: list[list[np.ndarray]] = field(default_factory=lambda: [[] for _ in DEPTH_BINS[:-1]])
 
-    def summary(self) -> dict:
-        """Hole fractions and noise spreads (mm) per depth bin, with pixel counts."""
+    def summary(self, class_names: Sequence[str] | None = None) -> dict:
+        """Hole fractions (pooled and per object: by name given ``class_names``, else by
+        class id) and noise spreads (mm) per depth bin, with pixel counts."""
 
         def frac(pair: list[int]) -> float | None:
             return pair[0] / pair[1] if pair[1] else None
@@ -95,6 +98,10 @@ class DepthStats:
         return {
             "holes_interior": frac(self.interior),
             "holes_inner_band": frac(self.inner),
+            "holes_interior_by_object": {
+                (class_names[c - 1] if class_names else str(c)): frac(self.objects[c])
+                for c in sorted(self.objects)
+            },
             "behind": frac(self.behind),
             "pixels": self.interior[1] + self.inner[1],
             "noise": bins,
@@ -131,7 +138,8 @@ def depth_stats(
         interior, inner, _ = band_masks(mask)
         stats.behind[0] += int(np.count_nonzero(mask & far))
         stats.behind[1] += int(np.count_nonzero(mask & valid))
-        for pair, region in ((stats.interior, interior), (stats.inner, inner)):
+        own = stats.objects.setdefault(int(c), [0, 0])
+        for pair, region in ((stats.interior, interior), (stats.inner, inner), (own, interior)):
             pair[0] += int(np.count_nonzero(region & (depth == 0)))
             pair[1] += int(np.count_nonzero(region))
         ok = interior & np.isfinite(residual)
@@ -158,6 +166,7 @@ def merge_depth_stats(parts: Sequence[DepthStats]) -> DepthStats:
     total = DepthStats()
     for s in parts:
         pairs = ((total.interior, s.interior), (total.inner, s.inner), (total.behind, s.behind))
+        pairs += tuple((total.objects.setdefault(c, [0, 0]), v) for c, v in s.objects.items())
         for mine, theirs in pairs:
             mine[0] += theirs[0]
             mine[1] += theirs[1]
@@ -191,8 +200,11 @@ def colour_difference(real: np.ndarray, rendered: np.ndarray, mask: np.ndarray) 
     }
 
 
-DepthModel = Callable[[np.ndarray, np.ndarray, np.ndarray, np.random.Generator], np.ndarray]
-"""A depth model: (exact depth (H, W) metres, rgb (H, W, 3), K, generator) -> depth."""
+DepthModel = Callable[
+    [np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.random.Generator], np.ndarray
+]
+"""A depth model: (exact depth (H, W) metres, rgb (H, W, 3), albedo (H, W, 3) (the unlit
+surface colours), K, generator) -> depth."""
 
 
 def sharpness(rgb: np.ndarray, mask: np.ndarray) -> float | None:
@@ -267,7 +279,7 @@ class RealismReport:
         return {
             "frames": self.frames,
             "colour": {"objects": objects, "mean_of_objects": pooled},
-            "depth": {k: v.summary() for k, v in self.depth.items()},
+            "depth": {k: v.summary(class_names) for k, v in self.depth.items()},
             "sharpness": {
                 k: float(np.median(np.asarray(v, dtype=np.float64)))
                 for k, v in self.sharpness.items()
@@ -325,7 +337,11 @@ def compare_to_real(
         for c in ids:
             n = len(objects[c].mesh.vertices)
             renderer.set_colors(c, np.ones((n, 3)), use_texture=renderer.has_texture(c))
-        textured = renderer.render(frame.K, items, ambient=0.5)
+        # the unlit colours grey where no object is drawn (the real scene's are unknown)
+        textured = renderer.render(
+            frame.K, items, ambient=0.5, background=(0.5, 0.5, 0.5), albedo=True
+        )
+        albedo = textured.albedo
         rng = np.random.default_rng([seed, i])
         for c in ids:
             renderer.set_colors(c, random_vertex_colors(objects[c].mesh.vertices, rng))
@@ -350,7 +366,7 @@ def compare_to_real(
             frame.depth, reference, frame.label, ids, report.depth.get("sensor")
         )
         for name, model in depth_models.items():
-            modelled = model(around, frame.rgb, frame.K, rng)
+            modelled = model(around, frame.rgb, albedo, frame.K, rng)
             report.depth[name] = depth_stats(
                 modelled, reference, frame.label, ids, report.depth.get(name)
             )

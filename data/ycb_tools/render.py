@@ -98,6 +98,7 @@ in vec2 v_uv;
 layout(location = 0) out vec4 out_color;
 layout(location = 1) out float out_depth;
 layout(location = 2) out float out_label;
+layout(location = 3) out vec4 out_albedo;  // the unlit surface colour
 void main() {
     float len = length(v_normal);
     // two-sided: a normal facing away from the camera (the camera sits at the origin) is
@@ -122,6 +123,7 @@ void main() {
     out_color = vec4(color, 1.0);
     out_depth = v_position.z;
     out_label = label;
+    out_albedo = vec4(albedo, 1.0);
 }
 """
 
@@ -152,11 +154,15 @@ class RenderOutput:
         rgb: (H, W, 3) uint8, shaded vertex colours; the background colour where no surface.
         depth: (H, W) float32, camera z in metres of the front-most surface, 0 where none.
         label: (H, W) uint8, label of the front-most surface, 0 where none.
+        albedo: (H, W, 3) uint8, the front-most surface's unlit colour (vertex colour times
+            texture, no shading or highlight); the background colour where no surface. Only
+            when asked for (``render(..., albedo=True)``), else None.
     """
 
     rgb: np.ndarray
     depth: np.ndarray
     label: np.ndarray
+    albedo: np.ndarray | None = None
 
 
 class RendererUnavailable(RuntimeError):
@@ -322,10 +328,13 @@ class Renderer:
             # the z-test alone that resolves ~1.2 um at 1 m with near = 0.05, and a float32
             # buffer under the same [-1, 1] depth mapping would resolve no finer
             self._zbuffer = ctx.depth_renderbuffer(size)
-            self._fbo = ctx.framebuffer([self._color, self._depth, self._label], self._zbuffer)
+            self._albedo = ctx.texture(size, 4, dtype="f1")
+            self._fbo = ctx.framebuffer(
+                [self._color, self._depth, self._label, self._albedo], self._zbuffer
+            )
             # one clear colour serves all attachments, so the background colour is cleared
-            # through a framebuffer of the colour target alone
-            self._color_fbo = ctx.framebuffer([self._color])
+            # through a framebuffer of the colour targets alone
+            self._color_fbo = ctx.framebuffer([self._color, self._albedo])
             self._coverage = ctx.texture(size, 1, dtype="f1")
             self._cover_fbo = ctx.framebuffer([self._coverage])
             self._shadow_map = self._shadow_fbo = None  # made by the first shadowed render
@@ -542,6 +551,7 @@ class Renderer:
         specular: float = 0.0,
         shininess: float = 32.0,
         shadows: bool = False,
+        albedo: bool = False,
     ) -> RenderOutput:
         """Draw posed meshes in one pass.
 
@@ -562,6 +572,8 @@ class Renderer:
             shadows: cast shadows: the light is a directional one along ``light_dir``, and a
                 surface it cannot see past the items (a :data:`SHADOW_MAP_SIZE` shadow map over
                 all of them, filtered 2 x 2) gets the ambient light alone.
+            albedo: also return the surfaces' unlit colours (:attr:`RenderOutput.albedo`,
+                drawn in the same pass).
         """
         projection = self._projection(K, near, far)
         checked = self._check_items(items)
@@ -610,11 +622,15 @@ class Renderer:
                 self._fbo.read(components=1, attachment=1, dtype="f4"), np.float32
             )
             labels = np.frombuffer(self._fbo.read(components=1, attachment=2), np.uint8)
+            unlit = None
+            if albedo:
+                unlit = np.frombuffer(self._fbo.read(components=3, attachment=3), np.uint8)
         # GL rows run bottom-up; the copies also make the arrays writable
         return RenderOutput(
             rgb=rgb.reshape(*size, 3)[::-1].copy(),
             depth=depth.reshape(size)[::-1].copy(),
             label=labels.reshape(size)[::-1].copy(),
+            albedo=None if unlit is None else unlit.reshape(*size, 3)[::-1].copy(),
         )
 
     def _draw_shadow_map(self, checked, light: np.ndarray) -> None:

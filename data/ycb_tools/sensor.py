@@ -121,6 +121,16 @@ class XtionDepth:
             match), blobs about ``blob_size`` pixels across.
         dark_drop: hole probability on the darkest surfaces (luminance 0), falling to 0 at
             luminance ``dark_level`` (0-1): structured light is absorbed by black surfaces.
+            Used when only the shaded colour image is known; given the surfaces' albedo, the
+            ``black_*`` rule replaces it.
+        black_drop, black_level, black_window: holes on black materials, from the surfaces'
+            unlit colour (albedo): the sensor projects its own infrared pattern, so what
+            matters is the material, not the scene's light. The brightest channel of the
+            albedo, averaged over ``black_window`` pixels (large black parts, not print), gives
+            the hole probability: ``black_drop`` at or below ``black_level / 2``, falling to 0
+            at ``black_level``. Fitted to YCB-Video's real frames: the large marker's black cap
+            has no depth (about 0.4 of its mask's pixels, the other objects 0.02-0.14), while
+            the dark print and coloured labels of the cans and the mug keep theirs.
         noise_a, noise_b: axial noise sigma(z) = a + b z^2 metres (disparity noise grows
             with z^2) ...
         white_share: ... of which this share of the variance is independent per pixel, the
@@ -143,6 +153,9 @@ class XtionDepth:
     blob_size: float = 16.0
     dark_drop: float = 0.6
     dark_level: float = 0.06
+    black_drop: float = 0.9
+    black_level: float = 0.2
+    black_window: float = 7.0
     noise_a: float = 0.0008
     noise_b: float = 0.0018
     white_share: float = 0.1
@@ -165,10 +178,12 @@ def xtion_depth(
     rng: np.random.Generator,
     model: XtionDepth | None = None,
     rgb: np.ndarray | None = None,
+    albedo: np.ndarray | None = None,
 ) -> np.ndarray:
     """Structured-light depth of an exact depth image (:class:`XtionDepth`): misregistered
     against the colour image by up to a few pixels, hole bands along depth edges, holes at
-    grazing angles, in random blobs and (given the colour image ``rgb``) on dark surfaces,
+    grazing angles, in random blobs and on black surfaces (from ``albedo``, (H, W, 3) uint8
+    unlit surface colours, when given; else from the shaded colour image ``rgb``, when given),
     correlated noise growing with z^2, and quantisation. (H, W) metres in and out, 0 =
     missing."""
     import cv2
@@ -176,12 +191,21 @@ def xtion_depth(
     m = XtionDepth() if model is None else model
     z = depth.astype(np.float64)
     shape = z.shape
+    brightest = None
+    if albedo is not None and m.black_drop > 0:
+        if albedo.shape != (*shape, 3):
+            raise ValueError(f"albedo must be (H, W, 3) like the depth {shape}, got {albedo.shape}")
+        brightest = albedo.max(axis=2).astype(np.float32) / 255.0
     if m.misregistration > 0:
         r, angle = m.misregistration * np.sqrt(rng.uniform()), rng.uniform(0, 2 * np.pi)
         shift = np.array([[1, 0, r * np.cos(angle)], [0, 1, r * np.sin(angle)]], np.float32)
         moved = cv2.warpAffine(z, shift, (shape[1], shape[0]), flags=cv2.INTER_NEAREST,
                                borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
         z = np.asarray(moved, dtype=np.float64)
+        if brightest is not None:  # the black surfaces move with the depth
+            brightest = cv2.warpAffine(brightest, shift, (shape[1], shape[0]),
+                                       flags=cv2.INTER_NEAREST,
+                                       borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
     valid = z > 0
     edges = depth_edges(z, m.edge_jump)
     distance = cv2.distanceTransform((~edges).astype(np.uint8), cv2.DIST_L2, 3)
@@ -192,7 +216,13 @@ def xtion_depth(
     if m.blob_fraction > 0:
         field = _smooth_field(rng, shape, m.blob_size)
         drop |= field > np.quantile(field, 1 - m.blob_fraction)
-    if rgb is not None and m.dark_drop > 0:
+    if brightest is not None:
+        k = max(1, round(m.black_window))
+        brightest = cv2.blur(brightest, (k, k))
+        half = m.black_level / 2
+        p_black = m.black_drop * np.clip((m.black_level - brightest) / half, 0, 1)
+        drop |= _smooth_field(rng, shape, 4.0) < p_black
+    elif rgb is not None and m.dark_drop > 0:
         lum = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float64) / 255.0
         p_dark = m.dark_drop * np.clip(1 - lum / m.dark_level, 0, 1)
         drop |= _smooth_field(rng, shape, 4.0) < p_dark

@@ -111,7 +111,8 @@ class SynthConfig:
         sensor_noise: add depth noise and holes of the kind ``depth_model`` names.
         depth_model: ``"simple"`` (:func:`ycb_tools.sensor.add_sensor_noise`, the first model)
             or ``"xtion"`` (:func:`ycb_tools.sensor.xtion_depth`, fitted to real YCB-Video
-            depth: edge holes, correlated noise, millimetre steps).
+            depth: edge holes, holes on black materials (from the scene's unlit colours),
+            correlated noise, millimetre steps).
         max_attempts: scenes tried for one frame before giving up with an error.
         fixed_colours: one colour per class (:func:`vertex_colors`) and the narrower lighting
             of the frame generator, instead of random colours and texture per object instance
@@ -545,6 +546,7 @@ def render_frame(ctx: _Context, index: int) -> Frame:
             specular=extra.specular,
             shininess=extra.shininess,
             shadows=cfg.shadows,
+            albedo=cfg.sensor_noise and cfg.depth_model == "xtion",
         )
         counts = np.bincount(out.label.ravel(), minlength=256)
         ok = True
@@ -564,7 +566,8 @@ def render_frame(ctx: _Context, index: int) -> Frame:
         if cfg.sensor_noise and cfg.depth_model == "simple":
             depth = add_sensor_noise(depth, K, rng)
         elif cfg.sensor_noise:
-            depth = xtion_depth(depth, K, extra.rng, rgb=rgb)
+            # the unlit surface colours: the sensor's holes on black materials
+            depth = xtion_depth(depth, K, extra.rng, rgb=rgb, albedo=out.albedo)
         if cfg.camera_effects:
             rgb = camera_effects(rgb, extra.rng)
         if cfg.mask_noise:

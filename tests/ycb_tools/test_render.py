@@ -262,6 +262,24 @@ def test_full_ambient_is_the_vertex_colour(renderer, lit_sphere: dict):
     assert np.abs(flat.rgb[lit].astype(int) - np.round(SPHERE_COLOR * 255)).max() <= 1
 
 
+def test_albedo_is_the_unlit_colour_in_the_same_pass(renderer, lit_sphere: dict, scene: Scene):
+    """``albedo=True`` adds the surfaces' unlit colours, drawn with the shading, highlight and
+    shadows of the frame: the vertex colours where the sphere is, the background elsewhere;
+    the other outputs stay as they are."""
+    item = [(10, lit_sphere["pose"], 7)]
+    kw = dict(light_dir=SPHERE_LIGHT, ambient=0.2, specular=0.8, shadows=True)
+    plain = renderer.render(K, item, **kw)
+    out = renderer.render(K, item, background=(0.2, 0.4, 0.6), albedo=True, **kw)
+    assert plain.albedo is None and out.albedo is not None and out.albedo.dtype == np.uint8
+    lit = out.label == 7
+    assert np.abs(out.albedo[lit].astype(int) - np.round(SPHERE_COLOR * 255)).max() <= 1
+    np.testing.assert_array_equal(out.albedo[~lit], np.tile([51, 102, 153], ((~lit).sum(), 1)))
+    np.testing.assert_array_equal(out.rgb[lit], plain.rgb[lit])
+    np.testing.assert_array_equal(out.depth, plain.depth)
+    again = renderer.render(K, scene.items, light_dir=LIGHT, albedo=True)
+    np.testing.assert_array_equal(again.rgb, scene.out.rgb)
+
+
 def test_two_sided_shading(renderer):
     """A square whose normals face away from the camera is lit like one facing it."""
     square = np.array([[-0.05, -0.05, 0], [0.05, -0.05, 0], [0.05, 0.05, 0], [-0.05, 0.05, 0]])

@@ -79,6 +79,55 @@ def test_xtion_drops_dark_surfaces():
     assert dark > 0.3 and bright < 0.01
 
 
+def _black_and_printed_albedo() -> np.ndarray:
+    """A black left half (a black plastic part) and a light right half printed with 1 px dark
+    lines every 6 px (text on a label)."""
+    albedo = np.full((H, W, 3), 200, np.uint8)
+    albedo[:, : W // 2] = 8
+    albedo[:, W // 2 :: 6] = 8
+    return albedo
+
+
+def test_xtion_drops_black_materials_not_print():
+    flat = np.full((H, W), 0.8, np.float32)
+    m = XtionDepth(blob_fraction=0, misregistration=0)
+    out = xtion_depth(flat, K, np.random.default_rng(3), m, albedo=_black_and_printed_albedo())
+    black, printed = (out[:, 8 : W // 2 - 8] == 0).mean(), (out[:, W // 2 + 8 :] == 0).mean()
+    assert black > 0.8 and printed < 0.01
+
+
+def test_xtion_albedo_replaces_the_shaded_colour_rule():
+    """The sensor lights the scene with its own pattern: a bright material in a dark image (a
+    shadow, a dim room) keeps its depth when the albedo is known."""
+    flat = np.full((H, W), 0.8, np.float32)
+    dark = np.full((H, W, 3), 3, np.uint8)
+    bright = np.full((H, W, 3), 200, np.uint8)
+    m = XtionDepth(blob_fraction=0, misregistration=0)
+    shaded_only = xtion_depth(flat, K, np.random.default_rng(3), m, rgb=dark)
+    with_albedo = xtion_depth(flat, K, np.random.default_rng(3), m, rgb=dark, albedo=bright)
+    assert (shaded_only == 0).mean() > 0.3 and (with_albedo == 0).mean() < 0.01
+
+
+def test_xtion_black_holes_move_with_the_misregistered_depth():
+    """The holes lie where the black part is in the (shifted) depth image: along the shift,
+    the black half's edge in the output is where the depth's own content moved to."""
+    depth = np.full((H, W), 0.8, np.float32)
+    depth[:, W // 2 :] = 0.0  # no surface on the right: only the black left half is seen
+    albedo = np.full((H, W, 3), 200, np.uint8)
+    albedo[:, : W // 2] = 8
+    m = XtionDepth(blob_fraction=0, misregistration=4.0, edge_width=0, grazing_drop=0)
+    out = xtion_depth(depth, K, np.random.default_rng(5), m, albedo=albedo)
+    seen = (out > 0).sum(axis=0)
+    assert seen[: W // 2 - 10].mean() < 0.2 * H  # the black part lost its depth ...
+    assert (out[:, W // 2 + 10 :] == 0).all()  # ... and nothing appeared where none was
+
+
+def test_xtion_refuses_an_albedo_of_another_size():
+    flat = np.full((H, W), 0.8, np.float32)
+    with pytest.raises(ValueError, match="albedo must be"):
+        xtion_depth(flat, K, np.random.default_rng(0), albedo=np.zeros((H, W // 2, 3), np.uint8))
+
+
 def test_xtion_is_fixed_by_the_generator(xtion):
     depth, _, out = xtion
     assert (xtion_depth(depth, K, np.random.default_rng(0)) == out).all()
@@ -133,9 +182,22 @@ def test_depth_stats_of_known_holes_and_noise():
     stats = depth_stats(noisy, reference, label, [1])
     s = merge_depth_stats([stats]).summary()
     assert s["holes_inner_band"] == 1.0 and s["holes_interior"] == 0.0
+    assert s["holes_interior_by_object"] == {"1": 0.0}
     mid = s["noise"][1]  # 0.7-1.0 m
     assert mid["mad_mm"] == pytest.approx(2.0, rel=0.1)
     assert mid["fine_mm"] == pytest.approx(2.0 * np.sqrt(1 - 1 / 49), rel=0.1)
+
+
+def test_depth_stats_count_each_object_interior():
+    depth, label = _box_scene()
+    label[180:300, 320:400] = 2  # the box's right half is another object
+    reference = np.where(label > 0, depth, 0).astype(np.float32)
+    holed = depth.copy()
+    holed[180:300, 320:400] = 0  # the second object has no depth
+    parts = [depth_stats(holed, reference, label, [1, 2]) for _ in range(2)]
+    s = merge_depth_stats(parts).summary(["left_half", "right_half"])
+    assert s["holes_interior_by_object"] == {"left_half": 0.0, "right_half": 1.0}
+    assert s["holes_interior"] == pytest.approx(0.5, abs=0.02)
 
 
 def test_colour_difference_ignores_exposure():

@@ -12,6 +12,7 @@ import pytest
 
 from ycb_tools import YCBFormatError, registry
 from ycb_tools.reader import YCBVideo
+from ycb_tools.realism import band_masks
 from ycb_tools.synth import SynthConfig, synthesize, ycb_sources
 from ycb_tools.textures import textured_sources
 
@@ -215,3 +216,31 @@ def test_realism_options_are_recorded(realism_runs):
     assert cfg["depth_model"] == "xtion" and cfg["camera_effects"] and cfg["mask_noise"]
     cfg = json.loads((realism_runs["clutter"] / "synth.json").read_text())["config"]
     assert cfg["shadows"] and cfg["walls"] and cfg["distractors"] == 6
+
+
+def test_xtion_renders_lose_the_depth_of_black_parts(
+    shared_data: Path, renderer_available, tmp_path
+):
+    """The large marker's black cap has no depth in YCB-Video's real frames (about 0.3 of its
+    mask's interior against 0.01-0.08 for the boxes, ``ycb-tools realism``); the Xtion model
+    renders it so, from the unlit pass of the scene, while the light cracker box keeps its
+    depth."""
+    models, points = shared_data / "ycbv_textures" / "models", shared_data / "ycbv_mini" / "models"
+    if not models.is_dir() or not points.is_dir():
+        pytest.skip(f"textured YCB-Video models not found at {models}")
+    names = ("040_large_marker", "003_cracker_box")
+    textured = {s.name: s for s in textured_sources(models, names, points)}
+    cfg = SynthConfig(frames=6, seed=5, objects_per_frame=(2, 2), sensor_noise=True,
+                      depth_model="xtion", appearance="real")  # fmt: skip
+    synthesize(tmp_path, cfg, [textured[n] for n in names], workers=1)
+    holes = {n: [] for n in names}
+    for frame in _frames(tmp_path):
+        for n in names:
+            c = registry.class_id(n)
+            if c in frame.poses:
+                interior = band_masks(frame.label == c)[0]
+                if interior.sum() > 50:
+                    holes[n].append((frame.depth[interior] == 0).mean())
+    assert len(holes["040_large_marker"]) >= 3 and len(holes["003_cracker_box"]) >= 3
+    assert np.mean(holes["040_large_marker"]) > 0.15
+    assert np.mean(holes["003_cracker_box"]) < 0.08
