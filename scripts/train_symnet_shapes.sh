@@ -21,9 +21,14 @@
 #       # frames always show one of them), from the same stage 1 (RUNS/symnet_mix_holdout)
 #   bash scripts/train_symnet_shapes.sh norgb    # both stages without the colour branch
 #       # (--no-rgb: RUNS/symnet_shapes_norgb, RUNS/symnet_mix_norgb)
+#   bash scripts/train_symnet_shapes.sh stage3   # after stage 2's first STAGE2_EPOCHS (4
+#       # here) epochs: from it, on the shapes, REAL_DATA and the shipped model's random-look
+#       # renders of the 21 objects (CACHE/data_all: ycb-tools synth --frames 1500 --seed 12)
+#       # at once, lr 1.5e-4, x0.3 every 2 epochs, STAGE3_EPOCHS (3) epochs (RUNS/symnet_mix3)
 #
 # Environment: CACHE (default ~/.cache/densefusion-sym), DATA (CACHE/shapes), REAL_DATA
-# (CACHE/data_real_all), RUNS (CACHE/runs), STAGE1_EPOCHS (2), STAGE2_EPOCHS (5), THREADS (2).
+# (CACHE/data_real_all), RUNS (CACHE/runs), STAGE1_EPOCHS (2), STAGE2_EPOCHS (5), STAGE3_EPOCHS
+# (3), THREADS (2).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 WHICH=${1:-all}
@@ -41,8 +46,11 @@ case "$WHICH" in
     norgb)
         MODEL=(--no-rgb) STAGE1=symnet_shapes_norgb STAGE2=symnet_mix_norgb
         ;;
+    stage3)
+        STAGE2_EPOCHS=${STAGE2_EPOCHS:-4}
+        ;;
     *)
-        echo "usage: $0 [all|holdout|norgb]" >&2
+        echo "usage: $0 [all|holdout|norgb|stage3]" >&2
         exit 2
         ;;
 esac
@@ -98,3 +106,10 @@ train "$RUNS/$STAGE2" "$STAGE2_EPOCHS" --init "$RUNS/$STAGE1/last.pt" \
     --data "${TRAIN[0]}" --train-list "${TRAIN[1]}" --val-list "${TRAIN[2]}" \
     --extra-data "$REAL_DATA" "$REAL_DATA/image_sets/train.txt" "$REAL_DATA/image_sets/test.txt" \
     --lr 5e-4 --lr-step 3 --lr-gamma 0.3
+[ "$WHICH" = stage3 ] || exit 0
+"$VENV/bin/ycb-tools" synth --out "$CACHE/data_all" --frames 1500 --seed 12 --workers 2
+train "$RUNS/symnet_mix3" "${STAGE3_EPOCHS:-3}" --init "$RUNS/$STAGE2/last.pt" \
+    --data "${TRAIN[0]}" --train-list "${TRAIN[1]}" --val-list "${TRAIN[2]}" \
+    --extra-data "$REAL_DATA" "$REAL_DATA/image_sets/train.txt" "$REAL_DATA/image_sets/test.txt" \
+    --extra-data "$CACHE/data_all" "$CACHE/data_all/image_sets/train.txt" \
+    --lr 1.5e-4 --lr-step 2 --lr-gamma 0.3

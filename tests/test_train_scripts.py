@@ -1,5 +1,6 @@
-"""scripts/train_symnet_shapes.sh and scripts/eval_symnet_shapes.sh refuse what they do not
-know before any work, exit 2 and say what they take."""
+"""scripts/train_symnet_shapes.sh, scripts/eval_symnet_shapes.sh and
+scripts/tune_pose_black.sh refuse what they do not know before any work, exit 2 and say what
+they take."""
 
 from __future__ import annotations
 
@@ -12,8 +13,12 @@ import pytest
 SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
 
 CASES = {
-    "unknown variant": (["train_symnet_shapes.sh", "colour"], "usage:.*all\\|holdout\\|norgb"),
+    "unknown variant": (
+        ["train_symnet_shapes.sh", "colour"],
+        "usage:.*norgb\\|stage3",
+    ),
     "no checkpoint": (["eval_symnet_shapes.sh"], "usage:.*RUN_OR_CHECKPOINT NAME"),
+    "an argument": (["tune_pose_black.sh", "joint"], "usage:.*no arguments"),
 }
 
 
