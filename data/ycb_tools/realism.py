@@ -165,8 +165,8 @@ def merge_depth_stats(parts: Sequence[DepthStats]) -> DepthStats:
     """The pooled statistics of several :class:`DepthStats`."""
     total = DepthStats()
     for s in parts:
-        pairs = ((total.interior, s.interior), (total.inner, s.inner), (total.behind, s.behind))
-        pairs += tuple((total.objects.setdefault(c, [0, 0]), v) for c, v in s.objects.items())
+        pairs = [(total.interior, s.interior), (total.inner, s.inner), (total.behind, s.behind)]
+        pairs += [(total.objects.setdefault(c, [0, 0]), v) for c, v in s.objects.items()]
         for mine, theirs in pairs:
             mine[0] += theirs[0]
             mine[1] += theirs[1]
