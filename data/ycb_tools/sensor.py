@@ -128,9 +128,10 @@ class XtionDepth:
             matters is the material, not the scene's light. The brightest channel of the
             albedo, averaged over ``black_window`` pixels (large black parts, not print), gives
             the hole probability: ``black_drop`` at or below ``black_level / 2``, falling to 0
-            at ``black_level``. Fitted to YCB-Video's real frames: the large marker's black cap
-            has no depth (about 0.4 of its mask's pixels, the other objects 0.02-0.14), while
-            the dark print and coloured labels of the cans and the mug keep theirs.
+            at ``black_level``. Fitted to YCB-Video's real frames (``ycb-tools realism``): the
+            large marker's black cap has no depth (0.30 of its interior holes, the model
+            0.28; the other objects 0.00-0.19, the model 0.01-0.08), while the dark print and
+            coloured labels of the cans and the mug keep theirs.
         noise_a, noise_b: axial noise sigma(z) = a + b z^2 metres (disparity noise grows
             with z^2) ...
         white_share: ... of which this share of the variance is independent per pixel, the
