@@ -49,6 +49,7 @@ from ycb_eval.pose_metrics import (
 from ycb_tools import registry
 from ycb_tools.errors import YCBFormatError
 from ycb_tools.frame import Frame
+from ycb_tools.observation import adjust_mask
 from ycb_tools.reader import YCBVideo, listed_frames, normalize_frame_name, read_mask
 
 logger = logging.getLogger(__name__)
@@ -270,6 +271,8 @@ def evaluate_poses(
     refine: bool = True,
     progress: Callable[[int, int], None] | None = None,
     masks: str | Path = GT_MASKS,
+    mask_adjust: int = 0,
+    seed: int = 0,
 ) -> PoseEvaluation:
     """Estimate and score every object of the listed frames.
 
@@ -281,6 +284,10 @@ def evaluate_poses(
         refine: run the refiner's iterations.
         progress: called with (frames done, frames) after each frame.
         masks: ``"gt"`` (the frame's label) or a folder of label PNGs (module docstring).
+        mask_adjust: each object's mask eroded (< 0) or dilated (> 0) by this many pixels
+            (:func:`ycb_tools.observation.adjust_mask`) before the estimate: how much a score
+            leans on the labels' edges.
+        seed: of the estimator's point sampling.
 
     Raises:
         ValueError: a missing list / frame / mask file or bad inputs (named).
@@ -300,8 +307,14 @@ def evaluate_poses(
             label = read_mask(path)
             if label.shape != frame.shape:
                 raise YCBFormatError(path, f"label is {label.shape}, the frame {frame.shape}")
+        objects = None
+        if mask_adjust:
+            ids = [int(c) for c in np.unique(label) if c != 0]
+            objects = [(c, adjust_mask(label == c, mask_adjust)) for c in ids]
         try:
-            return estimator.estimate(frame.rgb, frame.depth, label, frame.K, refine=refine)
+            return estimator.estimate(
+                frame.rgb, frame.depth, label, frame.K, masks=objects, seed=seed, refine=refine
+            )
         except ValueError as e:
             raise ValueError(f"{frame.name}: {e}") from e
 

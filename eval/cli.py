@@ -49,6 +49,8 @@ def _pose(args: argparse.Namespace) -> int:
         raise ValueError("--depth-gate applies to --checkpoint or --pretrained only")
     if args.results and args.icp_iterations is not None:
         raise ValueError("--icp-iterations applies to --checkpoint or --pretrained only")
+    if args.results and (args.mask_adjust or args.seed):
+        raise ValueError("--mask-adjust and --seed apply to --checkpoint or --pretrained only")
     check_output_folder(args.out, "--out")  # folders are made when the results are written
     if args.export_bop:
         if args.export_bop.is_dir():
@@ -70,8 +72,9 @@ def _pose(args: argparse.Namespace) -> int:
                 icp_config(args.icp_iterations),
             )  # fmt: skip
             ev = evaluate_poses(
-                estimator, **common, refine=not args.no_refine, progress=update, masks=args.masks
-            )
+                estimator, **common, refine=not args.no_refine, progress=update,
+                masks=args.masks, mask_adjust=args.mask_adjust, seed=args.seed,
+            )  # fmt: skip
         else:
             ev = evaluate_results(args.results, **common, progress=update)
     finally:
@@ -188,6 +191,20 @@ def build_parser() -> argparse.ArgumentParser:
         default="gt",
         help="'gt' (the frame's label) or a folder of label PNGs "
         "DIR/<frame name>-label.png (e.g. DIR/data/0048/000001-label.png)",
+    )
+    p.add_argument(
+        "--mask-adjust",
+        metavar="PX",
+        type=int,
+        default=0,
+        help="erode (< 0) or dilate (> 0) each object's mask by PX pixels first: how much the "
+        "scores lean on the labels' edges (default 0)",
+    )
+    p.add_argument(
+        "--seed",
+        type=non_negative_int,
+        default=0,
+        help="seed of the estimator's point sampling (default 0)",
     )
     p.add_argument("--out", type=Path, required=True, help="report folder")
     p.add_argument(

@@ -114,6 +114,22 @@ class Observation:
     box: tuple[int, int, int, int]
 
 
+def adjust_mask(mask: np.ndarray, pixels: int) -> np.ndarray:
+    """(H, W) bool: ``mask`` (H, W) bool eroded (``pixels`` < 0) or dilated (> 0) by
+    ``|pixels|`` steps of a 3 x 3 square (:func:`cv2.erode` / :func:`cv2.dilate`; 0: a copy).
+    YCB-Video's GT labels are the models drawn at the annotated poses, so their edges are as
+    uncertain as the poses and the depth's registration (a few pixels): a score that changes
+    under a pixel or two of this is no property of the estimator."""
+    mask = np.asarray(mask)
+    if mask.ndim != 2:
+        raise ValueError(f"mask must be (H, W), got shape {mask.shape}")
+    if not pixels:
+        return mask.astype(bool)
+    step = cv2.erode if pixels < 0 else cv2.dilate
+    out = step(mask.astype(np.uint8), np.ones((3, 3), np.uint8), iterations=abs(int(pixels)))
+    return np.asarray(out).astype(bool)
+
+
 def gate_depth(depth: np.ndarray, mask: np.ndarray, gate: float) -> np.ndarray:
     """(H, W) bool: the pixels of ``mask`` (H, W) with valid ``depth`` (H, W) metres within
     ``gate`` metres of the median depth of those pixels (``gate`` 0: all of them). A real

@@ -398,6 +398,7 @@ def _fails(argv: list[str], capsys, match: str) -> None:
         "masks with results",
         "depth gate with results",
         "icp with results",
+        "mask adjustment with results",
     ],
 )
 def test_pose_bad_inputs_exit_2_with_one_line(setup, tmp_path, capsys, case):
@@ -436,6 +437,9 @@ def test_pose_bad_inputs_exit_2_with_one_line(setup, tmp_path, capsys, case):
     elif case == "icp with results":
         argv += ["--icp-iterations", "5"]
         match = "--icp-iterations applies to --checkpoint or --pretrained only"
+    elif case == "mask adjustment with results":
+        argv += ["--mask-adjust", "-1"]
+        match = "--mask-adjust and --seed apply to --checkpoint or --pretrained only"
     else:
         argv += ["--masks", str(tmp_path)]
         match = "--masks applies to --checkpoint or --pretrained only"
@@ -496,7 +500,8 @@ def test_the_flag_defaults_are_those_of_the_functions_they_call():
     pose = inspect.signature(evaluate_poses).parameters
     flags = _subcommand("pose")
     for dest, name in (("symmetric_list", "symmetric_list"), ("max_frames", "max_frames"),
-                       ("masks", "masks")):  # fmt: skip
+                       ("masks", "masks"), ("mask_adjust", "mask_adjust"),
+                       ("seed", "seed")):  # fmt: skip
         assert flags[dest] == pose[name].default, dest
     assert flags["no_refine"] is (not pose["refine"].default)
     symmetry = inspect.signature(evaluate_symmetries).parameters
@@ -531,3 +536,13 @@ def test_pose_pretrained_runs_the_shipped_model_with_its_depth_gate(setup, tmp_p
     assert code == 0 and icps[2].iterations == 0
     metrics = json.loads((tmp_path / "a" / "metrics.json").read_text())
     assert metrics["ALL"]["n"] == 3 and metrics["ALL"]["add_s_lt_2cm"] > 60
+    # eroded masks and another point sample: other estimates of the same objects
+    code, _ = _run([*argv, "--out", str(tmp_path / "d"), "--mask-adjust", "-3", "--seed", "4"])
+    assert code == 0
+
+    def distances(run):
+        rows = json.loads((tmp_path / run / "records.json").read_text())["instances"]
+        return [(r["frame"], r["class_id"], r["add"]) for r in rows]
+
+    assert len(distances("d")) == 3 and distances("d") != distances("a")
+    assert [r[:2] for r in distances("d")] == [r[:2] for r in distances("a")]

@@ -9,6 +9,7 @@ import pytest
 from ycb_tools.observation import (
     IMAGENET_MEAN,
     IMAGENET_STD,
+    adjust_mask,
     check_inputs,
     crop_box,
     fill_depth_holes,
@@ -334,3 +335,15 @@ def test_refinement_points_gate_far_depth_and_refuse_an_empty_mask():
     assert refinement_points(depth, Kq, mask, 200, rng)[:, 2].max() == pytest.approx(1.5)
     with pytest.raises(ValueError, match="no valid depth in the mask"):
         refinement_points(np.zeros((40, 40)), Kq, mask, 200, rng)
+
+
+def test_adjust_mask_erodes_and_dilates_by_whole_pixels():
+    mask = np.zeros((20, 20), bool)
+    mask[5:15, 6:12] = True
+    assert adjust_mask(mask, 0).sum() == 60 and adjust_mask(mask, 0) is not mask
+    eroded, dilated = adjust_mask(mask, -2), adjust_mask(mask, 1)
+    assert eroded.sum() == 6 * 2 and eroded[7:13, 8:10].all()
+    assert dilated.sum() == 12 * 8 and dilated[4:16, 5:13].all()
+    assert not adjust_mask(mask, -3).any()
+    with pytest.raises(ValueError, match=r"mask must be \(H, W\)"):
+        adjust_mask(np.zeros((2, 2, 2), bool), 1)
