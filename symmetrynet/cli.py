@@ -38,6 +38,9 @@ def train_flags() -> tuple:
         Flag("--reflection-slots", "model.num_reflections",
              "reflection outputs (M_ref; at least the most planes of a training object)"),
         Flag("--rotation-slots", "model.num_rotations", "rotation outputs (M_rot)"),
+        Flag("--skip-over-slots", "skip_over_slots",
+             "leave out the objects with more symmetries than the slots (counted in the log) "
+             "instead of stopping at the first"),
         Flag("--aggregation", "predict.aggregation.method",
              "slot: one candidate per output slot; dbscan: the paper's clustering",
              choices=METHODS),

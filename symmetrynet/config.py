@@ -44,6 +44,9 @@ class TrainConfig:
         train_points: points per training sample (0 = ``predict.num_points``); the network
             takes any number, so training may use fewer points than inference.
         roll_deg: +-degrees of random rotation of the training clouds about the optical axis.
+        skip_over_slots: leave the objects with more symmetries than the network's slots out
+            of the data (counted in the log; a prism of many planes for a network of 3
+            reflection slots, say) instead of stopping the run at the first one.
         model, loss: the network and its training loss.
         predict: the inference settings saved with the weights (what ``symnet predict``
             uses). Its sample sizes (``num_points``, ``crop_size``) are also the training and
@@ -72,6 +75,7 @@ class TrainConfig:
     sync_bn: bool = False
     train_points: int = 0
     roll_deg: float = 45.0
+    skip_over_slots: bool = False
     model: ModelConfig = field(default_factory=ModelConfig)
     loss: LossConfig = field(default_factory=LossConfig)
     predict: PredictConfig = field(default_factory=PredictConfig)

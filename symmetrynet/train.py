@@ -269,9 +269,11 @@ def _datasets(cfg: TrainConfig) -> tuple[PoseDataset, PoseDataset | None]:
         crop_size=cfg.predict.crop_size,
         roll_deg=cfg.roll_deg,
         # the GT of a sample is padded to the network's slots (the paper assigns every GT
-        # symmetry to a slot): an object with more symmetries than slots is refused, named
+        # symmetry to a slot): an object with more symmetries than slots is refused, named,
+        # or with skip_over_slots left out of the index
         max_reflections=max(cfg.model.num_reflections, registry.MAX_REFLECTIONS),
         max_rotations=max(cfg.model.num_rotations, registry.MAX_ROTATIONS),
+        skip_over_slots=cfg.skip_over_slots,
     )
     train_set, val_set = make_datasets(data_sources(cfg), sample)
     if val_set is not None:  # validation sees what inference sees

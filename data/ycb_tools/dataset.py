@@ -47,6 +47,9 @@ class SampleConfig:
             the crop and each point's pixel stay, so every point keeps its colour); 0 = off.
         max_reflections: reflection slots in the padded GT symmetry arrays.
         max_rotations: rotation slots in the padded GT symmetry arrays.
+        skip_over_slots: objects whose classes have more symmetries than these slots are left
+            out of the index (counted in ``over_slots``, logged); False: such a sample is
+            refused, named, when drawn.
         depth_gate: > 0: only the mask's points within this many metres of its median depth
             (:func:`ycb_tools.observation.gate_depth`); 0 = all of them.
     """
@@ -60,6 +63,7 @@ class SampleConfig:
     roll_deg: float = 0.0
     max_reflections: int = registry.MAX_REFLECTIONS
     max_rotations: int = registry.MAX_ROTATIONS
+    skip_over_slots: bool = False
     depth_gate: float = 0.0
 
     def __post_init__(self) -> None:
@@ -175,13 +179,21 @@ class PoseDataset(Dataset):
             )
 
     def _scan(self) -> list[tuple[int, str, int, int]]:
-        entries, left_out = [], 0
+        cfg = self.config
+        entries, left_out, over = [], 0, 0
         for k, (source, dataset) in enumerate(zip(self.sources, self.datasets, strict=True)):
             for name in read_list(source.list_file):
                 frame = dataset.frame(name)
                 for class_id in frame.class_ids:
+                    sym = self.symmetries(dataset, class_id)
+                    if cfg.skip_over_slots and (
+                        sym.num_reflections > cfg.max_reflections
+                        or sym.num_rotations > cfg.max_rotations
+                    ):
+                        over += 1
+                        continue
                     count = int(frame.valid_mask(class_id).sum())
-                    if count >= self.config.min_points:
+                    if count >= cfg.min_points:
                         entries.append((k, frame.name, class_id, count))
                     else:
                         left_out += 1
@@ -189,25 +201,42 @@ class PoseDataset(Dataset):
             "indexed %d (frame, object) pairs; left out %d with fewer than %d valid points",
             len(entries),
             left_out,
-            self.config.min_points,
+            cfg.min_points,
         )
+        if over:
+            logger.warning(
+                "left out %d (frame, object) pairs whose objects have more symmetries than "
+                "the %d reflection / %d rotation slots",
+                over,
+                cfg.max_reflections,
+                cfg.max_rotations,
+            )
         self.left_out = left_out
+        self.over_slots = over
         return entries
 
     def _build_index(self, cache: Path | None) -> list[tuple[int, str, int, int]]:
         key = {
             "sources": [[str(s.root.resolve()), str(s.list_file.resolve())] for s in self.sources],
             "min_points": self.config.min_points,
+            "slots": [self.config.max_reflections, self.config.max_rotations],
+            "skip_over_slots": self.config.skip_over_slots,
         }
         if cache is not None and cache.exists():
             stored = json.loads(cache.read_text())
             if stored.get("key") == key:
                 self.left_out = stored["left_out"]
+                self.over_slots = stored.get("over_slots", 0)
                 return [tuple(e) for e in stored["entries"]]
             logger.info("index cache %s is for other sources; rescanning", cache)
         entries = self._scan()
         if cache is not None:
-            data = {"key": key, "left_out": self.left_out, "entries": entries}
+            data = {
+                "key": key,
+                "left_out": self.left_out,
+                "over_slots": self.over_slots,
+                "entries": entries,
+            }
             write_bytes_atomic(cache, json.dumps(data).encode())
         return entries
 

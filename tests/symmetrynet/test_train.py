@@ -181,6 +181,12 @@ def test_training_takes_as_many_plane_slots_as_the_objects_need(shape_data, tmp_
     cfg3 = dataclasses.replace(cfg, out=str(tmp_path / "run3"), model=SMALL)
     with pytest.raises(ValueError, match="reflections and .* rotations; slots are 3/1"):
         train(copy.deepcopy(cfg3))
+    # with skip_over_slots the same 3-slot run trains on the shapes that fit
+    skip = dataclasses.replace(cfg3, out=str(tmp_path / "run3s"), skip_over_slots=True)
+    train(copy.deepcopy(skip))
+    saved = load_checkpoint(tmp_path / "run3s" / "last.pt", CHECKPOINT_KIND)
+    assert saved["config"]["skip_over_slots"] is True
+    assert saved["config"]["model"]["num_reflections"] == 3
 
 
 def test_a_run_mixes_roots_each_with_its_own_symmetries(symnet_data, shape_data, tmp_path):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 from pathlib import Path
@@ -202,6 +203,24 @@ def test_padded_symmetries_known_answer():
     assert padded["rot_order"].tolist() == [0, 0] and padded["rot_order"].dtype == np.int64
     np.testing.assert_array_equal(padded["ref_normal"][1:], 0.0)
     np.testing.assert_array_equal(padded["rot_axis"][1:], 0.0)
+
+
+def test_objects_over_the_slots_are_left_out_when_asked(ycb_sample_root: Path, list_file: Path):
+    # the gelatin box (class 8) has 3 planes: with 2 reflection slots it does not fit
+    tight = SampleConfig(max_reflections=2)
+    refused = PoseDataset([(ycb_sample_root, list_file)], tight, augment=False)
+    boxes = [i for i, e in enumerate(refused.index) if e[2] == 8]
+    assert boxes and refused.over_slots == 0
+    with pytest.raises(ValueError, match="slots are 2/1"):
+        refused[boxes[0]]
+    skip = dataclasses.replace(tight, skip_over_slots=True)
+    kept = PoseDataset([(ycb_sample_root, list_file)], skip, augment=False)
+    over = [e for e in refused.index if registry.symmetries(
+        registry.CLASS_NAMES[e[2] - 1]).num_reflections > 2]  # fmt: skip
+    assert kept.over_slots == len(over) >= len(boxes)
+    assert len(kept) == len(refused) - len(over)
+    assert all(e[2] != 8 for e in kept.index)
+    kept[0]  # what is left samples
 
 
 def test_padded_symmetries_refuse_too_few_slots():
