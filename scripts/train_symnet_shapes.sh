@@ -25,6 +25,12 @@
 #       # here) epochs: from it, on the shapes, REAL_DATA and the shipped model's random-look
 #       # renders of the 21 objects (CACHE/data_all: ycb-tools synth --frames 1500 --seed 12)
 #       # at once, lr 1.5e-4, x0.3 every 2 epochs, STAGE3_EPOCHS (3) epochs (RUNS/symnet_mix3)
+#   bash scripts/train_symnet_shapes.sh finetune # the shipped 21-object network (3 reflection
+#       # slots; INIT, default RUNS/symnet_all/last.pt of scripts/train_symnet_release.sh, else
+#       # the package's weights) fine-tuned on its own random-look renders (CACHE/data_all),
+#       # REAL_DATA and the shapes that fit its slots (--skip-over-slots) at once, lr 1.5e-4,
+#       # x0.3 every FT_LR_STEP (1) epochs, FINETUNE_EPOCHS (2) epochs (RUNS/FT_RUN, default
+#       # symnet_ft; ~17 min an epoch)
 #
 # Environment: CACHE (default ~/.cache/densefusion-sym), DATA (CACHE/shapes), REAL_DATA
 # (CACHE/data_real_all), RUNS (CACHE/runs), STAGE1_EPOCHS (2), STAGE2_EPOCHS (5), STAGE3_EPOCHS
@@ -49,8 +55,9 @@ case "$WHICH" in
     stage3)
         STAGE2_EPOCHS=${STAGE2_EPOCHS:-4}
         ;;
+    finetune) ;;
     *)
-        echo "usage: $0 [all|holdout|norgb|stage3]" >&2
+        echo "usage: $0 [all|holdout|norgb|stage3|finetune]" >&2
         exit 2
         ;;
 esac
@@ -86,6 +93,23 @@ if [ "$WHICH" = holdout ]; then
         --holdout-objects 024_bowl 006_mustard_bottle 036_wood_block
 else
     bash scripts/render_realistic.sh "$REAL_DATA" 1500
+fi
+
+if [ "$WHICH" = finetune ]; then
+    "$VENV/bin/ycb-tools" synth --out "$CACHE/data_all" --frames 1500 --seed 12 --workers 2
+    INIT=${INIT:-$RUNS/symnet_all/last.pt}
+    [ -f "$INIT" ] || INIT=symmetrynet/weights/symmetrynet_ycb.pt
+    RUN=$RUNS/${FT_RUN:-symnet_ft} ALL=$CACHE/data_all
+    if [ -f "$RUN/last.pt" ]; then
+        exec "$VENV/bin/symnet" train --resume "$RUN" --epochs "${FINETUNE_EPOCHS:-2}"
+    fi
+    exec "$VENV/bin/symnet" train --out "$RUN" --epochs "${FINETUNE_EPOCHS:-2}" --init "$INIT" \
+        --reflection-slots 3 --roll-deg 45 --skip-over-slots --batch-size 8 --train-points 500 \
+        --points 1000 --workers 1 --max-val 150 --checkpoint-every 200 --seed 0 \
+        --data "$ALL" --train-list "$ALL/image_sets/train.txt" --val-list "$ALL/image_sets/test.txt" \
+        --extra-data "$REAL_DATA" "$REAL_DATA/image_sets/train.txt" "$REAL_DATA/image_sets/test.txt" \
+        --extra-data "$DATA/train_data" "$DATA/train_data/image_sets/train.txt" \
+        --lr 1.5e-4 --lr-step "${FT_LR_STEP:-1}" --lr-gamma 0.3
 fi
 
 FLAGS=(--reflection-slots 7 --batch-size 8 --train-points 500 --points 1000 --workers 1

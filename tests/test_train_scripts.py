@@ -15,7 +15,7 @@ SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
 CASES = {
     "unknown variant": (
         ["train_symnet_shapes.sh", "colour"],
-        "usage:.*norgb\\|stage3",
+        "usage:.*norgb\\|stage3\\|finetune",
     ),
     "no checkpoint": (["eval_symnet_shapes.sh"], "usage:.*RUN_OR_CHECKPOINT NAME"),
     "an argument": (["tune_pose_black.sh", "joint"], "usage:.*no arguments"),
