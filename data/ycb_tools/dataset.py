@@ -185,11 +185,7 @@ class PoseDataset(Dataset):
             for name in read_list(source.list_file):
                 frame = dataset.frame(name)
                 for class_id in frame.class_ids:
-                    sym = self.symmetries(dataset, class_id)
-                    if cfg.skip_over_slots and (
-                        sym.num_reflections > cfg.max_reflections
-                        or sym.num_rotations > cfg.max_rotations
-                    ):
+                    if cfg.skip_over_slots and self._over_slots(dataset, class_id):
                         over += 1
                         continue
                     count = int(frame.valid_mask(class_id).sum())
@@ -214,6 +210,12 @@ class PoseDataset(Dataset):
         self.left_out = left_out
         self.over_slots = over
         return entries
+
+    def _over_slots(self, dataset: YCBVideo, class_id: int) -> bool:
+        """Whether the class has more symmetries than the padded arrays' slots."""
+        sym = self.symmetries(dataset, class_id)
+        cfg = self.config
+        return sym.num_reflections > cfg.max_reflections or sym.num_rotations > cfg.max_rotations
 
     def _build_index(self, cache: Path | None) -> list[tuple[int, str, int, int]]:
         key = {
