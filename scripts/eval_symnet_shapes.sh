@@ -15,7 +15,8 @@
 #   bash scripts/eval_symnet_shapes.sh RUN_OR_CHECKPOINT NAME [SET ...]   # default: all but holdout
 #
 # Reports go to CACHE/eval/NAME_SET/ (metrics.json, report.md); one line per set is printed:
-# best F1 reflection / rotation of the network and of the baseline (paper convention).
+# best F1 reflection / rotation of the network and of the baseline (paper convention), and the
+# network's in the released code's convention.
 # GATE=M: the predictor sees only the points within M metres of the mask's median depth
 # (ycb-eval symmetry --depth-gate; default: the export's).
 set -euo pipefail
@@ -72,11 +73,17 @@ for set in "${SETS[@]}"; do
 import json, sys
 
 m = json.load(open(sys.argv[1]))
-net = f"{m['reflection']['best_f1']:.3f} / {m['rotation']['best_f1']:.3f}"
+
+
+def f1(s):
+    return f"{s['reflection']['best_f1']:.3f} / {s['rotation']['best_f1']:.3f}"
+
+
 base = m.get("baseline") or {}
-geo = (
-    f"{base['reflection']['best_f1']:.3f} / {base['rotation']['best_f1']:.3f}" if base else "-"
+rel = (m.get("conventions") or {}).get("released")
+print(
+    f"{sys.argv[2]} {sys.argv[3]}: {m['objects']} objects, network {f1(m)}, "
+    f"baseline {f1(base) if base else '-'}; released convention {f1(rel) if rel else '-'}"
 )
-print(f"{sys.argv[2]} {sys.argv[3]}: {m['objects']} objects, network {net}, baseline {geo}")
 EOF
 done

@@ -21,7 +21,8 @@
 #   5. each stage evaluated on DATA's held-out views and the real development frames (GT
 #      masks), the last one exported as float16.
 #
-#   bash scripts/train_symnet_release.sh   # first, for the SymmetryNet the joint model starts from
+#   bash scripts/train_symnet_release.sh base  # optional: the SymmetryNet the joint model starts
+#                                              # from (else scripts/symnet_base.sh's copy)
 #   bash scripts/train_pose_release.sh     # stage 1 about 3 h (joint), stage 2 about 2 h,
 #                                          # stage 3 about 1.7 h, the refiner 0.3 h
 #
@@ -29,7 +30,8 @@
 # Environment: RUNS (default ~/.cache/densefusion-sym/runs/release_coords), DATA (default
 # ~/.cache/densefusion-sym/data_real_all), EPOCHS (28), DECAY (default EPOCHS - 6), STAGES
 # (above; stage FRAMES renders into ~/.cache/densefusion-sym/data_real_FRAMES and trains into
-# ~/.cache/densefusion-sym/runs/release_FRAMES), SYMNET (default the shipped SymmetryNet),
+# ~/.cache/densefusion-sym/runs/release_FRAMES), SYMNET (default the 21-object SymmetryNet of
+# scripts/symnet_base.sh, which the shipped joint model started from),
 # YCB_SHARED_DATA (the shared data: textures, points and the real frames), EXPORT (0: no export),
 # AMP (default bf16 where the CPU has native bfloat16, else none; the shipped weights: bf16).
 set -euo pipefail
@@ -40,7 +42,7 @@ RUNS=${RUNS:-$CACHE/runs/release_coords}
 DATA=${DATA:-$CACHE/data_real_all}
 EPOCHS=${EPOCHS:-28}
 DECAY=${DECAY:-$((EPOCHS - 6))}
-SYMNET=${SYMNET:-symmetrynet/weights/symmetrynet_ycb.pt}
+SYMNET=${SYMNET:-$(CACHE=$CACHE RUNS=$CACHE/runs bash scripts/symnet_base.sh)}
 EXPORT=${EXPORT:-1}
 # bfloat16 forwards where the CPU computes them natively; elsewhere emulated bfloat16 is about
 # 10x slower than float32 (symmetrynet.engine.precision.cpu_has_native_bf16)

@@ -1,14 +1,21 @@
 #!/usr/bin/env bash
 # Reproduce the shipped SymmetryNet weights (symmetrynet/weights/symmetrynet_ycb.pt) from
-# scratch: render the data, train, export. Every step resumes: run it again after an
+# scratch: render the data, train, fine-tune, export. Every step resumes: run it again after an
 # interruption and it continues where it stopped (synth skips written frames, training
 # resumes from RUNS/<run>/last.pt).
+#   1. base: 12 epochs on 1500 random-look renders of the 21 objects (RUNS/runs/symnet_all;
+#      about 85 minutes on 2 CPU cores with OMP_NUM_THREADS=1);
+#   2. that network fine-tuned for 3 epochs at lr 1.5e-4 on those renders, the realistic
+#      renders of the 21 objects and the procedural shapes that fit its 3 reflection slots
+#      (scripts/train_symnet_shapes.sh finetune, RUNS/runs/symnet_release_ft; about 17 minutes
+#      an epoch on 2 cores after about 15 minutes of rendering), then exported (float32).
 #
 #   bash scripts/train_symnet_release.sh            # the shipped model (all 21 objects)
+#   bash scripts/train_symnet_release.sh base       # step 1 only (the weights shipped before the
+#                                                   # fine-tune, commit 195341a)
 #   bash scripts/train_symnet_release.sh holdout    # the held-out-objects model of the card
 #
-# RUNS (default ~/.cache/densefusion-sym) holds the data and the run folders. About 85
-# minutes per model on 2 CPU cores with OMP_NUM_THREADS=1 (two models can train side by side).
+# RUNS (default ~/.cache/densefusion-sym) holds the data and the run folders.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV=${VENV:-.venv}
@@ -17,7 +24,7 @@ WHICH=${1:-all}
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} MKL_NUM_THREADS=${MKL_NUM_THREADS:-1}
 
 case "$WHICH" in
-    all)
+    all | base)
         DATA=$RUNS/data_all RUN=$RUNS/runs/symnet_all EPOCHS=12
         SYNTH=(--seed 12)
         ;;
@@ -26,7 +33,7 @@ case "$WHICH" in
         SYNTH=(--seed 13 --holdout-objects 024_bowl 006_mustard_bottle 036_wood_block)
         ;;
     *)
-        echo "usage: $0 [all|holdout]" >&2
+        echo "usage: $0 [all|base|holdout]" >&2
         exit 2
         ;;
 esac
@@ -43,7 +50,9 @@ else
 fi
 
 if [ "$WHICH" = all ]; then
-    "$VENV/bin/symnet" export --checkpoint "$RUN/last.pt" \
+    VENV=$VENV CACHE=$RUNS RUNS=$RUNS/runs INIT=$RUN/last.pt FT_RUN=symnet_release_ft \
+        FINETUNE_EPOCHS=3 FT_LR_STEP=3 bash scripts/train_symnet_shapes.sh finetune
+    "$VENV/bin/symnet" export --checkpoint "$RUNS/runs/symnet_release_ft/last.pt" \
         --out symmetrynet/weights/symmetrynet_ycb.pt \
         --inference-defaults --fp32
 fi

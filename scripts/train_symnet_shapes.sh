@@ -25,12 +25,13 @@
 #       # here) epochs: from it, on the shapes, REAL_DATA and the shipped model's random-look
 #       # renders of the 21 objects (CACHE/data_all: ycb-tools synth --frames 1500 --seed 12)
 #       # at once, lr 1.5e-4, x0.3 every 2 epochs, STAGE3_EPOCHS (3) epochs (RUNS/symnet_mix3)
-#   bash scripts/train_symnet_shapes.sh finetune # the shipped 21-object network (3 reflection
-#       # slots; INIT, default RUNS/symnet_all/last.pt of scripts/train_symnet_release.sh, else
-#       # the package's weights) fine-tuned on its own random-look renders (CACHE/data_all),
-#       # REAL_DATA and the shapes that fit its slots (--skip-over-slots) at once, lr 1.5e-4,
-#       # x0.3 every FT_LR_STEP (1) epochs, FINETUNE_EPOCHS (2) epochs (RUNS/FT_RUN, default
-#       # symnet_ft; ~17 min an epoch)
+#   bash scripts/train_symnet_shapes.sh finetune # the 21-object network (3 reflection slots;
+#       # INIT, default scripts/symnet_base.sh's: RUNS/symnet_all/last.pt of
+#       # scripts/train_symnet_release.sh base, else the weights shipped before the fine-tune)
+#       # fine-tuned on its own random-look renders (CACHE/data_all), REAL_DATA and the shapes
+#       # that fit its slots (--skip-over-slots) at once, lr 1.5e-4, x0.3 every FT_LR_STEP (1)
+#       # epochs, FINETUNE_EPOCHS (2) epochs (RUNS/FT_RUN, default symnet_ft; ~14-17 min an
+#       # epoch). The shipped network: FINETUNE_EPOCHS=3 FT_LR_STEP=3 (train_symnet_release.sh)
 #
 # Environment: CACHE (default ~/.cache/densefusion-sym), DATA (CACHE/shapes), REAL_DATA
 # (CACHE/data_real_all), RUNS (CACHE/runs), STAGE1_EPOCHS (2), STAGE2_EPOCHS (5), STAGE3_EPOCHS
@@ -97,8 +98,7 @@ fi
 
 if [ "$WHICH" = finetune ]; then
     "$VENV/bin/ycb-tools" synth --out "$CACHE/data_all" --frames 1500 --seed 12 --workers 2
-    INIT=${INIT:-$RUNS/symnet_all/last.pt}
-    [ -f "$INIT" ] || INIT=symmetrynet/weights/symmetrynet_ycb.pt
+    INIT=${INIT:-$(CACHE=$CACHE RUNS=$RUNS bash scripts/symnet_base.sh)}
     RUN=$RUNS/${FT_RUN:-symnet_ft} ALL=$CACHE/data_all
     if [ -f "$RUN/last.pt" ]; then
         exec "$VENV/bin/symnet" train --resume "$RUN" --epochs "${FINETUNE_EPOCHS:-2}"
