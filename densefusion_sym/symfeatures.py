@@ -33,10 +33,11 @@ LENGTH_UNIT = 0.1
 """Metres per unit of the summary's points in :meth:`SymmetrySummary.vector`."""
 MAX_OFFSET = 0.3
 """Metres: a point's offset to its foot on a plane (axis) is shortened to this length at most,
-the size of the largest YCB-Video object. Measured with the shipped SymmetryNet and the 0.1 m
-depth gate, the offsets stay under 0.11 m on the real development frames and 0.14 m on
-realistic renders, so the bound only stops an offset predicted for a stray point from
-growing without limit (without the gate: up to 0.25 m real, 0.39 m rendered)."""
+the size of the largest YCB-Video object. Measured with the step-1 SymmetryNet (shipped until
+the fine-tune) and the 0.1 m depth gate, the offsets stay under 0.11 m on the real development
+frames and 0.14 m on realistic renders, so the bound only stops an offset predicted for a
+stray point from growing without limit (without the gate: up to 0.25 m real, 0.39 m
+rendered)."""
 
 
 def _bounded(v: torch.Tensor, limit: float) -> torch.Tensor:

@@ -54,5 +54,5 @@ if [ "$WHICH" = all ]; then
         FINETUNE_EPOCHS=3 FT_LR_STEP=3 bash scripts/train_symnet_shapes.sh finetune
     "$VENV/bin/symnet" export --checkpoint "$RUNS/runs/symnet_release_ft/last.pt" \
         --out symmetrynet/weights/symmetrynet_ycb.pt \
-        --inference-defaults --fp32
+        --inference-defaults
 fi

@@ -60,8 +60,9 @@ logger = logging.getLogger(__name__)
 
 CHECKPOINT_KIND = "symmetrynet"
 PRETRAINED = Path(__file__).parent / "weights" / "symmetrynet_ycb.pt"
-"""The shipped weights: trained on rendered frames of the 21 YCB-Video objects (README,
-"SymmetryNet model card"; ``scripts/train_symnet_release.sh`` reproduces them)."""
+"""The shipped weights: trained on rendered frames of the 21 YCB-Video objects, then fine-tuned
+on realistic renders of them and procedural shapes (README, "SymmetryNet model card";
+``scripts/train_symnet_release.sh`` reproduces them)."""
 
 
 @dataclass
@@ -77,9 +78,10 @@ class PredictConfig:
             background's depth; the real mustard bottle's points span half a metre), unless
             fewer than ``min_points`` are left; 0: all of them. The shipped network with 0.1
             against 0 (best F1 reflection / rotation, scored on all of the mask's points):
-            31 real development frames 0.741 / 0.600 against 0.487 / 0.065, held-out
-            realistic renders 0.505 / 0.759 against 0.415 / 0.704, random-look renders
-            0.628 / 0.881 against 0.638 / 0.881.
+            31 real development frames 0.740 / 0.865 against 0.677 / 0.686, held-out
+            realistic renders 0.522 / 0.784 against 0.531 / 0.784, random-look renders
+            0.621 / 0.889 against 0.643 / 0.901 (the 21-object network it was fine-tuned from:
+            real 0.741 / 0.600 against 0.487 / 0.065).
         verify: run the visibility-based verification.
         refine: move each aggregated symmetry to the nearest local minimum of the observed
             points' truncated nearest-neighbour residual before verification

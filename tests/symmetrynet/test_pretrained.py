@@ -35,14 +35,16 @@ def _errors(found, gt, points) -> list[float]:
 
 
 def test_shipped_weights_are_small_and_load_weights_only(predictor):
-    """float32: float16 weights lowered the reflection best F1 on 200 held-out rendered
-    objects from 0.611 to 0.604, so the shipped file keeps float32 (4.7 MB)."""
+    """float16 in the file (2.4 MB; against float32, best F1 reflection / rotation 0.740 /
+    0.865 both on the real development frames, 0.521 / 0.784 against 0.522 / 0.784 on the
+    realistic renders, 0.625 / 0.889 against 0.621 / 0.889 on the random-look renders), run
+    in float32."""
     assert PRETRAINED.stat().st_size <= 20e6
     data = load_checkpoint(PRETRAINED, CHECKPOINT_KIND)  # torch.load(weights_only=True)
     assert "optimizer" not in data and "rng" not in data
     floats = [v for v in data["model"].values() if v.is_floating_point()]
-    assert floats and all(v.dtype == torch.float32 for v in floats)
-    assert next(predictor.model.parameters()).dtype == torch.float32
+    assert floats and all(v.dtype == torch.float16 for v in floats)
+    assert all(p.dtype == torch.float32 for p in predictor.model.parameters())
     cfg = predictor.config
     assert cfg.verify and cfg.refine and cfg.aggregation.method == "slot"
     assert cfg.num_points == 1000

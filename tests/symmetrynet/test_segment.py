@@ -170,7 +170,8 @@ def test_a_rendered_two_part_object_splits_into_its_parts(two_part_frame):
 def test_the_shipped_predictor_segments_a_real_object(ycb_sample_root):
     """The mug of real frame 0000/000001: the segmentation's symmetries are ``predict``'s,
     every pixel of the mask is in a segment or an outlier, and the segments name symmetries
-    of the list (measured: one segment of both, the plane and the axis, all 20100 pixels)."""
+    of the list (measured: three planes and an axis, one segment of all four, 18633 of the
+    20100 pixels, and one of the planes alone, 1467)."""
     frame = YCBVideo(ycb_sample_root).frame("0000/000001")
     mask = frame.label == 14
     predictor = SymmetryPredictor.pretrained()
