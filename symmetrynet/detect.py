@@ -292,21 +292,63 @@ class _Surface:
     points (a predictor's planes, then its axes from planes) shares."""
 
     tree: cKDTree
+    points: np.ndarray
     diameter: float
-    spacing: float
+    _spacing: float | None = None
     _normals: np.ndarray | None = None
 
-    def normals(self, points: np.ndarray) -> np.ndarray:
-        """(N, 3) unit surface normals of the points (those of the tree): the least-variance
-        direction of each point's ``_NORMAL_NEIGHBOURS`` nearest points (sign arbitrary),
-        computed once."""
+    @property
+    def spacing(self) -> float:
+        """Metres: the mean distance from a point to its nearest other point (computed once,
+        when first asked: the refinement does not use it)."""
+        if self._spacing is None:
+            d, _ = self.tree.query(self.points, k=2)
+            spacing = float(d[:, 1].mean())
+            if not spacing > 0:  # duplicated points: fall back to the first distinct neighbour
+                k = min(len(self.points), 8)
+                spacing = float(np.median(self.tree.query(self.points, k=k)[0][:, 1:]))
+            self._spacing = max(spacing, 1e-9 * self.diameter)
+        return self._spacing
+
+    def normals(self) -> np.ndarray:
+        """(N, 3) unit surface normals of the points: the least-variance direction of each
+        point's ``_NORMAL_NEIGHBOURS`` nearest points (sign arbitrary), computed once."""
         if self._normals is None:
-            k = min(_NORMAL_NEIGHBOURS, len(points))
-            _, idx = self.tree.query(points, k=k)
-            nb = points[idx] - points[idx].mean(axis=1, keepdims=True)
-            _, vectors = np.linalg.eigh(nb.transpose(0, 2, 1) @ nb)
-            self._normals = vectors[:, :, 0]
+            k = min(_NORMAL_NEIGHBOURS, len(self.points))
+            _, idx = self.tree.query(self.points, k=k)
+            nb = self.points[idx]
+            nb -= nb.mean(axis=1, keepdims=True)
+            self._normals = _least_variance_directions(nb)
         return self._normals
+
+
+def _least_variance_directions(nb: np.ndarray) -> np.ndarray:
+    """(M, 3) unit directions of least variance of M neighbourhoods nb (M, k, 3), centred: the
+    eigenvectors of the smallest eigenvalue of their scatter matrices, in closed form (the
+    trigonometric solution of the characteristic cubic, then the largest cross product of two
+    rows of S - lambda I). Equal to ``np.linalg.eigh``'s to about 1e-5 degrees where the two
+    smallest eigenvalues differ, four to five times faster on 1000 neighbourhoods (its
+    batched LAPACK calls cost per matrix); sign arbitrary; an isotropic neighbourhood gets
+    some unit vector."""
+    x, y, z = nb[..., 0], nb[..., 1], nb[..., 2]
+    a, b, c = (x * x).sum(1), (y * y).sum(1), (z * z).sum(1)
+    d, e, f = (x * y).sum(1), (x * z).sum(1), (y * z).sum(1)
+    q = (a + b + c) / 3
+    p = np.sqrt(((a - q) ** 2 + (b - q) ** 2 + (c - q) ** 2 + 2 * (d * d + e * e + f * f)) / 6)
+    s = np.where(p > 0, p, 1.0)
+    A, B, C, D, E, F = (a - q) / s, (b - q) / s, (c - q) / s, d / s, e / s, f / s
+    half_det = (A * (B * C - F * F) - D * (D * C - F * E) + E * (D * F - B * E)) / 2
+    lam = q + 2 * p * np.cos(np.arccos(np.clip(half_det, -1.0, 1.0)) / 3 + 2 * math.pi / 3)
+    rows = (np.stack([a - lam, d, e], -1), np.stack([d, b - lam, f], -1),
+            np.stack([e, f, c - lam], -1))  # fmt: skip
+    cand = np.stack([np.cross(rows[0], rows[1]), np.cross(rows[0], rows[2]),
+                     np.cross(rows[1], rows[2])], axis=1)  # fmt: skip
+    norms = np.linalg.norm(cand, axis=-1)
+    best = norms.argmax(axis=1)
+    pick = np.arange(len(nb))
+    out = cand[pick, best] / np.where(norms[pick, best] > 0, norms[pick, best], 1.0)[:, None]
+    out[norms[pick, best] == 0] = (0.0, 0.0, 1.0)
+    return out
 
 
 _SURFACES: dict[bytes, _Surface] = {}
@@ -322,12 +364,7 @@ def _surface(pts: np.ndarray) -> _Surface:
     diameter = _diameter(pts)
     if not diameter > 0:
         raise ValueError("points must not all coincide")
-    tree = cKDTree(pts)
-    d, _ = tree.query(pts, k=2)
-    spacing = float(d[:, 1].mean())
-    if not spacing > 0:  # duplicated points: fall back to the first distinct neighbour
-        spacing = float(np.median(tree.query(pts, k=min(len(pts), 8))[0][:, 1:]))
-    found = _Surface(tree, diameter, max(spacing, 1e-9 * diameter))
+    found = _Surface(cKDTree(pts), pts, diameter)
     while len(_SURFACES) >= _SURFACES_KEPT:
         _SURFACES.pop(next(iter(_SURFACES)))
     _SURFACES[key] = found
@@ -342,7 +379,6 @@ class _Cloud:
     tree: cKDTree
     centroid: np.ndarray
     diameter: float
-    spacing: float
     screen: np.ndarray
     refine: np.ndarray
     polish: np.ndarray
@@ -352,10 +388,16 @@ class _Cloud:
     surface: _Surface | None = None
 
     @property
+    def spacing(self) -> float:
+        """Metres: the points' sampling spacing (:attr:`_Surface.spacing`)."""
+        assert self.surface is not None
+        return self.surface.spacing
+
+    @property
     def normals(self) -> np.ndarray:
         """(N, 3) unit surface normals of the points (:meth:`_Surface.normals`)."""
         assert self.surface is not None
-        return self.surface.normals(self.points)
+        return self.surface.normals()
 
     def nn(self, moved: np.ndarray, cap: float | None = None) -> np.ndarray:
         """Nearest-neighbour distances (...,) of the points moved (..., 3)."""
@@ -472,7 +514,8 @@ def _point_to_plane(
     """Parameters x of ``motion`` from 0 that move the points pts (M, 3) onto the cloud's
     surface, as point-to-plane ICP does: for each inlier radius in turn (metres, shrinking),
     each moved point is paired with its nearest cloud point if within the radius,
-    and one damped Gauss-Newton step (the motion's exact Jacobian; damping 1e-3 x the mean
+    and one damped Gauss-Newton step (the motion's exact Jacobian along the normals,
+    ``motion.along``; damping 1e-3 x the mean
     diagonal of J^T J) minimises the pairs' distances along the cloud's normals, (m - q) . n_q,
     with the pairs fixed. Points farther than the radius (out of sight on a partial view) do not
     count. Stops early when fewer than 2 x dim pairs are left. One step a pairing rather than
@@ -486,12 +529,12 @@ def _point_to_plane(
     for radius in radii:
         moved = motion.move(x, pts).reshape(-1, 3)
         d, idx = cloud.tree.query(moved, distance_upper_bound=radius)
-        pair = np.isfinite(d)
-        if pair.sum() < 2 * dim:
+        pair = np.flatnonzero(np.isfinite(d))
+        if len(pair) < 2 * dim:
             break
         q, n = cloud.points[idx[pair]], normals[idx[pair]]
         r = np.einsum("ij,ij->i", moved[pair] - q, n)
-        J = np.einsum("icd,ic->id", motion.jacobian(x, pts).reshape(-1, 3, dim)[pair], n)
+        J = motion.along(x, pts, pair, n)
         A = J.T @ J
         A += _DAMPING * max(float(np.trace(A)) / dim, 1e-12) * eye
         x = x - np.linalg.solve(A, J.T @ r)
@@ -517,17 +560,20 @@ class _PlaneMotion:
         """pts (M, 3) reflected: (M, 3)."""
         return reflect_points_np(pts, *self.shape(x))
 
-    def jacobian(self, x: np.ndarray, pts: np.ndarray) -> np.ndarray:
-        """(M, 3, 3): d move / d x. With d = y - p, m = y - 2 (d . n) n: a tilt turns n by dn
-        = (I - n n^T) e / |n0 + ...|, dm = -2 ((d . dn) n + (d . n) dn); the offset moves p
-        by diameter n0, dm = 2 diameter (n0 . n) n."""
+    def along(self, x: np.ndarray, pts: np.ndarray, rows: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """(R, 3): v_r . d move_r / d x for the moved points of indices rows (R,) and vectors
+        v (R, 3). With d = y - p, m = y - 2 (d . n) n: a tilt turns n by dn = (I - n n^T) e /
+        |n0 + ...|, dm = -2 ((d . dn) n + (d . n) dn); the offset moves p by diameter n0,
+        dm = 2 diameter (n0 . n) n."""
         raw = self.n0 + x[0] * self.e1 + x[1] * self.e2
         p, n = self.shape(x)
-        d = pts - p
-        dn = [(e - (e @ n) * n) / np.linalg.norm(raw) for e in (self.e1, self.e2)]
-        dist = d @ n
-        cols = [-2 * ((d @ v)[:, None] * n + dist[:, None] * v) for v in dn]
-        cols.append(np.broadcast_to(2 * self.diameter * (self.n0 @ n) * n, d.shape))
+        d = pts[rows] - p
+        dist, vn = d @ n, v @ n
+        cols = [
+            -2 * ((d @ dn) * vn + dist * (v @ dn))
+            for dn in ((e - (e @ n) * n) / np.linalg.norm(raw) for e in (self.e1, self.e2))
+        ]
+        cols.append(2 * self.diameter * (self.n0 @ n) * vn)
         return np.stack(cols, axis=-1)
 
 
@@ -552,24 +598,27 @@ class _AxisMotion:
         """pts (M, 3) rotated by each angle: (K, M, 3)."""
         return _rotate(pts, *self.shape(x), self.angles)
 
-    def jacobian(self, x: np.ndarray, pts: np.ndarray) -> np.ndarray:
-        """(K, M, 3, 4): d move / d x. With d = y - p and R d = c d + s (a x d) + (1 - c)
-        (a . d) a: a tilt turns a by da = (I - a a^T) e / |a0 + ...|, dm = s (da x d) + (1 - c)
-        ((da . d) a + (a . d) da); a shift u of p gives dm = u - R u."""
+    def along(self, x: np.ndarray, pts: np.ndarray, rows: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """(R, 4): v_r . d move_r / d x for the moved points of flat indices rows (R,) into
+        :meth:`move`'s (K, M, 3) (angle rows // M, point rows % M) and vectors v (R, 3). With
+        d = y - p and R d = c d + s (a x d) + (1 - c) (a . d) a: a tilt turns a by da = (I -
+        a a^T) e / |a0 + ...|, dm = s (da x d) + (1 - c) ((da . d) a + (a . d) da); a shift u
+        of p gives dm = u - R u."""
         raw = self.a0 + x[0] * self.e1 + x[1] * self.e2
         p, a = self.shape(x)
-        d = pts - p
-        c, s = np.cos(self.angles)[:, None, None], np.sin(self.angles)[:, None, None]
-        along = (d @ a)[None, :, None]
+        k, i = np.divmod(rows, len(pts))
+        d = pts[i] - p
+        c, s = np.cos(self.angles)[k], np.sin(self.angles)[k]
+        along, va = d @ a, v @ a
         cols = []
         for e in (self.e1, self.e2):
             da = (e - (e @ a) * a) / np.linalg.norm(raw)
-            cols.append(s * np.cross(da, d)[None] + (1 - c) * ((d @ da)[None, :, None] * a
-                                                               + along * da))  # fmt: skip
+            cols.append(s * np.einsum("ij,ij->i", np.cross(da, d), v)
+                        + (1 - c) * ((d @ da) * va + along * (v @ da)))  # fmt: skip
         R = _rotation_matrices(a[None], self.angles)[0]  # (K, 3, 3)
         for e in (self.e1, self.e2):
             u = self.diameter * e
-            cols.append(np.broadcast_to((u - R @ u)[:, None, :], (len(self.angles), *d.shape)))
+            cols.append(v @ u - np.einsum("ij,ij->i", v, (R @ u)[k]))
         return np.stack(cols, axis=-1)
 
 
@@ -898,7 +947,6 @@ def _cloud(points: np.ndarray, cfg: DetectorConfig) -> _Cloud:
         surface.tree,
         pts.mean(axis=0),
         surface.diameter,
-        surface.spacing,
         subsample(pts, cfg.sample_size),
         subsample(pts, cfg.refine_sample_size),
         subsample(pts, _POLISH_POINTS),

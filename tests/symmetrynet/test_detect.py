@@ -478,3 +478,51 @@ def test_axes_from_planes_finds_the_axis_a_plane_points_at():
     corner = samples[box.face_normals[faces] @ view < -0.1][:1000]
     planes = [Reflection([0.0, 0.0, 0.0], n, 0.8) for n in np.eye(3)]
     assert axes_from_planes(corner, planes, [0.0, 0.0, 0.0]) == []
+
+
+def test_least_variance_directions_match_eigh():
+    """The closed-form surface normals equal numpy's eigh's (up to sign) on flat, elongated
+    and nearly isotropic neighbourhoods in any orientation; coinciding points get a unit
+    vector rather than NaN."""
+    from symmetrynet.detect import _least_variance_directions
+
+    rng = np.random.default_rng(0)
+    for spread in ([1.0, 1.0, 1e-4], [1.0, 0.5, 0.05], [1.0, 0.01, 0.001], [1.0, 0.9, 0.8]):
+        nb = rng.normal(size=(500, 10, 3)) * spread
+        nb = nb @ ScipyRotation.random(500, random_state=1).as_matrix()
+        nb -= nb.mean(axis=1, keepdims=True)
+        got = _least_variance_directions(nb)
+        want = np.linalg.eigh(nb.transpose(0, 2, 1) @ nb)[1][:, :, 0]
+        np.testing.assert_allclose(np.linalg.norm(got, axis=1), 1.0, atol=1e-12)
+        np.testing.assert_allclose(np.abs((got * want).sum(axis=1)), 1.0, atol=1e-9)
+    flat = np.zeros((2, 10, 3))
+    flat[1, :, 0] = np.linspace(-1, 1, 10)  # a line: every direction across it is least
+    got = _least_variance_directions(flat)
+    np.testing.assert_allclose(np.linalg.norm(got, axis=1), 1.0)
+    assert abs(got[1, 0]) < 1e-12
+
+
+def test_motion_jacobians_along_vectors_match_finite_differences():
+    """The point-to-plane steps' Jacobians (a plane's and an axis's at several angles), taken
+    along given vectors for some of the moved points, equal central differences of the moved
+    points along the same vectors."""
+    from symmetrynet.detect import _AxisMotion, _PlaneMotion
+
+    rng = np.random.default_rng(3)
+    pts = rng.normal(scale=0.04, size=(50, 3))
+    x3, x4 = np.array([0.05, -0.03, 0.01]), np.array([0.04, 0.02, -0.01, 0.02])
+    plane = _PlaneMotion(np.array([0.01, 0.0, 0.02]), np.array([0.6, 0.0, 0.8]), 0.12)
+    axis = _AxisMotion(np.array([0.0, 0.01, 0.0]), np.array([0.0, 0.6, 0.8]),
+                       np.radians([10.0, 20.0, 120.0]), 0.12)  # fmt: skip
+    for motion, x in ((plane, x3), (axis, x4)):
+        flat = motion.move(x, pts).reshape(-1, 3)
+        rows = rng.choice(len(flat), 40, replace=False)
+        v = rng.normal(size=(40, 3))
+        want = np.empty((40, motion.dim))
+        for j in range(motion.dim):
+            h = np.zeros(motion.dim)
+            h[j] = 1e-6
+            diff = motion.move(x + h, pts).reshape(-1, 3) - motion.move(x - h, pts).reshape(-1, 3)
+            want[:, j] = np.einsum("ij,ij->i", diff[rows], v) / 2e-6
+        got = motion.along(x, pts, rows, v)
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-8)
