@@ -29,9 +29,10 @@
 #       # INIT, default scripts/symnet_base.sh's: RUNS/symnet_all/last.pt of
 #       # scripts/train_symnet_release.sh base, else the weights shipped before the fine-tune)
 #       # fine-tuned on its own random-look renders (CACHE/data_all), REAL_DATA and the shapes
-#       # that fit its slots (--skip-over-slots) at once, lr 1.5e-4, x0.3 every FT_LR_STEP (1)
-#       # epochs, FINETUNE_EPOCHS (2) epochs (RUNS/FT_RUN, default symnet_ft; ~14-17 min an
-#       # epoch). The shipped network: FINETUNE_EPOCHS=3 FT_LR_STEP=3 (train_symnet_release.sh)
+#       # that fit its slots (--skip-over-slots) at once, lr FT_LR (1.5e-4), x0.3 every
+#       # FT_LR_STEP (1) epochs, FINETUNE_EPOCHS (2) epochs (RUNS/FT_RUN, default symnet_ft;
+#       # ~14-17 min an epoch). The shipped network: FINETUNE_EPOCHS=3 FT_LR_STEP=3
+#       # (train_symnet_release.sh)
 #
 # Environment: CACHE (default ~/.cache/densefusion-sym), DATA (CACHE/shapes), REAL_DATA
 # (CACHE/data_real_all), RUNS (CACHE/runs), STAGE1_EPOCHS (2), STAGE2_EPOCHS (5), STAGE3_EPOCHS
@@ -109,7 +110,7 @@ if [ "$WHICH" = finetune ]; then
         --data "$ALL" --train-list "$ALL/image_sets/train.txt" --val-list "$ALL/image_sets/test.txt" \
         --extra-data "$REAL_DATA" "$REAL_DATA/image_sets/train.txt" "$REAL_DATA/image_sets/test.txt" \
         --extra-data "$DATA/train_data" "$DATA/train_data/image_sets/train.txt" \
-        --lr 1.5e-4 --lr-step "${FT_LR_STEP:-1}" --lr-gamma 0.3
+        --lr "${FT_LR:-1.5e-4}" --lr-step "${FT_LR_STEP:-1}" --lr-gamma 0.3
 fi
 
 FLAGS=(--reflection-slots 7 --batch-size 8 --train-points 500 --points 1000 --workers 1
