@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--list", type=Path, required=True)
     parser.add_argument("--checkpoint", default=None, help="default: the shipped weights")
     parser.add_argument("--max-frames", type=int, default=0, help="first N frames (0: all)")
-    parser.add_argument("--time-objects", type=int, default=30)
+    parser.add_argument("--time-objects", type=int, default=30, help="0: accuracy only")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--out", type=Path, default=None, help="JSON of the figures")
     parser.add_argument("variants", nargs="+", metavar="VARIANT")
@@ -89,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
         names = names[: args.max_frames]
 
     objects = []  # (rgb, depth, mask, K) of the timed objects
-    for n in names:
+    for n in names if args.time_objects > 0 else []:
         frame = dataset.frame(n)
         depth = np.asarray(frame.depth, dtype=np.float32)
         for c in frame.class_ids:
@@ -114,20 +114,21 @@ def main(argv: list[str] | None = None) -> int:
                                  class_names=dataset.class_names,
                                  annotations=dataset.symmetry_table)  # fmt: skip
         s = ev.summary()
-        ms = 1000 * float(np.median(times[name]))
+        ms = 1000 * float(np.median(times[name])) if objects else None
         first = first or ms
+        ratio = ms / first if ms is not None and first else None
         results[name] = {
             "objects": ev.objects,
             "reflection_best_f1": s["reflection"]["best_f1"],
             "rotation_best_f1": s["rotation"]["best_f1"],
             "ms_per_object": ms,
-            "ratio": ms / first,
+            "ratio": ratio,
             "config": dict(variants)[name],
         }
+        timed = f"{ms:.0f} ms/object ({ratio:.2f}x the first)" if ms is not None else "not timed"
         sys.stdout.write(
             f"{name:<12} {ev.objects} objects  reflection F1 {s['reflection']['best_f1']:.3f}  "
-            f"rotation F1 {s['rotation']['best_f1']:.3f}  {ms:.0f} ms/object "
-            f"({ms / first:.2f}x the first)\n"
+            f"rotation F1 {s['rotation']['best_f1']:.3f}  {timed}\n"
         )
         sys.stdout.flush()
     if args.out:

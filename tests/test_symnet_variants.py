@@ -48,3 +48,17 @@ def test_a_bad_variant_exits_2_naming_it(script, tmp_path: Path, capsys):
     argv = ["--root", str(tmp_path), "--list", str(tmp_path / "x.txt"), "a=refine=maybe"]
     assert script.main(argv) == 2
     assert "refine takes True or False" in capsys.readouterr().err
+
+
+def test_time_objects_0_scores_without_timing(
+    script, ycb_sample_root: Path, tmp_path: Path, capsys
+):
+    listed = tmp_path / "one.txt"
+    listed.write_text("0000/000001\n")
+    out = tmp_path / "variants.json"
+    argv = ["--root", str(ycb_sample_root), "--list", str(listed), "--time-objects", "0",
+            "--out", str(out), "bare=refine=False,plane_axes=False"]  # fmt: skip
+    assert script.main(argv) == 0
+    result = json.loads(out.read_text())["bare"]
+    assert result["objects"] == 3 and result["ms_per_object"] is None and result["ratio"] is None
+    assert "not timed" in capsys.readouterr().out
