@@ -344,10 +344,11 @@ def _least_variance_directions(nb: np.ndarray) -> np.ndarray:
     cand = np.stack([np.cross(rows[0], rows[1]), np.cross(rows[0], rows[2]),
                      np.cross(rows[1], rows[2])], axis=1)  # fmt: skip
     norms = np.linalg.norm(cand, axis=-1)
-    best = norms.argmax(axis=1)
     pick = np.arange(len(nb))
-    out = cand[pick, best] / np.where(norms[pick, best] > 0, norms[pick, best], 1.0)[:, None]
-    out[norms[pick, best] == 0] = (0.0, 0.0, 1.0)
+    best = norms.argmax(axis=1)
+    top = norms[pick, best]
+    out = cand[pick, best] / np.where(top > 0, top, 1.0)[:, None]
+    out[top == 0] = (0.0, 0.0, 1.0)
     return out
 
 
