@@ -29,7 +29,12 @@ from symmetrynet.aggregate import (
     aggregate_slot_rotations,
     drop_implied_planes,
 )
-from symmetrynet.detect import REFINE_METHODS, axes_from_planes, refine_symmetries
+from symmetrynet.detect import (
+    REFINE_METHODS,
+    axes_from_planes,
+    refine_symmetries,
+    surface_noise,
+)
 from symmetrynet.engine.checkpoint import (
     checkpoint_contents,
     dataclass_from_dict,
@@ -89,16 +94,21 @@ class PredictConfig:
             objects (an early model): best F1 0.21 -> 0.50 (reflections), 0.23 -> 0.41
             (rotations, Nelder-Mead); point-to-plane about 6 ms per symmetry on one core.
         refine_cap: metres; the cost of a moved point that lands in seen-empty space (the
-            verification's margin and window), and the largest truncation.
+            verification's margin and window), and the largest truncation; with
+            ``refine_noise_scale`` the largest cap.
+        refine_noise_scale, refine_cap_min: > 0: each object's cap is ``refine_noise_scale``
+            x its points' :func:`symmetrynet.detect.surface_noise`, clipped to
+            [``refine_cap_min``, ``refine_cap``] (:func:`object_refine_cap`): a tighter
+            truncation where the depth is clean; 0: ``refine_cap`` for every object.
         refine_occluded: the distance of any other moved point to the nearest observed one
-            is truncated at this fraction of ``refine_cap``: on a partial view a true
+            is truncated at this fraction of the cap: on a partial view a true
             symmetry carries most points out of sight, where they say nothing. Measured on
             432 held-out rendered objects of ``data_val`` (the shipped network, verification
             on), reflection best F1: 0.62 with 1 (no look at the depth image), 0.65 at 0.5,
             0.68 at 0.2 to 0.3, 0.65 at 0.1; 0.3 rather than 0.25 for real sensor noise
             (on the 12 planes of the real frames, 0.64 at 0.3, 0.55 at 0.25).
         refine_confidence: multiply each refined symmetry's confidence by how well the
-            observed points support it (1 - cost / refine_cap).
+            observed points support it (1 - cost / cap).
         plane_axes: with ``refine``, also take each refined plane's normal through the
             predicted centre for a continuous axis, kept when the observed surface turns onto
             itself (:func:`symmetrynet.detect.axes_from_planes`); such an axis drops no plane.
@@ -124,6 +134,8 @@ class PredictConfig:
     verify: bool = True
     refine: bool = True
     refine_cap: float = 0.01
+    refine_noise_scale: float = 0.0
+    refine_cap_min: float = 0.005
     refine_occluded: float = 0.3
     refine_confidence: bool = False
     refine_method: str = "point-to-plane"
@@ -143,6 +155,10 @@ class PredictConfig:
             raise ValueError(
                 f"refine_method must be one of {REFINE_METHODS}, got {self.refine_method!r}"
             )
+        if not self.refine_noise_scale >= 0:
+            raise ValueError(f"refine_noise_scale must be >= 0, got {self.refine_noise_scale}")
+        if not self.refine_cap_min > 0:
+            raise ValueError(f"refine_cap_min must be > 0 metres, got {self.refine_cap_min}")
         if not 0.0 <= self.refine_min_confidence <= 1.0:
             raise ValueError(
                 f"refine_min_confidence must be in [0, 1], got {self.refine_min_confidence}"
@@ -276,11 +292,23 @@ def frame_free_space(
     return FreeSpace(depth, K, config.verification.margin, config.verification.window)
 
 
-def _refine_settings(config: PredictConfig, free: FreeSpace | None) -> dict[str, Any]:
+def object_refine_cap(points: np.ndarray, config: PredictConfig) -> float:
+    """Metres: the refinement's cap for an object of points (N, 3), metres:
+    ``config.refine_cap``, or with ``config.refine_noise_scale`` > 0 that many times the
+    points' :func:`symmetrynet.detect.surface_noise` clipped to [``config.refine_cap_min``,
+    ``config.refine_cap``]."""
+    if config.refine_noise_scale <= 0:
+        return config.refine_cap
+    scaled = config.refine_noise_scale * surface_noise(points)
+    return float(min(max(scaled, config.refine_cap_min), config.refine_cap))
+
+
+def _refine_settings(config: PredictConfig, free: FreeSpace | None, cap: float) -> dict[str, Any]:
     """The keyword arguments of :func:`symmetrynet.detect.refine_symmetries` that ``config``
-    sets (the sample and the plane axes' rounds aside)."""
+    sets (the sample and the plane axes' rounds aside), at the object's ``cap`` metres
+    (:func:`object_refine_cap`)."""
     return {
-        "cap": config.refine_cap,
+        "cap": cap,
         "weigh_confidence": config.refine_confidence,
         "free_space": free,
         "occluded": config.refine_occluded,
@@ -291,15 +319,21 @@ def _refine_settings(config: PredictConfig, free: FreeSpace | None) -> dict[str,
 
 
 def refine_aggregated(
-    points: np.ndarray, found: list[Symmetry], config: PredictConfig, free: FreeSpace | None
+    points: np.ndarray,
+    found: list[Symmetry],
+    config: PredictConfig,
+    free: FreeSpace | None,
+    cap: float | None = None,
 ) -> list[Symmetry]:
     """The aggregated symmetries of an object of points (N, 3), each of confidence >=
-    ``config.refine_min_confidence`` refined against the points and the free space ``free``,
-    the others kept as they are, in their places."""
+    ``config.refine_min_confidence`` refined against the points and the free space ``free``
+    at ``cap`` metres (default :func:`object_refine_cap`), the others kept as they are, in
+    their places."""
+    cap = object_refine_cap(points, config) if cap is None else cap
     worth = [i for i, s in enumerate(found)
              if (s.confidence or 0.0) >= config.refine_min_confidence]  # fmt: skip
     refined = refine_symmetries(points, [found[i] for i in worth], sample=config.refine_sample,
-                                **_refine_settings(config, free))  # fmt: skip
+                                **_refine_settings(config, free, cap))  # fmt: skip
     out = list(found)
     for i, s in zip(worth, refined, strict=True):
         out[i] = s
@@ -312,10 +346,13 @@ def refined_plane_axes(
     centre: np.ndarray,
     config: PredictConfig,
     free: FreeSpace | None,
+    cap: float | None = None,
 ) -> list[Rotation]:
     """The continuous axes the refined planes among ``found`` point at, through the predicted
-    ``centre`` (3,) (:func:`symmetrynet.detect.axes_from_planes` with ``config``'s settings)."""
-    refine = {**_refine_settings(config, free), "iterations": config.plane_axis_iterations}
+    ``centre`` (3,) (:func:`symmetrynet.detect.axes_from_planes` with ``config``'s settings,
+    refined at ``cap`` metres, default :func:`object_refine_cap`)."""
+    cap = object_refine_cap(points, config) if cap is None else cap
+    refine = {**_refine_settings(config, free, cap), "iterations": config.plane_axis_iterations}
     return axes_from_planes(points, found, centre, config.plane_axis_support,
                             sample=config.plane_axis_sample, **refine)  # fmt: skip
 
@@ -340,9 +377,10 @@ def postprocess(
     free = free_space if free_space is not None else frame_free_space(depth, K, config)
     extra: list[Rotation] = []
     if config.refine and found:
-        found = refine_aggregated(points, found, config, free)
+        cap = object_refine_cap(points, config)
+        found = refine_aggregated(points, found, config, free, cap)
         if config.plane_axes:
-            extra = refined_plane_axes(points, found, cand.centre, config, free)
+            extra = refined_plane_axes(points, found, cand.centre, config, free, cap)
     if config.aggregation.drop_implied:
         found = drop_implied_planes(found)
     found += extra
