@@ -97,8 +97,7 @@ _POLISH_DEG, _POLISH_FEV, _POLISH_POINTS = 0.5, 40, 1500
 """Initial step (degrees), evaluations and points (a subsample when there are more) of the
 last Nelder-Mead, which polishes an accepted symmetry."""
 _NORMAL_NEIGHBOURS = 10
-"""Points whose spread gives a cloud point's surface normal (point-to-plane refinement) and
-its share of :func:`surface_noise`."""
+"""Points whose spread gives a cloud point's surface normal (point-to-plane refinement)."""
 _DAMPING = 1e-3
 """Relative damping of the point-to-plane Gauss-Newton steps."""
 
@@ -297,7 +296,6 @@ class _Surface:
     diameter: float
     _spacing: float | None = None
     _normals: np.ndarray | None = None
-    _noise: float | None = None
 
     @property
     def spacing(self) -> float:
@@ -320,21 +318,13 @@ class _Surface:
             _, idx = self.tree.query(self.points, k=k)
             nb = self.points[idx]
             nb -= nb.mean(axis=1, keepdims=True)
-            self._normals, least = _least_variance_directions(nb)
-            self._noise = float(np.median(np.sqrt(least / k)))
+            self._normals = _least_variance_directions(nb)
         return self._normals
 
-    def noise(self) -> float:
-        """Metres: :func:`surface_noise` of the points (with the normals, computed once)."""
-        self.normals()
-        assert self._noise is not None
-        return self._noise
 
-
-def _least_variance_directions(nb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(M, 3) unit directions of least variance of M neighbourhoods nb (M, k, 3), centred, and
-    that variance times k (M,) (>= 0): the eigenvectors of the smallest eigenvalue of their
-    scatter matrices and that eigenvalue, in closed form (the
+def _least_variance_directions(nb: np.ndarray) -> np.ndarray:
+    """(M, 3) unit directions of least variance of M neighbourhoods nb (M, k, 3), centred: the
+    eigenvectors of the smallest eigenvalue of their scatter matrices, in closed form (the
     trigonometric solution of the characteristic cubic, then the largest cross product of two
     rows of S - lambda I). Equal to ``np.linalg.eigh``'s to about 1e-5 degrees where the two
     smallest eigenvalues differ, four to five times faster on 1000 neighbourhoods (its
@@ -359,7 +349,7 @@ def _least_variance_directions(nb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     top = norms[pick, best]
     out = cand[pick, best] / np.where(top > 0, top, 1.0)[:, None]
     out[top == 0] = (0.0, 0.0, 1.0)
-    return out, np.maximum(lam, 0.0)
+    return out
 
 
 _SURFACES: dict[bytes, _Surface] = {}
@@ -1250,17 +1240,6 @@ def refine_symmetries(
         else:
             raise TypeError(f"symmetry must be a Reflection or a Rotation, got {type(sym)}")
     return out
-
-
-def surface_noise(points: Any) -> float:
-    """Metres: the median over the points (N, 3), metres, of the RMS distance of each point's
-    ``_NORMAL_NEIGHBOURS`` (10) nearest points from their least-squares plane: the depth
-    noise, plus the surface's bend across a neighbourhood. On the 1000 points SymmetryNet's
-    predictor samples of an object, the median over objects: 0.10-0.12 mm on noise-free
-    renders, 0.44 mm on the real development frames of YCB-Video, 0.47 mm on renders with the
-    Xtion noise model (10th-90th percentiles 0.03-0.23, 0.27-0.56 and 0.32-0.72 mm). Shares
-    the refinement's k-d tree and normals when given the same points."""
-    return _surface(_as_points(points)).noise()
 
 
 def turn_support(

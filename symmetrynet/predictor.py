@@ -29,19 +29,14 @@ from symmetrynet.aggregate import (
     aggregate_slot_rotations,
     drop_implied_planes,
 )
-from symmetrynet.detect import (
-    REFINE_METHODS,
-    axes_from_planes,
-    refine_symmetries,
-    surface_noise,
-)
+from symmetrynet.detect import REFINE_METHODS, axes_from_planes, refine_symmetries
 from symmetrynet.engine.checkpoint import (
     checkpoint_contents,
     dataclass_from_dict,
     load_checkpoint,
     shipped_weights,
 )
-from symmetrynet.geometry import Rotation, Symmetry
+from symmetrynet.geometry import Reflection, Rotation, Symmetry
 from symmetrynet.model import (
     TYPE_BOTH,
     TYPE_REFLECTION,
@@ -93,13 +88,15 @@ class PredictConfig:
             (:func:`symmetrynet.detect.refine_symmetries`). Measured on 150 held-out rendered
             objects (an early model): best F1 0.21 -> 0.50 (reflections), 0.23 -> 0.41
             (rotations, Nelder-Mead); point-to-plane about 6 ms per symmetry on one core.
-        refine_cap: metres; the cost of a moved point that lands in seen-empty space (the
-            verification's margin and window), and the largest truncation; with
-            ``refine_noise_scale`` the largest cap.
-        refine_noise_scale, refine_cap_min: > 0: each object's cap is ``refine_noise_scale``
-            x its points' :func:`symmetrynet.detect.surface_noise`, clipped to
-            [``refine_cap_min``, ``refine_cap``] (:func:`object_refine_cap`): a tighter
-            truncation where the depth is clean; 0: ``refine_cap`` for every object.
+        refine_cap: metres; in the refinement of a plane, the cost of a moved point that
+            lands in seen-empty space (the verification's margin and window), and the
+            largest truncation. 5 mm rather than 1 cm (the shipped network, best F1
+            reflection, rotations the same): 31 real development frames 0.755 against 0.740,
+            held-out realistic renders 0.566 against 0.521, random-look renders 0.673
+            against 0.625 (tuning sets: 0.641 against 0.633, 0.654 against 0.611).
+        refine_axis_cap: metres; the same for a rotation axis, and an axis from a plane. At
+            5 mm the realistic renders' rotation best F1 fell from 0.784 to 0.767 (a tuning
+            set: 0.814 to 0.780); 1 cm keeps it.
         refine_occluded: the distance of any other moved point to the nearest observed one
             is truncated at this fraction of the cap: on a partial view a true
             symmetry carries most points out of sight, where they say nothing. Measured on
@@ -133,9 +130,8 @@ class PredictConfig:
     depth_gate: float = 0.1
     verify: bool = True
     refine: bool = True
-    refine_cap: float = 0.01
-    refine_noise_scale: float = 0.0
-    refine_cap_min: float = 0.005
+    refine_cap: float = 0.005
+    refine_axis_cap: float = 0.01
     refine_occluded: float = 0.3
     refine_confidence: bool = False
     refine_method: str = "point-to-plane"
@@ -155,10 +151,6 @@ class PredictConfig:
             raise ValueError(
                 f"refine_method must be one of {REFINE_METHODS}, got {self.refine_method!r}"
             )
-        if not self.refine_noise_scale >= 0:
-            raise ValueError(f"refine_noise_scale must be >= 0, got {self.refine_noise_scale}")
-        if not self.refine_cap_min > 0:
-            raise ValueError(f"refine_cap_min must be > 0 metres, got {self.refine_cap_min}")
         if not 0.0 <= self.refine_min_confidence <= 1.0:
             raise ValueError(
                 f"refine_min_confidence must be in [0, 1], got {self.refine_min_confidence}"
@@ -292,21 +284,10 @@ def frame_free_space(
     return FreeSpace(depth, K, config.verification.margin, config.verification.window)
 
 
-def object_refine_cap(points: np.ndarray, config: PredictConfig) -> float:
-    """Metres: the refinement's cap for an object of points (N, 3), metres:
-    ``config.refine_cap``, or with ``config.refine_noise_scale`` > 0 that many times the
-    points' :func:`symmetrynet.detect.surface_noise` clipped to [``config.refine_cap_min``,
-    ``config.refine_cap``]."""
-    if config.refine_noise_scale <= 0:
-        return config.refine_cap
-    scaled = config.refine_noise_scale * surface_noise(points)
-    return float(min(max(scaled, config.refine_cap_min), config.refine_cap))
-
-
 def _refine_settings(config: PredictConfig, free: FreeSpace | None, cap: float) -> dict[str, Any]:
     """The keyword arguments of :func:`symmetrynet.detect.refine_symmetries` that ``config``
-    sets (the sample and the plane axes' rounds aside), at the object's ``cap`` metres
-    (:func:`object_refine_cap`)."""
+    sets (the sample and the plane axes' rounds aside), at ``cap`` metres (``refine_cap`` for
+    planes, ``refine_axis_cap`` for axes)."""
     return {
         "cap": cap,
         "weigh_confidence": config.refine_confidence,
@@ -319,24 +300,23 @@ def _refine_settings(config: PredictConfig, free: FreeSpace | None, cap: float) 
 
 
 def refine_aggregated(
-    points: np.ndarray,
-    found: list[Symmetry],
-    config: PredictConfig,
-    free: FreeSpace | None,
-    cap: float | None = None,
+    points: np.ndarray, found: list[Symmetry], config: PredictConfig, free: FreeSpace | None
 ) -> list[Symmetry]:
     """The aggregated symmetries of an object of points (N, 3), each of confidence >=
     ``config.refine_min_confidence`` refined against the points and the free space ``free``
-    at ``cap`` metres (default :func:`object_refine_cap`), the others kept as they are, in
-    their places."""
-    cap = object_refine_cap(points, config) if cap is None else cap
+    (planes at ``config.refine_cap``, axes at ``config.refine_axis_cap``), the others kept as
+    they are, in their places."""
     worth = [i for i, s in enumerate(found)
              if (s.confidence or 0.0) >= config.refine_min_confidence]  # fmt: skip
-    refined = refine_symmetries(points, [found[i] for i in worth], sample=config.refine_sample,
-                                **_refine_settings(config, free, cap))  # fmt: skip
     out = list(found)
-    for i, s in zip(worth, refined, strict=True):
-        out[i] = s
+    for kind, cap in ((Reflection, config.refine_cap), (Rotation, config.refine_axis_cap)):
+        some = [i for i in worth if isinstance(found[i], kind)]
+        if not some:
+            continue
+        refined = refine_symmetries(points, [found[i] for i in some], sample=config.refine_sample,
+                                    **_refine_settings(config, free, cap))  # fmt: skip
+        for i, s in zip(some, refined, strict=True):
+            out[i] = s
     return out
 
 
@@ -346,13 +326,12 @@ def refined_plane_axes(
     centre: np.ndarray,
     config: PredictConfig,
     free: FreeSpace | None,
-    cap: float | None = None,
 ) -> list[Rotation]:
     """The continuous axes the refined planes among ``found`` point at, through the predicted
-    ``centre`` (3,) (:func:`symmetrynet.detect.axes_from_planes` with ``config``'s settings,
-    refined at ``cap`` metres, default :func:`object_refine_cap`)."""
-    cap = object_refine_cap(points, config) if cap is None else cap
-    refine = {**_refine_settings(config, free, cap), "iterations": config.plane_axis_iterations}
+    ``centre`` (3,) (:func:`symmetrynet.detect.axes_from_planes` with ``config``'s settings;
+    the axes refined at ``config.refine_axis_cap``)."""
+    refine = {**_refine_settings(config, free, config.refine_axis_cap),
+              "iterations": config.plane_axis_iterations}  # fmt: skip
     return axes_from_planes(points, found, centre, config.plane_axis_support,
                             sample=config.plane_axis_sample, **refine)  # fmt: skip
 
@@ -377,10 +356,9 @@ def postprocess(
     free = free_space if free_space is not None else frame_free_space(depth, K, config)
     extra: list[Rotation] = []
     if config.refine and found:
-        cap = object_refine_cap(points, config)
-        found = refine_aggregated(points, found, config, free, cap)
+        found = refine_aggregated(points, found, config, free)
         if config.plane_axes:
-            extra = refined_plane_axes(points, found, cand.centre, config, free, cap)
+            extra = refined_plane_axes(points, found, cand.centre, config, free)
     if config.aggregation.drop_implied:
         found = drop_implied_planes(found)
     found += extra

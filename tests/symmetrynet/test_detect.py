@@ -491,17 +491,13 @@ def test_least_variance_directions_match_eigh():
         nb = rng.normal(size=(500, 10, 3)) * spread
         nb = nb @ ScipyRotation.random(500, random_state=1).as_matrix()
         nb -= nb.mean(axis=1, keepdims=True)
-        got, least = _least_variance_directions(nb)
-        values, vectors = np.linalg.eigh(nb.transpose(0, 2, 1) @ nb)
-        want = vectors[:, :, 0]
-        # the cubic's roots are good to ~1e-11 of the trace (here ~10), not of the root
-        np.testing.assert_allclose(least, np.maximum(values[:, 0], 0), rtol=1e-6, atol=1e-9)
+        got = _least_variance_directions(nb)
+        want = np.linalg.eigh(nb.transpose(0, 2, 1) @ nb)[1][:, :, 0]
         np.testing.assert_allclose(np.linalg.norm(got, axis=1), 1.0, atol=1e-12)
         np.testing.assert_allclose(np.abs((got * want).sum(axis=1)), 1.0, atol=1e-9)
     flat = np.zeros((2, 10, 3))
     flat[1, :, 0] = np.linspace(-1, 1, 10)  # a line: every direction across it is least
-    got, least = _least_variance_directions(flat)
-    np.testing.assert_allclose(least, 0.0, atol=1e-12)
+    got = _least_variance_directions(flat)
     np.testing.assert_allclose(np.linalg.norm(got, axis=1), 1.0)
     assert abs(got[1, 0]) < 1e-12
 
@@ -530,22 +526,3 @@ def test_motion_jacobians_along_vectors_match_finite_differences():
             want[:, j] = np.einsum("ij,ij->i", diff[rows], v) / 2e-6
         got = motion.along(x, pts, rows, v)
         np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-8)
-
-
-def test_surface_noise_measures_the_scatter_off_the_surface():
-    """On a flat patch sampled every 2 mm with Gaussian depth noise sigma, surface_noise is the
-    median RMS distance of 10 neighbours from their fitted plane: about sqrt(6.35 / 10) sigma
-    (the median of a chi-square of 7 degrees of freedom over 10), whatever the plane's
-    orientation; a noise-free plane gives ~0."""
-    from symmetrynet.detect import surface_noise
-
-    g = np.arange(-0.05, 0.05, 0.002)
-    x, y = np.meshgrid(g, g)
-    flat = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
-    turn = ScipyRotation.from_euler("xyz", [30, -20, 50], degrees=True).as_matrix()
-    assert surface_noise(flat @ turn.T + [0.1, 0.0, 0.8]) < 1e-9
-    rng = np.random.default_rng(0)
-    for sigma in (0.0002, 0.0005, 0.001):
-        noisy = flat + np.stack([0 * x.ravel(), 0 * x.ravel(), rng.normal(0, sigma, x.size)], 1)
-        got = surface_noise(noisy @ turn.T)
-        assert 0.7 * sigma < got < 0.9 * sigma, (sigma, got)

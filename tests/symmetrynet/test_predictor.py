@@ -164,50 +164,39 @@ def test_the_refinement_settings_reach_the_refinement(untrained, frame, monkeypa
     assert ("axes", 45, 7, "nelder-mead", 2, True) in seen
 
 
-def test_the_refinement_cap_follows_the_depth_noise():
-    """With ``refine_noise_scale`` the cap is that many times the points' surface noise,
-    clipped to [refine_cap_min, refine_cap]; without it, refine_cap whatever the noise."""
-    from symmetrynet.detect import surface_noise
-    from symmetrynet.predictor import PredictConfig, object_refine_cap
-
-    g = np.arange(-0.05, 0.05, 0.002)
-    x, y = np.meshgrid(g, g)
-    rng = np.random.default_rng(0)
-    clouds = {s: np.stack([x.ravel(), y.ravel(), 0.8 + rng.normal(0, s, x.size)], 1)
-              for s in (0.0, 0.0004, 0.005)}  # fmt: skip
-    fixed = PredictConfig(refine_cap=0.01)
-    scaled = PredictConfig(refine_cap=0.01, refine_noise_scale=20, refine_cap_min=0.004)
-    assert [object_refine_cap(c, fixed) for c in clouds.values()] == [0.01] * 3
-    assert object_refine_cap(clouds[0.0], scaled) == 0.004
-    assert object_refine_cap(clouds[0.0004], scaled) == pytest.approx(
-        20 * surface_noise(clouds[0.0004])
-    )
-    assert 0.004 < object_refine_cap(clouds[0.0004], scaled) < 0.01
-    assert object_refine_cap(clouds[0.005], scaled) == 0.01
-
-
-def test_the_object_cap_reaches_the_refinement_and_the_axes(untrained, frame, monkeypatch):
-    """The cap the refinement and the axes from planes run with is object_refine_cap's."""
+def test_planes_and_axes_are_refined_at_their_own_caps(untrained, frame, monkeypatch):
+    """Planes are refined at ``refine_cap``, rotation axes and the axes from planes at
+    ``refine_axis_cap``; each keeps its place in the list."""
     from symmetrynet import predictor as module
+    from symmetrynet.geometry import Rotation
 
-    caps = []
+    plane = Reflection(np.zeros(3), np.eye(3)[2], 0.5)  # across the axis: not implied by it
+    axis = Rotation(np.zeros(3), np.eye(3)[2], 0, 0.6)
+    calls = []
 
     def refine(points, found, cap, **kw):
-        caps.append(("refine", cap))
-        return list(found)
+        calls.append(("refine", [type(f).__name__ for f in found], cap))
+        return [type(f)(f.point + 1.0, *([f.normal] if isinstance(f, Reflection)
+                                         else [f.axis, f.order]), f.confidence)
+                for f in found]  # fmt: skip
 
     def axes(points, found, centre, support, cap, **kw):
-        caps.append(("axes", cap))
+        calls.append(("axes", cap))
         return []
 
     monkeypatch.setattr(module, "refine_symmetries", refine)
     monkeypatch.setattr(module, "axes_from_planes", axes)
-    monkeypatch.setattr(module, "object_refine_cap", lambda points, config: 0.0061)
-    monkeypatch.setattr(
-        module, "aggregate", lambda *a, **k: [Reflection(np.zeros(3), np.eye(3)[0], 0.5)]
-    )
-    untrained.predict(frame.rgb, frame.depth, frame.mask(MUG), frame.K)
-    assert caps == [("refine", 0.0061), ("axes", 0.0061)]
+    monkeypatch.setattr(module, "aggregate", lambda *a, **k: [axis, plane])
+    cfg = module.PredictConfig(**{**untrained.config.__dict__, "verify": False,
+                                  "refine_cap": 0.004, "refine_axis_cap": 0.012})  # fmt: skip
+    monkeypatch.setattr(untrained, "config", cfg)
+    out = untrained.predict(frame.rgb, frame.depth, frame.mask(MUG), frame.K)
+    assert calls == [("refine", ["Reflection"], 0.004), ("refine", ["Rotation"], 0.012),
+                     ("axes", 0.012)]  # fmt: skip
+    assert [type(s).__name__ for s in out] == ["Rotation", "Reflection"]
+    assert all(np.allclose(s.point, 1.0) for s in out)
+    assert module.PredictConfig().refine_cap == 0.005
+    assert module.PredictConfig().refine_axis_cap == 0.01
 
 
 def test_only_confident_symmetries_are_refined(untrained, frame, monkeypatch):
@@ -244,10 +233,6 @@ def test_bad_refinement_settings_are_named():
         PredictConfig(plane_axis_iterations=-1)
     with pytest.raises(ValueError, match=r"refine_min_confidence must be in \[0, 1\], got 2"):
         PredictConfig(refine_min_confidence=2)
-    with pytest.raises(ValueError, match="refine_noise_scale must be >= 0, got -1"):
-        PredictConfig(refine_noise_scale=-1)
-    with pytest.raises(ValueError, match="refine_cap_min must be > 0 metres, got 0"):
-        predict_config_from_dict({"refine_cap_min": 0})
     assert PredictConfig().refine_method == "point-to-plane"
 
 
