@@ -8,7 +8,11 @@
 #   2. that network fine-tuned for 3 epochs at lr 1.5e-4 on those renders, the realistic
 #      renders of the 21 objects and the procedural shapes that fit its 3 reflection slots
 #      (scripts/train_symnet_shapes.sh finetune, RUNS/runs/symnet_release_ft; about 17 minutes
-#      an epoch on 2 cores after about 15 minutes of rendering), then exported (float32).
+#      an epoch on 2 cores after about 15 minutes of rendering), exported float16 to
+#      RUNS/symnet_release_step2.pt (the weights shipped before step 3, commit 522c6b9);
+#   3. from that file, one more epoch on the same data at lr 4.5e-5
+#      (RUNS/runs/symnet_release_ft2, about 20 minutes), exported float16 with this
+#      version's inference defaults: the shipped weights.
 #
 #   bash scripts/train_symnet_release.sh            # the shipped model (all 21 objects)
 #   bash scripts/train_symnet_release.sh base       # step 1 only (the weights shipped before the
@@ -52,7 +56,12 @@ fi
 if [ "$WHICH" = all ]; then
     VENV=$VENV CACHE=$RUNS RUNS=$RUNS/runs INIT=$RUN/last.pt FT_RUN=symnet_release_ft \
         FINETUNE_EPOCHS=3 FT_LR_STEP=3 bash scripts/train_symnet_shapes.sh finetune
-    "$VENV/bin/symnet" export --checkpoint "$RUNS/runs/symnet_release_ft/last.pt" \
+    STEP2=$RUNS/symnet_release_step2.pt
+    [ -f "$STEP2" ] || "$VENV/bin/symnet" export \
+        --checkpoint "$RUNS/runs/symnet_release_ft/last.pt" --out "$STEP2" --inference-defaults
+    VENV=$VENV CACHE=$RUNS RUNS=$RUNS/runs INIT=$STEP2 FT_RUN=symnet_release_ft2 \
+        FINETUNE_EPOCHS=1 FT_LR=4.5e-5 FT_LR_STEP=3 bash scripts/train_symnet_shapes.sh finetune
+    "$VENV/bin/symnet" export --checkpoint "$RUNS/runs/symnet_release_ft2/last.pt" \
         --out symmetrynet/weights/symmetrynet_ycb.pt \
         --inference-defaults
 fi

@@ -78,10 +78,11 @@ class PredictConfig:
             background's depth; the real mustard bottle's points span half a metre), unless
             fewer than ``min_points`` are left; 0: all of them. The shipped network with 0.1
             against 0 (best F1 reflection / rotation, scored on all of the mask's points):
-            31 real development frames 0.740 / 0.865 against 0.677 / 0.686, held-out
-            realistic renders 0.522 / 0.784 against 0.531 / 0.784, random-look renders
-            0.621 / 0.889 against 0.643 / 0.901 (the 21-object network it was fine-tuned from:
-            real 0.741 / 0.600 against 0.487 / 0.065).
+            31 real development frames 0.790 / 0.895 against 0.758 / 0.718, random-look
+            renders 0.687 / 0.886 against 0.704 / 0.897 (the network shipped before, 1 cm
+            caps: real 0.740 / 0.865 against 0.677 / 0.686, held-out realistic renders
+            0.522 / 0.784 against 0.531 / 0.784; the 21-object network both were fine-tuned
+            from: real 0.741 / 0.600 against 0.487 / 0.065).
         verify: run the visibility-based verification.
         refine: move each aggregated symmetry to the nearest local minimum of the observed
             points' truncated nearest-neighbour residual before verification
@@ -90,7 +91,7 @@ class PredictConfig:
             (rotations, Nelder-Mead); point-to-plane about 6 ms per symmetry on one core.
         refine_cap: metres; in the refinement of a plane, the cost of a moved point that
             lands in seen-empty space (the verification's margin and window), and the
-            largest truncation. 5 mm rather than 1 cm (the shipped network, best F1
+            largest truncation. 5 mm rather than 1 cm (the network shipped before, best F1
             reflection, rotations the same): 31 real development frames 0.755 against 0.740,
             held-out realistic renders 0.566 against 0.521, random-look renders 0.673
             against 0.625 (tuning sets: 0.641 against 0.633, 0.654 against 0.611).

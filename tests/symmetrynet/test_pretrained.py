@@ -35,10 +35,10 @@ def _errors(found, gt, points) -> list[float]:
 
 
 def test_shipped_weights_are_small_and_load_weights_only(predictor):
-    """float16 in the file (2.4 MB; against float32, best F1 reflection / rotation 0.740 /
-    0.865 both on the real development frames, 0.521 / 0.784 against 0.522 / 0.784 on the
-    realistic renders, 0.625 / 0.889 against 0.621 / 0.889 on the random-look renders), run
-    in float32."""
+    """float16 in the file (2.4 MB; against float32, best F1 reflection / rotation 0.790 /
+    0.895 both on the real development frames, 0.585 / 0.784 against 0.583 / 0.784 on the
+    realistic renders, 0.683 / 0.886 against 0.687 / 0.886 on the random-look renders), run
+    in float32, with the planes refined at 5 mm and the axes at 1 cm."""
     assert PRETRAINED.stat().st_size <= 20e6
     data = load_checkpoint(PRETRAINED, CHECKPOINT_KIND)  # torch.load(weights_only=True)
     assert "optimizer" not in data and "rng" not in data
@@ -48,6 +48,7 @@ def test_shipped_weights_are_small_and_load_weights_only(predictor):
     cfg = predictor.config
     assert cfg.verify and cfg.refine and cfg.aggregation.method == "slot"
     assert cfg.num_points == 1000
+    assert (cfg.refine_cap, cfg.refine_axis_cap) == (0.005, 0.01)
 
 
 def test_real_frame(predictor, ycb_sample_root):
